@@ -1,0 +1,131 @@
+"""Enforce the package import rules of docs/interfaces.md with ``ast`` (no dependency).
+
+- ``arcos`` imports no other project package; only ``arcos.params`` may import yaml;
+  its pure modules import no I/O (serial, socket, select, os-level pty, subprocess).
+- ``observer`` imports numpy and the standard library only.
+- ``sim`` imports only ``arcos``'s pure modules (never client/transport/probe) and never
+  ``control`` or ``observer``; ``sim.model`` imports no project package at all.
+- nothing imports ``control`` except ``control`` itself.
+"""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PROJECT = ("arcos", "control", "observer", "sim")
+ARCOS_PURE = {
+    "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
+    "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
+}
+ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
+IO_MODULES = {"serial", "socket", "select", "selectors", "pty", "tty", "termios",
+              "subprocess", "threading", "asyncio"}
+STDLIB = set(sys.stdlib_module_names)
+
+
+def _modules() -> list[tuple[str, pathlib.Path]]:
+    out = []
+    for pkg in PROJECT:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out.append((".".join(parts), path))
+    return out
+
+
+def _imports(modname: str, path: pathlib.Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    pkg_parts = modname.split(".") if path.name == "__init__.py" else modname.split(".")[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg_parts[: len(pkg_parts) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            found.add(mod)
+            # `from arcos import client` imports the submodule arcos.client
+            for alias in node.names:
+                found.add(f"{mod}.{alias.name}")
+    return found
+
+
+MODULES = _modules()
+
+
+def _project(name: str) -> str | None:
+    top = name.split(".")[0]
+    return top if top in PROJECT else None
+
+
+def _is_submodule(name: str) -> bool:
+    return (ROOT / pathlib.Path(*name.split("."))).with_suffix(".py").exists() or (
+        ROOT / pathlib.Path(*name.split(".")) / "__init__.py"
+    ).exists()
+
+
+def _violations(modname: str, path: pathlib.Path) -> list[str]:
+    top = modname.split(".")[0]
+    bad = []
+    for imp in sorted(_imports(modname, path)):
+        if not imp:
+            continue
+        target = _project(imp)
+        root = imp.split(".")[0]
+        if target is None:
+            if top == "observer" and root not in STDLIB and root != "numpy":
+                bad.append(f"{modname} imports {imp} (observer: numpy and stdlib only)")
+            if top == "arcos" and root == "yaml" and modname != "arcos.params":
+                bad.append(f"{modname} imports yaml (only arcos.params may)")
+            if modname in ARCOS_PURE and root in IO_MODULES:
+                bad.append(f"{modname} is a pure arcos module but imports {imp}")
+            if modname == "sim.model" and root not in STDLIB and root != "numpy":
+                bad.append(f"{modname} imports {imp} (sim.model is pure)")
+            continue
+        if target == "control" and top != "control":
+            bad.append(f"{modname} imports {imp} (nothing imports control)")
+        if top == "arcos" and target != "arcos":
+            bad.append(f"{modname} imports {imp} (arcos imports no other project package)")
+        if top == "observer" and target != "observer":
+            bad.append(f"{modname} imports {imp} (observer imports no project package)")
+        if top == "sim":
+            if target in ("observer", "control"):
+                bad.append(f"{modname} imports {imp} (sim may import only arcos' pure modules)")
+            if target == "arcos" and imp not in ARCOS_PURE and (
+                    imp in ARCOS_IO or _is_submodule(imp)):
+                bad.append(f"{modname} imports {imp} (not a pure arcos module)")
+            if modname == "sim.model" and target != "sim":
+                bad.append(f"{modname} imports {imp} (sim.model is pure)")
+    return bad
+
+
+def test_modules_found():
+    names = {m for m, _ in MODULES}
+    assert "control.cli" in names and "arcos" in names
+
+
+@pytest.mark.parametrize("modname,path", MODULES, ids=[m for m, _ in MODULES])
+def test_layering(modname, path):
+    assert _violations(modname, path) == []
+
+
+def test_checker_catches_violations(tmp_path):
+    """The checker itself must be able to fail."""
+    f = tmp_path / "x.py"
+    f.write_text("import control.loop\nfrom arcos import client\nimport serial\n")
+    assert any("nothing imports control" in v for v in _violations("sim.firmware", f))
+    assert any("not a pure arcos module" in v for v in _violations("sim.firmware", f))
+    assert any("pure arcos module" in v for v in _violations("arcos.codec", f))
+    g = tmp_path / "y.py"
+    g.write_text("import structlog\n")
+    assert _violations("observer.enn", g)
