@@ -1,0 +1,283 @@
+"""The daemon's configuration: frozen dataclasses loaded from one YAML file (style.md §2.16).
+
+Owns: the schema of ``etc/powerbot.yaml``, loading and validating it, and applying the short
+list of CLI overrides. Only the daemon reads this file; libraries receive plain objects.
+
+Validation happens before anything is opened or moved: an unknown key, a wrong type or a value
+out of range raises :class:`ConfigError` naming the file and the dotted key path, and
+``powerbot run`` exits 2 without touching the robot.
+
+Must not import: ``sim`` (other than through the daemon), anything doing I/O besides reading
+the one YAML file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+SCHEMA_VERSION = 1
+CONTROLLERS = ("linearizing", "kanayama")
+VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
+#: the packaged default (documented, every key commented)
+DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "etc" / "powerbot.yaml"
+
+
+class ConfigError(ValueError):
+    """A config value is unknown, of the wrong type, or out of range.
+
+    Attributes:
+        path: the file the value came from (``"<command line>"`` for a flag).
+        key: dotted key path, e.g. ``reconnect.max_failures``.
+        expected: what would have been accepted.
+        found: what was there.
+    """
+
+    def __init__(self, path: str, key: str, expected: str, found: object) -> None:
+        self.path, self.key, self.expected, self.found = path, key, expected, found
+        super().__init__(f"{path}: {key}: expected {expected}, found {found!r}")
+
+
+def _rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+         choices: tuple[str, ...] | None = None) -> dict[str, Any]:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    """Where the robot is and how long silence may last before the link counts as lost."""
+
+    url: str | None = None
+    baud: int = field(default=9600, metadata=_rng(300, 460800))
+    connect_timeout_s: float = field(default=10.0, metadata=_rng(0.0, 600.0, lo_open=True))
+    link_timeout_s: float = field(default=2.0, metadata=_rng(0.05, 60.0))
+    keepalive_s: float = field(default=0.5, metadata=_rng(0.05, 1.9))
+
+
+@dataclass(frozen=True, slots=True)
+class ReconnectConfig:
+    """Bounded exponential backoff after a lost link (issue 6)."""
+
+    max_failures: int = field(default=5, metadata=_rng(0, 1000))
+    backoff_initial_s: float = field(default=0.5, metadata=_rng(0.0, 60.0))
+    backoff_max_s: float = field(default=8.0, metadata=_rng(0.0, 600.0))
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    """What the daemon runs."""
+
+    trajectory: str = "seed000-circle"
+    controller: str = field(default="linearizing", metadata=_rng(choices=CONTROLLERS))
+    velocity_source: str = field(default="enn", metadata=_rng(choices=VELOCITY_SOURCES))
+    duration_s: float | None = field(default=None, metadata=_rng(0.0, 86400.0, lo_open=True))
+    period_s: float = field(default=0.1, metadata=_rng(0.005, 1.0))
+    settle_s: float = field(default=10.0, metadata=_rng(0.0, 86400.0))
+
+
+@dataclass(frozen=True, slots=True)
+class LinearizingGains:
+    kp: float = field(default=3.0, metadata=_rng(0.0, 100.0, lo_open=True))
+    kv: float = field(default=7.0, metadata=_rng(0.0, 100.0, lo_open=True))
+    param_error: float = field(default=0.0, metadata=_rng(-0.5, 0.5))
+
+
+@dataclass(frozen=True, slots=True)
+class KanayamaGains:
+    kx: float = field(default=0.27, metadata=_rng(0.0, 100.0, lo_open=True))
+    ky: float = field(default=30.0, metadata=_rng(0.0, 10000.0, lo_open=True))
+    kth: float = field(default=6.0, metadata=_rng(0.0, 1000.0, lo_open=True))
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    linearizing: LinearizingGains = field(default_factory=LinearizingGains)
+    kanayama: KanayamaGains = field(default_factory=KanayamaGains)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """The embedded simulated PowerBot (used only when ``link.url`` is null)."""
+
+    lockstep: bool = False
+    truth_log: bool = True
+    seed: int = field(default=0, metadata=_rng(0, 2**32 - 1))
+    ready_timeout_s: float = field(default=15.0, metadata=_rng(0.0, 600.0, lo_open=True))
+
+
+@dataclass(frozen=True, slots=True)
+class LogConfig:
+    """The JSON-lines field log (docs/log-format.md)."""
+
+    path: str = "powerbot.jsonl"
+    force: bool = False
+    rotate_bytes: int = field(default=0, metadata=_rng(0, 2**40))
+    packets: bool = True
+    progress: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The whole effective configuration of one ``powerbot run``."""
+
+    schema_version: int = field(default=SCHEMA_VERSION, metadata=_rng(SCHEMA_VERSION,
+                                                                      SCHEMA_VERSION))
+    link: LinkConfig = field(default_factory=LinkConfig)
+    reconnect: ReconnectConfig = field(default_factory=ReconnectConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (what the ``session`` record stores)."""
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------- validation
+
+def _type_name(tp: Any) -> str:
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(value: Any, tp: Any, src: str, key: str) -> Any:
+    """Check ``value`` against annotation ``tp``; ints are accepted where floats are."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(value, inner[0], src, key)
+    if dataclasses.is_dataclass(tp):
+        return _from_mapping(tp, value, src, key)
+    expected = _type_name(tp)
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if math.isfinite(value):
+                return float(value)
+            expected = "a finite number"
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    raise ConfigError(src, key, expected, value)
+
+
+def _check_range(value: Any, meta: Mapping[str, Any], src: str, key: str) -> None:
+    if value is None or not meta:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(src, key, "one of " + ", ".join(choices), value)
+    lo, hi, lo_open = meta.get("lo"), meta.get("hi"), meta.get("lo_open")
+    if lo is None and hi is None:
+        return
+    ok = (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value <= hi)
+    if not ok:
+        lb = "(" if lo_open else "["
+        raise ConfigError(src, key, f"a value in {lb}{lo}, {hi}]", value)
+
+
+def _from_mapping(cls: type, data: Any, src: str, prefix: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(src, prefix or "<top level>", "a mapping", data)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for k in data:
+        if k not in fields:
+            key = f"{prefix}.{k}" if prefix else str(k)
+            raise ConfigError(src, key, "one of the keys " + ", ".join(fields), "unknown key")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        key = f"{prefix}.{name}" if prefix else name
+        value = _convert(data[name], hints[name], src, key)
+        _check_range(value, f.metadata, src, key)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _cross_checks(cfg: Config, src: str) -> None:
+    rc = cfg.reconnect
+    if rc.backoff_max_s < rc.backoff_initial_s:
+        raise ConfigError(src, "reconnect.backoff_max_s",
+                          f">= reconnect.backoff_initial_s ({rc.backoff_initial_s})",
+                          rc.backoff_max_s)
+    if cfg.link.keepalive_s >= cfg.link.link_timeout_s:
+        raise ConfigError(src, "link.keepalive_s",
+                          f"< link.link_timeout_s ({cfg.link.link_timeout_s})",
+                          cfg.link.keepalive_s)
+
+
+def config_from_mapping(data: Any, src: str = "<mapping>") -> Config:
+    """Validate a nested mapping into a :class:`Config`.
+
+    Raises:
+        ConfigError: unknown key, wrong type or out-of-range value (names ``src`` and the key).
+    """
+    cfg = _from_mapping(Config, data, src, "")
+    _cross_checks(cfg, src)
+    return cfg
+
+
+def load_config(path: str | pathlib.Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load ``path`` (default: the packaged ``etc/powerbot.yaml``), then apply CLI overrides.
+
+    Args:
+        path: the YAML file; ``None`` loads the packaged default.
+        overrides: dotted key -> value from command-line flags (``None`` values are skipped).
+
+    Raises:
+        ConfigError: unreadable file, bad YAML, or any invalid key/value.
+    """
+    p = pathlib.Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    src = str(p)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(src, "<file>", "valid YAML", str(exc).splitlines()[0]) from exc
+    cfg = config_from_mapping(data, src)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return cfg
+
+
+def apply_overrides(cfg: Config, overrides: Mapping[str, Any],
+                    src: str = "<command line>") -> Config:
+    """Return ``cfg`` with dotted-key overrides applied and re-validated."""
+    data = cfg.to_dict()
+    for dotted, value in overrides.items():
+        if value is None:
+            continue
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            node = node[part]
+        if parts[-1] not in node:
+            raise ConfigError(src, dotted, "a known key", "unknown key")
+        node[parts[-1]] = value
+    return config_from_mapping(data, src)

@@ -1,0 +1,51 @@
+# powerbot run: the documented default configuration (schema: control/config.py).
+# Every key is optional; a key not listed here is an error (exit 2, robot untouched).
+# Command-line flags override these values: URL -> link.url, --trajectory -> run.trajectory,
+# --controller, --velocity-source, --duration -> run.duration_s, --period -> run.period_s,
+# --log -> log.path, --force -> log.force, --lockstep -> sim.lockstep.
+# Units are SI (m, s, rad) throughout.
+
+schema_version: 1            # must be 1 for this release
+
+link:
+  url: null                  # device path, pty path or tcp://host:port; null = embedded sim
+  baud: 9600                 # serial baud the handshake starts at (ARIA default 9600)
+  connect_timeout_s: 10.0    # give up one connect attempt (SYNC..CONFIG) after this long
+  link_timeout_s: 2.0        # no SIP for this long = link lost (then reconnect)
+  keepalive_s: 0.5           # send PULSE/repeat a command at least this often (< 2 s watchdog)
+
+reconnect:
+  max_failures: 5            # consecutive failed reconnect attempts before exiting non-zero
+  backoff_initial_s: 0.5     # wait before the first reconnect attempt
+  backoff_max_s: 8.0         # the wait doubles per failure, capped here
+
+run:
+  trajectory: seed000-circle # a preset name (seed000-line, seed000-circle, seed001-line) or FILE.yaml
+  controller: linearizing    # linearizing | kanayama
+  velocity_source: enn       # enn | kalman | finite-difference | sip
+  duration_s: null           # stop after this long; null = the reference's own duration
+  period_s: 0.1              # control period (0.1 s = the default SIP cycle)
+  settle_s: 10.0             # summary rmse_track/max_track use ticks with t >= settle_s
+
+controller:
+  linearizing:               # seed 000, model.md §3
+    kp: 3.0                  # outer-loop position gain (1/s^2)
+    kv: 7.0                  # outer-loop velocity gain (1/s)
+    param_error: 0.0         # relative error on every model parameter (0.1 = +10 %)
+  kanayama:                  # seed 001 in SI, model.md §4.2
+    kx: 0.27                 # 1/s
+    ky: 30.0                 # 1/m^2
+    kth: 6.0                 # 1/m
+
+sim:                         # the embedded simulated PowerBot (only when link.url is null)
+  lockstep: false            # true: in-process on a virtual clock, as fast as the CPU allows
+  truth_log: true            # write the simulator's ground truth beside the field log
+  seed: 0                    # seed of the simulator's noise generators
+  ready_timeout_s: 15.0      # how long to wait for the child `powerbot sim` to report its pty
+
+log:
+  path: powerbot.jsonl       # the JSON-lines field log (docs/log-format.md)
+  force: false               # true: replace an existing log; false: refuse (exit 2)
+  rotate_bytes: 0            # start a new part PATH.1, PATH.2 ... past this size; 0 = never
+  packets: true              # record every rx/tx packet as hex (needed by `powerbot replay`)
+  progress: true             # progress line on stderr (only when stderr is a TTY)
