@@ -1,0 +1,49 @@
+"""Velocity estimators from the measured pose stream (numpy only; no project imports).
+
+Public API: ``WheelRates``, ``VelocityEstimator``, ``EnnObserver``, ``ElmanNetwork``,
+``ElmanConfig``, ``LearningSchedule``, ``KalmanEstimator``, ``FiniteDifferenceEstimator``,
+``make_estimator``, ``ESTIMATOR_KINDS``, the kinematics helpers and the errors
+(``observer.errors``).
+"""
+
+from observer.base import PoseStreamEstimator, VelocityEstimator, WheelRates
+from observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
+from observer.elman import ElmanConfig, ElmanNetwork, LearningSchedule
+from observer.enn import EnnObserver
+from observer.errors import (
+    ObserverConfigError,
+    ObserverError,
+    ObserverInputError,
+    WeightsFileError,
+)
+from observer.factory import ESTIMATOR_KINDS, make_estimator
+from observer.kinematics import (
+    body_finite_difference,
+    body_rates,
+    lookahead_velocity,
+    wheel_rates,
+    wrap_angle,
+)
+
+__all__ = [
+    "WheelRates",
+    "VelocityEstimator",
+    "PoseStreamEstimator",
+    "EnnObserver",
+    "ElmanNetwork",
+    "ElmanConfig",
+    "LearningSchedule",
+    "KalmanEstimator",
+    "FiniteDifferenceEstimator",
+    "make_estimator",
+    "ESTIMATOR_KINDS",
+    "ObserverError",
+    "ObserverConfigError",
+    "ObserverInputError",
+    "WeightsFileError",
+    "body_finite_difference",
+    "body_rates",
+    "lookahead_velocity",
+    "wheel_rates",
+    "wrap_angle",
+]
