@@ -1,0 +1,291 @@
+"""``powerbot report LOG.jsonl [--out DIR]``: figures and a summary table from a field log.
+
+Owns: turning a field log (docs/log-format.md) into PNG figures in the style of seed 000's
+figures 6-17 (path against reference, distance error, heading, forward velocity, estimated
+against measured wheel speeds), ``summary.md`` and the same numbers in ``summary.json``.
+
+matplotlib is the optional ``report`` extra: it is imported lazily, with the Agg backend, and a
+clear message names the extra when it is missing. The numbers (:func:`summarize`) need no
+matplotlib.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import sys
+from typing import Any
+
+from control.fieldlog import FieldLogError, LogContents, TrackStats, read_log
+
+HELP = "plot a field log (path, error, heading, velocity, wheel speeds) and summarise it"
+
+#: fallback wheel radius (m) when the log's session carries no robot parameters
+_DEFAULT_WHEEL_RADIUS_M = 0.135
+
+FIGURES = ("path.png", "error.png", "heading.png", "velocity.png", "wheels.png")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG.jsonl", help="field log written by powerbot run")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output directory (default: LOG without .jsonl, plus _report)")
+
+
+def truth_path_for(log_path: str | pathlib.Path) -> pathlib.Path:
+    """Where the embedded simulator's ground truth sits beside a field log."""
+    p = pathlib.Path(log_path)
+    stem = p.name[:-len(".jsonl")] if p.name.endswith(".jsonl") else p.name
+    return p.with_name(stem + ".truth.jsonl")
+
+
+def _col(ticks: list[dict[str, Any]], key: str) -> list[float]:
+    out = []
+    for r in ticks:
+        v = r.get(key)
+        out.append(float(v) if isinstance(v, (int, float)) and not isinstance(v, bool)
+                   else math.nan)
+    return out
+
+
+def _wheel_radius(contents: LogContents) -> float:
+    s = contents.session or {}
+    for src in (s.get("params") or {}, s.get("physical") or {}):
+        for key in ("wheel_radius_m", "wheel_radius"):
+            v = src.get(key)
+            if isinstance(v, (int, float)) and v > 0:
+                return float(v)
+    return _DEFAULT_WHEEL_RADIUS_M
+
+
+def _rms(values: list[float]) -> float | None:
+    vals = [v for v in values if math.isfinite(v)]
+    return math.sqrt(sum(v * v for v in vals) / len(vals)) if vals else None
+
+
+def summarize(contents: LogContents) -> dict[str, Any]:
+    """The report's numbers: the logged summary (or one recomputed from the ticks) plus
+    estimate-against-measurement errors over the same convergence window."""
+    ticks = contents.of("tick")
+    session = contents.session or {}
+    cfg = session.get("config") or {}
+    logged = contents.summary
+    settle = (logged or {}).get("settle_s")
+    if not isinstance(settle, (int, float)):
+        settle = float((cfg.get("run") or {}).get("settle_s", 10.0))
+    stats = TrackStats(float(settle))
+    for r in ticks:
+        e = r.get("e_track")
+        stats.add(float(r["t"]), e if isinstance(e, (int, float)) else None, r.get("late"))
+    out: dict[str, Any] = {
+        "log": str(contents.parts[0]) if contents.parts else None,
+        "complete": logged is not None,
+        "torn_line_skipped": contents.torn is not None,
+        "controller": (cfg.get("run") or {}).get("controller"),
+        "velocity_source": (cfg.get("run") or {}).get("velocity_source"),
+        "trajectory": (cfg.get("run") or {}).get("trajectory"),
+        "robot": ((session.get("identity") or {}).get("subclass")),
+        "duration_s": (ticks[-1]["t"] - ticks[0]["t"]) if len(ticks) > 1 else 0.0,
+        "settle_s": float(settle),
+        "ticks": stats.ticks,
+        "rmse_track": stats.rmse_track,
+        "max_track": stats.max_track,
+        "final_track": (ticks[-1].get("e_track") if ticks else None),
+        "warnings": len(contents.of("warning")),
+        "faults": len(contents.of("fault")),
+    }
+    if logged is not None:
+        for k in ("exit", "overruns", "clamps", "reconnects", "time_without_link_s",
+                  "rx_rejected", "rmse_track", "max_track", "ticks"):
+            if k in logged:
+                out[k] = logged[k]
+    window = [r for r in ticks if float(r["t"]) >= settle]
+    for side in ("r", "l"):
+        est, meas = _col(window, f"w{side}_est"), _col(window, f"w{side}_meas")
+        out[f"w{side}_est_rmse_vs_meas"] = _rms([a - b for a, b in zip(est, meas)])
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={val}" for k, val in v.items()) or "none"
+    return "—" if v is None else str(v)
+
+
+_UNITS = {"duration_s": "s", "settle_s": "s", "rmse_track": "m", "max_track": "m",
+          "final_track": "m", "time_without_link_s": "s", "wr_est_rmse_vs_meas": "rad/s",
+          "wl_est_rmse_vs_meas": "rad/s"}
+
+
+def write_summary(summary: dict[str, Any], out: pathlib.Path) -> None:
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False,
+                                                 default=str) + "\n")
+    lines = ["# Run summary", "",
+             f"Tracking statistics use the ticks with t ≥ {summary['settle_s']:g} s "
+             "(the convergence window, docs/log-format.md).", "",
+             "| quantity | value | unit |", "|---|---|---|"]
+    for k, v in summary.items():
+        lines.append(f"| {k} | {_fmt(v)} | {_UNITS.get(k, '')} |")
+    lines += ["", "Figures: " + ", ".join(f"[{f}]({f})" for f in FIGURES), ""]
+    (out / "summary.md").write_text("\n".join(lines))
+
+
+def _truth_wheel_rates(path: pathlib.Path) -> tuple[list[float], list[float], list[float]] | None:
+    """(t, w_r, w_l) from the simulator's truth log, if it is there and readable."""
+    if not path.exists():
+        return None
+    t, wr, wl = [], [], []
+    with path.open(encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if not isinstance(rec, dict):
+                continue
+            tt = rec.get("t", rec.get("t_s"))
+            r = rec.get("w_r", rec.get("wr"))
+            lft = rec.get("w_l", rec.get("wl"))
+            if all(isinstance(v, (int, float)) for v in (tt, r, lft)):
+                t.append(float(tt))
+                wr.append(float(r))
+                wl.append(float(lft))
+    return (t, wr, wl) if t else None
+
+
+def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | None = None
+         ) -> list[pathlib.Path]:
+    """Write the figures; returns their paths.
+
+    Raises:
+        ImportError: matplotlib is not installed (the ``report`` extra).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ticks = contents.of("tick")
+    t = _col(ticks, "t")
+    written: list[pathlib.Path] = []
+    title = summarize_title(contents)
+
+    def save(fig: Any, name: str) -> None:
+        fig.suptitle(title, fontsize=9)
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+
+    # path against reference (seed 000 figs 6, 12)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(_col(ticks, "px_ref"), _col(ticks, "py_ref"), "k--", lw=1.2, label="reference")
+    ax.plot(_col(ticks, "px"), _col(ticks, "py"), "C0", lw=1.5, label="controlled point P")
+    ax.plot(_col(ticks, "x"), _col(ticks, "y"), "C1:", lw=1.0, label="axle A (odometry)")
+    if ticks:
+        ax.plot([ticks[0].get("px", math.nan)], [ticks[0].get("py", math.nan)], "C0o", ms=5)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("path against reference")
+    save(fig, "path.png")
+
+    # distance error against time (figs 7, 13)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, [e * 100 for e in _col(ticks, "e_track")], "C3")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("distance error |P − P_ref| (cm)")
+    ax.grid(True, alpha=0.3)
+    ax.set_title("tracking error")
+    save(fig, "error.png")
+
+    # heading (figs 8, 14)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, [math.degrees(v) for v in _col(ticks, "th")], "C0", label="heading φ")
+    ax.plot(t, [math.degrees(v) for v in _col(ticks, "th_ref")], "k--", lw=1,
+            label="reference heading")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("heading (deg)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("heading")
+    save(fig, "heading.png")
+
+    # forward velocity (figs 9, 15)
+    r = _wheel_radius(contents)
+    v_meas = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_meas"), _col(ticks, "wl_meas"))]
+    v_est = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_est"), _col(ticks, "wl_est"))]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, _col(ticks, "v_cmd"), "k--", lw=1, label="commanded v")
+    ax.plot(t, v_meas, "C0", label="measured (SIP wheel speeds)")
+    ax.plot(t, v_est, "C1", lw=1, label="estimated (velocity source)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("forward velocity (m/s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("forward velocity")
+    save(fig, "velocity.png")
+
+    # estimated against measured wheel speeds (figs 10-11, 16-17)
+    truth = _truth_wheel_rates(truth_path) if truth_path is not None else None
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for ax, side, name, idx in ((axes[0], "r", "right", 1), (axes[1], "l", "left", 2)):
+        ax.plot(t, _col(ticks, f"w{side}_meas"), "C0", label="measured (SIP)")
+        ax.plot(t, _col(ticks, f"w{side}_est"), "C1--", label="estimated")
+        if truth is not None:
+            ax.plot(truth[0], truth[idx], "k:", lw=0.8, label="simulator truth")
+        ax.set_ylabel(f"{name} wheel (rad/s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[1].set_xlabel("t (s)")
+    axes[0].set_title("estimated against measured wheel speeds")
+    save(fig, "wheels.png")
+    return written
+
+
+def summarize_title(contents: LogContents) -> str:
+    cfg = (contents.session or {}).get("config") or {}
+    run = cfg.get("run") or {}
+    return (f"{run.get('trajectory', '?')} · {run.get('controller', '?')} · "
+            f"velocity source {run.get('velocity_source', '?')}")
+
+
+def run(args: argparse.Namespace) -> int:
+    log = pathlib.Path(args.log)
+    try:
+        contents = read_log(log)
+    except FieldLogError as exc:
+        print(f"powerbot report: {exc}", file=sys.stderr)
+        return 2
+    if contents.torn is not None:
+        print(f"powerbot report: {log}: skipped a torn last line ({len(contents.torn)} chars)",
+              file=sys.stderr)
+    if not contents.of("tick"):
+        print(f"powerbot report: {log}: expected tick records, found none", file=sys.stderr)
+        return 2
+    if args.out is not None:
+        out = pathlib.Path(args.out)
+    else:
+        stem = log.name[:-len(".jsonl")] if log.name.endswith(".jsonl") else log.name
+        out = log.with_name(stem + "_report")
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        print("powerbot report: matplotlib is not installed; it is the optional 'report' "
+              "extra: pip install 'powerbot[report]'", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(contents)
+    write_summary(summary, out)
+    truth = truth_path_for(log)
+    figs = plot(contents, out, truth if truth.exists() else None)
+    print(f"wrote {out / 'summary.md'}, {out / 'summary.json'} and "
+          f"{len(figs)} figures in {out}", file=sys.stderr)
+    return 0
