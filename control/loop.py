@@ -1,0 +1,419 @@
+"""The fixed-rate control loop: one tick per period, on absolute deadlines, robot stopped on exit.
+
+Owns scheduling, the order of work inside a tick, timing statistics and the stop-first exit.
+It does not own the controller, the reference, the estimator or the link: they are injected
+(``docs/interfaces.md``, "control.loop.ControlLoop").
+
+Scheduling (issue 4, "The fixed-rate loop"; style.md §2 rule 21):
+
+- Tick ``k`` is due at ``t_k = t0 + k*T``. Between ticks the loop *waits by polling the
+  client* (``client.poll(t_k - now)``), so received bytes are decoded while it waits; the
+  client is single-threaded and the lockstep transport advances virtual time inside that poll.
+- ``t0`` is aligned to the receipt of a SIP (plus ``sip_phase_s``) when ``align_to_sip`` is
+  on, so with ``T`` = the SIP cycle each tick uses a SIP that is only ``sip_phase_s`` old.
+- If at ``t_k`` no SIP newer than the last tick's has arrived and one is due (the newest is at
+  least 0.95 SIP cycles old), the loop waits up to ``sip_wait_s`` more for it, like ARIA's
+  SIP-chained cycle (arcos-protocol.md §8). Otherwise it runs with the state it has (a
+  *stale* tick, counted).
+- A tick that ends after the next deadline is an *overrun* (counted and logged); every slot
+  whose deadline passed while it ran is *skipped* (counted), and the loop resumes on the grid
+  at the first deadline still ahead. Ticks are never run back to back to catch up.
+
+A tick, in order: (1) take the latest state (``client.state``); (2) update the velocity
+estimate; (3) sample the reference and compute the control; (4) clamp it with the
+``SafetyGate`` and send it (``client.set_velocity``); (5) hand one ``TickRecord`` to
+``on_record``.
+
+State age and extrapolation: each tick records the age of the SIP it used
+(``now - state.t_s``). With ``extrapolate_after_s`` set, a state older than that has its pose
+moved forward to the tick's time along an arc with the SIP's measured ``(v, w)`` (off by
+default: with an aligned grid the age is ``sip_phase_s``). The velocity source always sees the
+SIP as received.
+
+Exit: the loop ends at the reference's end, after ``duration_s``, when ``should_stop()`` is
+true, on a non-finite command (fault), or on any exception (``LinkLost`` included). On every
+path it first calls ``client.stop()`` (errors from that are logged, not raised over the
+original exception), then records a ``LoopSummary``; exceptions are re-raised after that and
+the summary is still available as ``loop.summary``. Disabling the motors and closing the link
+belong to the client's context manager / the daemon.
+
+Imports: ``arcos.errors``, ``control`` siblings, stdlib, structlog.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import structlog
+
+from arcos.errors import LinkLost
+from control.clock import Clock
+from control.records import LoopSummary, TickRecord, TimingStats
+from control.safety import CLAMP_KINDS, Limits, SafetyGate
+
+__all__ = ["ControlLoop", "LoopError", "extrapolate_pose", "sip_cycle_from_config"]
+
+log = structlog.get_logger(__name__)
+
+DEFAULT_SIP_CYCLE_S = 0.1  # ARCOS default SipCycle, 100 ms (arcos-protocol.md §8)
+
+
+class LoopError(RuntimeError):
+    """The loop could not run: bad arguments, or no state from the robot to start from."""
+
+
+def sip_cycle_from_config(config: Any) -> float | None:
+    """The SIP cycle in seconds from a CONFIG packet (field ``SipCycle``, ms), or None."""
+    if config is None:
+        return None
+    for attr, scale in (("sip_cycle_ms", 1e-3), ("sipcycle_ms", 1e-3), ("sip_cycle", 1e-3),
+                        ("sip_cycle_s", 1.0)):
+        value = getattr(config, attr, None)
+        if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
+            return float(value) * scale
+    return None
+
+
+def extrapolate_pose(x: float, y: float, th: float, v: float, w: float, dt: float
+                     ) -> tuple[float, float, float]:
+    """Pose after ``dt`` s at constant forward speed ``v`` and yaw rate ``w`` (exact arc).
+
+    Same arc update as model.md §4.4; the straight-line limit for small ``w*dt``.
+    """
+    dth = w * dt
+    if abs(dth) < 1e-9:
+        return (x + v * dt * math.cos(th), y + v * dt * math.sin(th), th)
+    radius = v / w
+    return (x + radius * (math.sin(th + dth) - math.sin(th)),
+            y - radius * (math.cos(th + dth) - math.cos(th)),
+            math.atan2(math.sin(th + dth), math.cos(th + dth)))
+
+
+def _never() -> bool:
+    return False
+
+
+class ControlLoop:
+    """Fixed-rate tracking loop over an ``ArcosClient``-shaped client.
+
+    Args:
+        clock: the loop's clock (``now``, ``sleep_until``); the client must stamp states on
+            the same time axis (give both the same clock).
+        client: ``poll(timeout_s)``, ``state``, ``set_velocity(v, w)``, ``stop()``; optional
+            ``config`` (for the SIP cycle) and ``params`` (for the limits).
+        controller: ``reset(t_s, pose, wheel_rates)`` and
+            ``update(t_s, dt_s, pose, wheel_rates, ref) -> (v, w)``; optional
+            ``controlled_point(pose) -> (px, py)`` (else ``lookahead_m`` ahead of the axle, else
+            the axle).
+        reference: ``sample(t) -> RefSample`` and ``duration_s`` (None or inf: endless).
+        velocity_source: ``update(state) -> (w_r, w_l)`` and ``reset()``.
+        period_s: tick period T; None → the SIP cycle from the client's CONFIG, else 0.1 s.
+        limits: safety limits; None → the robot's (``Limits.from_robot``). Given limits are
+            capped to the robot's (a warning names the fields that were higher).
+        on_record: called with each ``TickRecord``, after the command is sent.
+        align_to_sip: put the grid ``sip_phase_s`` after a SIP's receipt.
+        sip_phase_s: see ``align_to_sip``, s.
+        sip_wait_s: longest extra wait past a deadline for a due SIP, s; None → T/4.
+        extrapolate_after_s: extrapolate the pose of states older than this, s; None: never.
+        convergence_s: the summary's tracking error uses ticks with ``t >= convergence_s``.
+        first_state_timeout_s: how long ``run`` waits for the first SIP, s.
+        wheel_radius_m: for the measured wheel rates in records; None → the velocity source's
+            ``wheel_radius_m``, else the client's ``params``.
+        stop_on_fault: end the run (reason ``fault``) on a non-finite command.
+        rate_limit: let the safety gate bound accelerations (speed bounds always apply).
+    """
+
+    def __init__(self, clock: Clock, client: Any, controller: Any, reference: Any,
+                 velocity_source: Any, *, period_s: float | None = None,
+                 limits: Limits | None = None,
+                 on_record: Callable[[TickRecord], None] | None = None,
+                 align_to_sip: bool = True, sip_phase_s: float = 0.002,
+                 sip_wait_s: float | None = None, extrapolate_after_s: float | None = None,
+                 convergence_s: float = 10.0, first_state_timeout_s: float = 2.0,
+                 wheel_radius_m: float | None = None, stop_on_fault: bool = True,
+                 rate_limit: bool = True) -> None:
+        self.clock = clock
+        self.client = client
+        self.controller = controller
+        self.reference = reference
+        self.velocity_source = velocity_source
+        self.on_record = on_record
+        self.sip_cycle_s = sip_cycle_from_config(getattr(client, "config", None)) \
+            or DEFAULT_SIP_CYCLE_S
+        self.period_s = float(period_s) if period_s is not None else self.sip_cycle_s
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise LoopError(f"period_s: expected a finite number > 0, found {period_s!r}")
+        self.align_to_sip = align_to_sip
+        self.sip_phase_s = float(sip_phase_s)
+        self.sip_wait_s = self.period_s / 4 if sip_wait_s is None else float(sip_wait_s)
+        self.extrapolate_after_s = extrapolate_after_s
+        self.convergence_s = float(convergence_s)
+        self.first_state_timeout_s = float(first_state_timeout_s)
+        self.stop_on_fault = stop_on_fault
+        robot = Limits.from_robot(getattr(client, "params", None), getattr(client, "config", None))
+        if limits is None:
+            eff = robot
+        else:
+            high = limits.exceeding(robot)
+            if high:
+                log.warning("limits_capped", fields=high, requested=limits.to_dict(),
+                            robot=robot.to_dict())
+            eff = limits.capped_to(robot)
+        self.limits = eff
+        self.gate = SafetyGate(eff, rate_limit=rate_limit)
+        self.wheel_radius_m = self._resolve_wheel_radius(wheel_radius_m)
+        self.summary: LoopSummary | None = None
+        self.last_record: TickRecord | None = None
+        self._reset_stats()
+
+    # ------------------------------------------------------------------ setup helpers
+    def _resolve_wheel_radius(self, given: float | None) -> float:
+        if given is not None:
+            return float(given)
+        for obj, attr in ((self.velocity_source, "wheel_radius_m"),
+                          (getattr(self.client, "params", None), "wheel_radius_m"),
+                          (getattr(self.controller, "params", None), "wheel_radius_m")):
+            value = getattr(obj, attr, None) if obj is not None else None
+            if isinstance(value, (int, float)) and value > 0:
+                return float(value)
+        return math.nan
+
+    def _reset_stats(self) -> None:
+        self.ticks = 0
+        self.overruns = 0
+        self.skipped = 0
+        self.stale_ticks = 0
+        self.extrapolated_ticks = 0
+        self._jitter: list[float] = []
+        self._late: list[float] = []
+        self._age: list[float] = []
+        self._latency: list[float] = []
+        self._compute: list[float] = []
+        self._track: list[tuple[float, float]] = []
+        self._first_start: float | None = None
+        self._last_start: float | None = None
+
+    # ------------------------------------------------------------------ waiting
+    def _poll_until(self, t: float, should_stop: Callable[[], bool]) -> bool:
+        """Poll the client until ``now >= t``; False if ``should_stop()`` turned true."""
+        clock, client = self.clock, self.client
+        while True:
+            remaining = t - clock.now()
+            if remaining <= 0.0:
+                return True
+            client.poll(min(remaining, self.period_s))
+            if should_stop():
+                return False
+
+    def _wait_fresh(self, newer_than: float | None, until: float) -> Any:
+        """Poll until a state newer than ``newer_than`` arrives or ``until`` passes."""
+        clock, client = self.clock, self.client
+        while True:
+            state = client.state
+            if state is not None and (newer_than is None or state.t_s > newer_than):
+                return state
+            remaining = until - clock.now()
+            if remaining <= 0.0:
+                return state
+            client.poll(remaining)
+
+    def _start_time(self) -> float:
+        """Wait for the robot's state and choose ``t0``."""
+        now = self.clock.now()
+        have = self.client.state
+        state = self._wait_fresh(None, now + self.first_state_timeout_s)
+        if state is None:
+            raise LoopError(f"no SIP from the robot within {self.first_state_timeout_s} s "
+                            f"(expected a RobotState from client.poll, found none)")
+        if not self.align_to_sip:
+            return self.clock.now()
+        # align on a SIP received now, not one that has been waiting in client.state
+        if have is not None and state is have:
+            state = self._wait_fresh(have.t_s, self.clock.now() + 2.0 * self.sip_cycle_s)
+        t0 = state.t_s + self.sip_phase_s
+        now = self.clock.now()
+        return t0 if t0 >= now else now  # no fresh SIP (or slow to see it): start now
+
+    # ------------------------------------------------------------------ run
+    def run(self, duration_s: float | None = None,
+            should_stop: Callable[[], bool] = _never) -> LoopSummary:
+        """Run ticks until the reference ends, ``duration_s`` passes or ``should_stop()``.
+
+        Args:
+            duration_s: loop time limit, s (None: until the reference ends).
+            should_stop: polled before each tick and while waiting.
+
+        Returns:
+            The run's summary (also kept as ``self.summary``).
+
+        Raises:
+            LinkLost: the link went away (the robot has been sent a stop, best effort).
+            LoopError: no state to start from.
+            Exception: anything the controller, reference or velocity source raised.
+        """
+        self._reset_stats()
+        self.summary = None
+        self.last_record = None
+        self.gate.reset()
+        self.velocity_source.reset()
+        reason = "exception"
+        error: str | None = None
+        T = self.period_s
+        ref_end = getattr(self.reference, "duration_s", None)
+        if ref_end is not None and not math.isfinite(ref_end):
+            ref_end = None
+        try:
+            t0 = self._start_time()
+            k = 0
+            last_used_t: float | None = None
+            while True:
+                deadline = t0 + k * T
+                t_nominal = k * T
+                if duration_s is not None and t_nominal >= duration_s - 1e-9:
+                    reason = "duration"
+                    break
+                if ref_end is not None and t_nominal > ref_end + 1e-9:
+                    reason = "reference_end"
+                    break
+                if should_stop() or not self._poll_until(deadline, should_stop):
+                    reason = "should_stop"
+                    break
+                state = self.client.state
+                now = self.clock.now()
+                fresh = state is not None and (last_used_t is None or state.t_s > last_used_t)
+                if not fresh and state is not None and self.sip_wait_s > 0 and \
+                        now - state.t_s >= 0.95 * self.sip_cycle_s:
+                    state = self._wait_fresh(last_used_t, deadline + self.sip_wait_s)
+                    fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
+                if not fresh:
+                    self.stale_ticks += 1
+                fault = self._tick(k, t0, deadline, state, fresh)
+                last_used_t = state.t_s
+                if fault and self.stop_on_fault:
+                    reason = "fault"
+                    break
+                end = self.clock.now()
+                nxt = k + 1
+                if end > t0 + nxt * T:
+                    nxt = math.floor((end - t0) / T) + 1
+                    self.overruns += 1
+                    self.skipped += nxt - k - 1
+                    log.warning("overrun", tick=k, ran_s=end - deadline, period_s=T,
+                                skipped=nxt - k - 1)
+                k = nxt
+        except LinkLost as exc:
+            reason, error = "link_lost", repr(exc)
+            raise
+        except BaseException as exc:
+            reason, error = "exception", repr(exc)
+            raise
+        finally:
+            self._stop_robot(reason)
+            self.summary = self._summarise(reason, error)
+            log.info("loop_end", reason=reason, ticks=self.ticks, overruns=self.overruns)
+        return self.summary
+
+    def _stop_robot(self, reason: str) -> None:
+        try:
+            self.client.stop()
+        except Exception as exc:  # the link may be gone; never mask the original error
+            log.error("stop_failed", reason=reason, error=repr(exc))
+        self.gate.reset()
+
+    # ------------------------------------------------------------------ one tick
+    def _tick(self, k: int, t0: float, deadline: float, state: Any, fresh: bool) -> bool:
+        """Run tick ``k``; returns True if the command was a fault (non-finite)."""
+        clock = self.clock
+        start = clock.now()
+        t = start - t0
+        T = self.period_s
+        dt = T if self._last_start is None else start - self._last_start
+        if self._last_start is not None:
+            steps = max(1, round((start - self._last_start) / T))
+            self._jitter.append(abs(dt - steps * T))
+        first = self._last_start is None
+        if first:
+            self._first_start = start
+        self._last_start = start
+        age = start - state.t_s
+        # (1) the state, extrapolated if stale
+        x, y, th = state.x_m, state.y_m, state.th_rad
+        extrapolated = False
+        if self.extrapolate_after_s is not None and age > self.extrapolate_after_s:
+            x, y, th = extrapolate_pose(x, y, th, state.v_m_s, state.w_rad_s, age)
+            extrapolated = True
+            self.extrapolated_ticks += 1
+        pose = (x, y, th)
+        # (2) the velocity estimate
+        w_r, w_l = self.velocity_source.update(state)
+        rates = (float(w_r), float(w_l))
+        # (3) the control
+        ref = self.reference.sample(t)
+        if first:
+            self.controller.reset(t, pose, rates)
+        v_req, w_req = self.controller.update(t, dt, pose, rates, ref)
+        # (4) clamp and send
+        gated = self.gate.apply(float(v_req), float(w_req), dt)
+        self.client.set_velocity(gated.v, gated.w)
+        sent = clock.now()
+        # (5) the record
+        px, py = self._controlled_point(pose)
+        e_track = math.hypot(px - ref.x_m, py - ref.y_m)
+        r = self.wheel_radius_m
+        late = start - deadline
+        compute = sent - start
+        latency = sent - state.t_s
+        rec = TickRecord(
+            tick=k, t=t, x=x, y=y, th=th, px=px, py=py,
+            px_ref=ref.x_m, py_ref=ref.y_m, th_ref=ref.th_rad, e_track=e_track,
+            v_cmd=gated.v, w_cmd=gated.w, v_req=float(v_req), w_req=float(w_req),
+            wr_meas=state.right_m_s / r, wl_meas=state.left_m_s / r,
+            wr_est=rates[0], wl_est=rates[1], dt=dt, late=late, state_age=age,
+            latency=latency, compute_s=compute, extrapolated=extrapolated, fresh=fresh,
+            clamps=gated.clamps,
+        )
+        self.ticks += 1
+        self._late.append(late)
+        self._age.append(age)
+        self._latency.append(latency)
+        self._compute.append(compute)
+        self._track.append((t, e_track))
+        self.last_record = rec
+        if self.on_record is not None:
+            self.on_record(rec)
+        return gated.fault
+
+    def _controlled_point(self, pose: tuple[float, float, float]) -> tuple[float, float]:
+        fn = getattr(self.controller, "controlled_point", None)
+        if callable(fn):
+            px, py = fn(pose)
+            return float(px), float(py)
+        ell = getattr(self.controller, "lookahead_m", None)
+        x, y, th = pose
+        if isinstance(ell, (int, float)):
+            return x + ell * math.cos(th), y + ell * math.sin(th)
+        return x, y
+
+    # ------------------------------------------------------------------ summary
+    def _summarise(self, reason: str, error: str | None) -> LoopSummary:
+        conv = [e for t, e in self._track if t >= self.convergence_s - 1e-9]
+        every = [e for _, e in self._track]
+
+        def rms(v: list[float]) -> float:
+            return math.sqrt(sum(e * e for e in v) / len(v)) if v else math.nan
+
+        duration = (self._last_start - self._first_start) \
+            if self._first_start is not None and self._last_start is not None else 0.0
+        return LoopSummary(
+            reason=reason, ticks=self.ticks, overruns=self.overruns, skipped=self.skipped,
+            stale_ticks=self.stale_ticks, extrapolated_ticks=self.extrapolated_ticks,
+            clamps={k: self.gate.counts[k] for k in CLAMP_KINDS},
+            period_s=self.period_s, duration_s=duration, convergence_s=self.convergence_s,
+            rmse_track=rms(conv), max_track=max(conv) if conv else math.nan,
+            rmse_track_all=rms(every), max_track_all=max(every) if every else math.nan,
+            jitter=TimingStats.of(self._jitter), late=TimingStats.of(self._late),
+            state_age=TimingStats.of(self._age), latency=TimingStats.of(self._latency),
+            compute=TimingStats.of(self._compute), error=error,
+        )

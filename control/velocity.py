@@ -1,0 +1,128 @@
+"""Velocity sources: where the controller's wheel rates come from, each tick.
+
+Owns the adapter between ``arcos.units.RobotState`` (what the loop takes from the client) and
+the wheel rates ``(w_r, w_l)`` in rad/s the controllers need. Kinds:
+
+- ``sip``: the firmware's measured wheel speeds in the SIP (left/right m/s ÷ wheel radius);
+- ``enn``, ``kalman``, ``finite-difference``: ``observer.make_estimator(kind, ...)`` fed the
+  SIP's odometry pose and its receive time ``t_s``.
+
+An estimator is fed each SIP once: calling ``update`` again with the same state (a tick with
+no fresh SIP) returns the previous estimate instead of feeding a zero-length step.
+
+Imports: ``observer`` (lazily, so ``sip`` works without it), stdlib.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol
+
+__all__ = [
+    "EstimatorVelocitySource",
+    "SipVelocitySource",
+    "VELOCITY_KINDS",
+    "VelocitySource",
+    "VelocitySourceError",
+    "make_velocity_source",
+]
+
+VELOCITY_KINDS = ("enn", "kalman", "finite-difference", "sip")
+
+
+class VelocitySourceError(ValueError):
+    """An unknown velocity-source kind or bad construction argument."""
+
+
+class VelocitySource(Protocol):
+    """What the loop calls each tick."""
+
+    def update(self, state: Any) -> tuple[float, float]:
+        """Wheel rates ``(w_r, w_l)`` in rad/s for the latest ``RobotState``."""
+        ...
+
+    def reset(self) -> None:
+        """Forget history (after a stop, a reconnect or a jump in odometry)."""
+        ...
+
+
+def _check_geometry(wheel_radius_m: float, half_track_m: float) -> None:
+    for name, value in (("wheel_radius_m", wheel_radius_m), ("half_track_m", half_track_m)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise VelocitySourceError(f"{name}: expected a finite number > 0, found {value!r}")
+
+
+class SipVelocitySource:
+    """Wheel rates from the SIP's measured wheel speeds (``right_m_s``, ``left_m_s``) / r."""
+
+    kind = "sip"
+
+    def __init__(self, *, wheel_radius_m: float, half_track_m: float) -> None:
+        _check_geometry(wheel_radius_m, half_track_m)
+        self.wheel_radius_m = float(wheel_radius_m)
+        self.half_track_m = float(half_track_m)
+
+    def update(self, state: Any) -> tuple[float, float]:
+        r = self.wheel_radius_m
+        return (float(state.right_m_s) / r, float(state.left_m_s) / r)
+
+    def reset(self) -> None:
+        pass
+
+
+class EstimatorVelocitySource:
+    """Wheel rates from an ``observer`` estimator fed with the SIP's pose and receive time.
+
+    Args:
+        estimator: an object with ``update(t_s, x_m, y_m, th_rad) -> WheelRates`` and
+            ``reset()`` (see ``docs/interfaces.md``, observer).
+        kind: its name, for logs.
+    """
+
+    def __init__(self, estimator: Any, *, kind: str = "estimator") -> None:
+        self.estimator = estimator
+        self.kind = kind
+        self._last_t: float | None = None
+        self._last: tuple[float, float] = (0.0, 0.0)
+
+    def update(self, state: Any) -> tuple[float, float]:
+        t = float(state.t_s)
+        if self._last_t is not None and t <= self._last_t:
+            return self._last  # same SIP as last tick (or out of order): no new information
+        est = self.estimator.update(t, float(state.x_m), float(state.y_m), float(state.th_rad))
+        self._last_t = t
+        self._last = (float(est.w_r), float(est.w_l))
+        return self._last
+
+    def reset(self) -> None:
+        self.estimator.reset()
+        self._last_t = None
+        self._last = (0.0, 0.0)
+
+
+def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: float,
+                         **kw: Any) -> VelocitySource:
+    """Build a velocity source by name.
+
+    Args:
+        kind: one of ``enn``, ``kalman``, ``finite-difference``, ``sip``.
+        wheel_radius_m: drive-wheel radius r, m.
+        half_track_m: half the wheel separation b, m.
+        **kw: passed to ``observer.make_estimator`` (estimator kinds only).
+
+    Raises:
+        VelocitySourceError: unknown kind, bad geometry, or options given to ``sip``.
+    """
+    _check_geometry(wheel_radius_m, half_track_m)
+    if kind == "sip":
+        if kw:
+            raise VelocitySourceError(
+                f"velocity source 'sip' takes no options, found {sorted(kw)}")
+        return SipVelocitySource(wheel_radius_m=wheel_radius_m, half_track_m=half_track_m)
+    if kind not in VELOCITY_KINDS:
+        raise VelocitySourceError(
+            f"velocity source: expected one of {', '.join(VELOCITY_KINDS)}, found {kind!r}")
+    from observer import make_estimator  # lazy: observer is optional for the 'sip' source
+
+    est = make_estimator(kind, wheel_radius_m=wheel_radius_m, half_track_m=half_track_m, **kw)
+    return EstimatorVelocitySource(est, kind=kind)
