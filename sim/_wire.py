@@ -1,0 +1,175 @@
+"""Private helpers of ``sim.firmware``: unit conversion to wire units and the plant port.
+
+Owns (a) the conversion from the firmware's SI state to the raw fields ``arcos.packets``
+encodes (counts, mm/s, 0.1 V, 0.1 deg/s), with the robot's conversion factors, and (b)
+:class:`PlantPort`, the one place that knows the method names of ``sim.plant.Plant``, so the
+firmware logic never depends on them directly. No I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from arcos.packets import (
+    ConfigPacket,
+    EncoderPacket,
+    Identity,
+    Sip,
+    encode_config,
+    encode_encoder,
+    encode_identity,
+    encode_sip,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .firmware import FirmwareConfig, _Session
+
+__all__ = ["Conversions", "PlantPort", "Sensed", "identity", "config_packet", "sip", "encoder"]
+
+
+@dataclass(frozen=True, slots=True)
+class Conversions:
+    """The robot-parameter factors the client will apply (spec §7)."""
+
+    dist_conv_mm: float = 0.5813       # mm per XPOS/YPOS count
+    angle_conv_rad: float = 0.00153    # rad per THPOS count (the ARIA file value, §7)
+    vel_conv: float = 1.0              # mm/s per L/R VEL unit
+    range_conv: float = 1.0            # mm per sonar range unit
+    vel2_divisor: float = 20.0         # mm/s per VEL2 byte unit
+
+    @classmethod
+    def from_params(cls, params: Any) -> Conversions:
+        d = cls()
+        if params is None:
+            return d
+
+        def get(name: str, default: float) -> float:
+            v = getattr(params, name, None)
+            return float(v) if v else default
+
+        return cls(get("dist_conv_mm", d.dist_conv_mm), get("angle_conv_rad", d.angle_conv_rad),
+                   get("vel_conv", d.vel_conv), get("range_conv", d.range_conv),
+                   get("vel2_divisor", d.vel2_divisor))
+
+
+@dataclass(frozen=True, slots=True)
+class Sensed:
+    """What the firmware reads from the plant at a SIP (measured, not truth)."""
+
+    left_m_s: float
+    right_m_s: float
+    w_rad_s: float
+    enc_left: int
+    enc_right: int
+    stall_left: bool
+    stall_right: bool
+
+
+def _clip16(v: float) -> int:
+    return max(-32767, min(32767, int(round(v))))
+
+
+def identity(cfg: FirmwareConfig) -> bytes:
+    return encode_identity(Identity(cfg.name, cfg.robot_class, cfg.subclass))
+
+
+def config_packet(cfg: FirmwareConfig, s: _Session, conv: Conversions) -> bytes:
+    """CONFIG (0x20) in ARIA's read order with non-zero Top and Max values (§6.1, §9.6.4)."""
+    deg = math.degrees
+    return encode_config(ConfigPacket(
+        robot_class=cfg.robot_class, subclass=cfg.subclass, serial=cfg.serial, four_mots=0,
+        rot_vel_top=round(deg(cfg.rot_vel_top_rad_s)),
+        trans_vel_top=round(cfg.trans_vel_top_m_s * 1000),
+        rot_accel_top=round(deg(cfg.rot_accel_top_rad_s2)),
+        trans_accel_top=round(cfg.trans_accel_top_m_s2 * 1000),
+        pwm_max=500, name=cfg.name, sip_cycle_ms=round(cfg.sip_cycle_s * 1000), host_baud=0,
+        aux1_baud=0, has_gripper=0, front_sonar=1, rear_sonar=1,
+        low_battery_dv=round(cfg.nominal_battery_v * 0.85 * 10), rev_count=0,
+        watchdog_ms=round(cfg.watchdog_s * 1000), normal_mpacs=0, stall_val=0, stall_count=0,
+        joy_vel=0, joy_rot_vel=0,
+        rot_vel_max=round(deg(s.rot_vel_max)), trans_vel_max=round(s.trans_vel_max * 1000),
+        rot_accel=round(deg(s.rot_accel)), rot_decel=round(deg(s.rot_decel)),
+        rot_kp=0, rot_kv=0, rot_ki=0,
+        trans_accel=round(s.trans_accel * 1000), trans_decel=round(s.trans_decel * 1000),
+        trans_kp=0, trans_kv=0, trans_ki=0,
+        front_bumps=cfg.front_bumps, rear_bumps=cfg.rear_bumps, charger=0, sonar_cycle_ms=0,
+        auto_baud=cfg.autobaud, has_gyro=0, drift_factor=0, aux2_baud=0, aux3_baud=0,
+        ticks_mm=0, shutdown_voltage_dv=0,
+        firmware_version=cfg.firmware_version, gyro_cw=0, gyro_ccw=0, kinematics_delay_ms=0,
+        lat_vel_top=0, lat_accel_top=0, lat_vel_max=0, lat_accel=0, lat_decel=0,
+        powerbot_charge_threshold=0,
+    ))
+
+
+def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float, left: float,
+        right: float, w: float, battery_v: float, stall_left: bool, stall_right: bool,
+        flags: int, sonar: list[tuple[int, float]]) -> bytes:
+    """One standard SIP (§5.2) from SI values; counters are wrapped by the encoder."""
+    left_raw = _clip16(left * 1000.0 / conv.vel_conv)
+    right_raw = _clip16(right * 1000.0 / conv.vel_conv)
+    moving = left_raw != 0 or right_raw != 0
+    typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
+    th_counts = _clip16(math.remainder(th, 2 * math.pi) / conv.angle_conv_rad)
+    pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))
+                  for n, r in sonar)
+    stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0)
+    batt = max(0.0, battery_v)
+    fields: dict[str, Any] = dict(
+        type=typ, xpos=int(round(x * 1000.0 / conv.dist_conv_mm)) & 0x7FFF,
+        ypos=int(round(y * 1000.0 / conv.dist_conv_mm)) & 0x7FFF, th_counts=th_counts,
+        left_vel=left_raw, right_vel=right_raw, battery_dv=min(255, round(batt * 10)),
+        stall_bumpers=stall, control=th_counts, flags=flags, compass=0, sonar=pairs)
+    if cfg.sip_tail:
+        soc = max(0, min(100, round(100 * (batt / cfg.nominal_battery_v - 0.8) / 0.2)))
+        fields.update(grip_state=0, anport=0, analog=0, digin=0xFF, digout=0xFF,
+                      battery_x10=min(65535, round(batt * 10)), charge_state=0,
+                      rotvel_ddeg_s=_clip16(math.degrees(w) * 10), fault_flags=0, latvel=0,
+                      temperature=-127, state_of_charge=soc)
+    return encode_sip(Sip(**fields))
+
+
+def encoder(left: int, right: int) -> bytes:
+    lim = 2**31 - 1
+    return encode_encoder(EncoderPacket(max(-lim, min(lim, left)), max(-lim, min(lim, right))))
+
+
+class PlantPort:
+    """Adapter from the firmware's needs to ``sim.plant.Plant`` (the only place naming it)."""
+
+    __slots__ = ("plant",)
+
+    def __init__(self, plant: Any) -> None:
+        self.plant = plant
+
+    def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
+                   rot_accel: float, rot_decel: float) -> None:
+        self.plant.set_limits(max_v_m_s=v_max, max_w_rad_s=w_max, accel_m_s2=accel,
+                              decel_m_s2=decel, rot_accel_rad_s2=rot_accel,
+                              rot_decel_rad_s2=rot_decel)
+
+    def set_velocity(self, v: float, w: float) -> None:
+        self.plant.set_velocity(v, w)
+
+    def set_wheel_velocities(self, left: float, right: float) -> None:
+        self.plant.set_wheel_velocities(left, right)
+
+    def set_wheel_blocked(self, side: str, blocked: bool) -> None:
+        self.plant.set_wheel_blocked(side, blocked)
+
+    def advance(self, dt: float) -> None:
+        self.plant.advance(dt)
+
+    def odometry(self) -> tuple[float, float, float]:
+        return self.plant.odometry()
+
+    def true_pose(self) -> tuple[float, float, float]:
+        return self.plant.true_pose()
+
+    def at_rest(self) -> bool:
+        s = self.sense()
+        return abs(s.left_m_s) < 1e-3 and abs(s.right_m_s) < 1e-3
+
+    def sense(self) -> Sensed:
+        return self.plant.sense()

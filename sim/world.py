@@ -1,0 +1,167 @@
+"""The simulated robot's surroundings: wall segments and the sonar that sees them.
+
+Owns the world geometry (straight wall segments, metres, world frame) and the range sensing
+the firmware reports in the SIP (spec arcos-protocol §5.4). Pure: no I/O, no time. The world
+is empty by default (every transducer reads its maximum range, as a real sonar with no echo).
+
+Sonar geometry comes from the robot's parameter file layout (`SonarUnit n x y heading`, spec
+§7); the PowerBot layout is the default. A transducer reads the distance along its axis to the
+nearest wall within a narrow cone (three rays, ±``half_cone_rad``), capped at ``max_range_m``.
+Placeholder transducers (heading −180° at the origin, spec §7) read ``max_range_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+__all__ = [
+    "Wall",
+    "SonarUnit",
+    "World",
+    "POWERBOT_SONAR",
+    "P3DX_SONAR",
+    "parse_wall",
+    "WorldError",
+]
+
+
+class WorldError(ValueError):
+    """A world description that cannot be used (bad wall spec, ...)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Wall:
+    """A straight wall from (x0, y0) to (x1, y1), metres, world frame."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+
+@dataclass(frozen=True, slots=True)
+class SonarUnit:
+    """One transducer: position on the robot (m, axle frame, +x forward) and axis heading."""
+
+    number: int
+    x_m: float
+    y_m: float
+    heading_rad: float
+    placeholder: bool = False
+
+
+def _units(table: Sequence[tuple[int, int, int, int]]) -> tuple[SonarUnit, ...]:
+    out = []
+    for n, x_mm, y_mm, h_deg in table:
+        out.append(SonarUnit(n, x_mm / 1000.0, y_mm / 1000.0, math.radians(h_deg),
+                             placeholder=(x_mm == 0 and y_mm == 0 and h_deg == -180)))
+    return tuple(out)
+
+
+# Layouts from the ARIA parameter files, spec §7 (mm, mm, degrees).
+_POWERBOT_FRONT = [(152, 278, 90), (200, 267, 65), (241, 238, 45), (274, 200, 35),
+                   (300, 153, 25), (320, 96, 15), (332, 33, 5)]
+_POWERBOT_REAR = [(-298, -278, -90), (-347, -267, -115), (-388, -238, -135),
+                  (-420, -200, -145), (-447, -153, -155), (-467, -96, -165),
+                  (-478, -33, -175)]
+
+
+def _powerbot_table() -> list[tuple[int, int, int, int]]:
+    rows: list[tuple[int, int, int, int]] = []
+    rows += [(i, *p) for i, p in enumerate(_POWERBOT_FRONT)]
+    rows.append((7, 0, 0, -180))
+    rows += [(8 + i, x, -y, -h) for i, (x, y, h) in enumerate(reversed(_POWERBOT_FRONT))]
+    rows.append((15, 0, 0, -180))
+    rows += [(16 + i, *p) for i, p in enumerate(_POWERBOT_REAR)]
+    rows.append((23, 0, 0, -180))
+    rows += [(24 + i, x, -y, -h) for i, (x, y, h) in enumerate(reversed(_POWERBOT_REAR))]
+    rows.append((31, 0, 0, -180))
+    return rows
+
+
+POWERBOT_SONAR: tuple[SonarUnit, ...] = _units(_powerbot_table())
+P3DX_SONAR: tuple[SonarUnit, ...] = _units([
+    (0, 69, 136, 90), (1, 114, 119, 50), (2, 148, 78, 30), (3, 166, 27, 10),
+    (4, 166, -27, -10), (5, 148, -78, -30), (6, 114, -119, -50), (7, 69, -136, -90),
+    (8, -157, -136, -90), (9, -203, -119, -130), (10, -237, -78, -150), (11, -255, -27, -170),
+    (12, -255, 27, 170), (13, -237, 78, 150), (14, -203, 119, 130), (15, -157, 136, 90),
+])
+
+
+def sonar_layout(subclass: str) -> tuple[SonarUnit, ...]:
+    """The transducer layout for a robot subclass (PowerBot ring unless it is a P3-DX)."""
+    return P3DX_SONAR if subclass.lower().startswith("p3") else POWERBOT_SONAR
+
+
+def parse_wall(spec: str) -> Wall:
+    """Parse ``"x0,y0,x1,y1"`` (metres) into a :class:`Wall`.
+
+    Raises:
+        WorldError: not four comma-separated numbers.
+    """
+    parts = spec.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 4:
+        raise WorldError(f"wall spec: expected 'x0,y0,x1,y1' in metres, found {spec!r}")
+    return Wall(*vals)
+
+
+def _ray_segment(ox: float, oy: float, dx: float, dy: float, w: Wall) -> float:
+    """Distance along the unit ray (ox,oy)+t(dx,dy) to the segment, or inf if it misses."""
+    ex, ey = w.x1 - w.x0, w.y1 - w.y0
+    den = dx * ey - dy * ex
+    if abs(den) < 1e-12:
+        return math.inf
+    qx, qy = w.x0 - ox, w.y0 - oy
+    t = (qx * ey - qy * ex) / den
+    u = (qx * dy - qy * dx) / den
+    if t < 0.0 or u < 0.0 or u > 1.0:
+        return math.inf
+    return t
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """Walls plus sonar range model. Empty by default."""
+
+    walls: tuple[Wall, ...] = ()
+    max_range_m: float = 5.0
+    half_cone_rad: float = math.radians(7.5)
+    sonar: tuple[SonarUnit, ...] = field(default=POWERBOT_SONAR)
+
+    def with_walls(self, walls: Iterable[Wall]) -> World:
+        return World(tuple(walls), self.max_range_m, self.half_cone_rad, self.sonar)
+
+    def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
+        """Every transducer's range (m) for the robot's TRUE axle pose."""
+        c, s = math.cos(th_rad), math.sin(th_rad)
+        out = []
+        for unit in self.sonar:
+            r = self.max_range_m
+            if self.walls and not unit.placeholder:
+                ox = x_m + c * unit.x_m - s * unit.y_m
+                oy = y_m + s * unit.x_m + c * unit.y_m
+                for off in (-self.half_cone_rad, 0.0, self.half_cone_rad):
+                    a = th_rad + unit.heading_rad + off
+                    dx, dy = math.cos(a), math.sin(a)
+                    for w in self.walls:
+                        d = _ray_segment(ox, oy, dx, dy, w)
+                        if d < r:
+                            r = d
+            out.append((unit.number, r))
+        return out
+
+    def distance_to_nearest_wall_m(self, x_m: float, y_m: float) -> float:
+        """Euclidean distance from a point to the nearest wall (inf in an empty world)."""
+        best = math.inf
+        for w in self.walls:
+            ex, ey = w.x1 - w.x0, w.y1 - w.y0
+            L2 = ex * ex + ey * ey
+            u = 0.0 if L2 == 0 else max(0.0, min(1.0, ((x_m - w.x0) * ex + (y_m - w.y0) * ey) / L2))
+            best = min(best, math.hypot(w.x0 + u * ex - x_m, w.y0 + u * ey - y_m))
+        return best
