@@ -42,6 +42,7 @@ __all__ = ["LearningSchedule", "ElmanConfig", "ElmanNetwork", "WEIGHTS_FORMAT"]
 
 WEIGHTS_FORMAT = "powerbot-elman-v1"
 _PARAM_NAMES = ("W_s", "W_c", "b_h", "W_o", "b_o")
+_A_MAX = 500.0  # |pre-activation| bound; sigmoid(500) == 1 in double precision
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,7 +283,8 @@ class ElmanNetwork:
         np.dot(self.W_c, c_row, out=self._tmp_h)
         a += self._tmp_h
         a += self.b_h
-        # sigmoid in place: h = 1 / (1 + exp(-a))
+        # sigmoid in place: h = 1 / (1 + exp(-a)); clipping only avoids exp overflow
+        np.clip(a, -_A_MAX, _A_MAX, out=a)
         np.negative(a, out=a)
         np.exp(a, out=a)
         a += 1.0
@@ -394,7 +396,8 @@ class ElmanNetwork:
         c = self._C[idx[0]].copy()
         h = c
         for i in idx:
-            h = 1.0 / (1.0 + np.exp(-(self.W_s @ self._S[i] + self.W_c @ c + self.b_h)))
+            a = np.clip(self.W_s @ self._S[i] + self.W_c @ c + self.b_h, -_A_MAX, _A_MAX)
+            h = 1.0 / (1.0 + np.exp(-a))
             c = h
         y = self.scale * (self.W_o @ h + self.b_o)
         e = (np.asarray(target, dtype=float) - y) / self.scale
@@ -409,6 +412,10 @@ class ElmanNetwork:
             "train_steps": np.array(self.train_steps),
             "decay_from": np.array(-1 if self._decay_from is None else self._decay_from),
             "context": self._context.copy(),
+            "history_s": self._S.copy(),
+            "history_c": self._C.copy(),
+            "history_h": self._H.copy(),
+            "history_pos": np.array([self._n_hist, self._head]),
         }
         for name in _PARAM_NAMES:
             arrays[name] = getattr(self, name).copy()
@@ -466,8 +473,19 @@ class ElmanNetwork:
                     if not np.all(np.isfinite(arr)):
                         raise WeightsFileError(path, f"{key}: expected finite values, found NaN/inf")
                     target[...] = arr
-            if "context" in data.files and data["context"].shape == net._context.shape:
+            # sequence state (optional: a file without it loads with a fresh context)
+            seq = ("context", "history_s", "history_c", "history_h", "history_pos")
+            if all(k in data.files for k in seq) and (
+                data["context"].shape == net._context.shape
+                and data["history_s"].shape == net._S.shape
+                and data["history_c"].shape == net._C.shape
+                and data["history_h"].shape == net._H.shape
+            ):
                 net._context[...] = data["context"]
+                net._S[...] = data["history_s"]
+                net._C[...] = data["history_c"]
+                net._H[...] = data["history_h"]
+                net._n_hist, net._head = (int(v) for v in data["history_pos"])
             if "train_steps" in data.files:
                 net.train_steps = int(data["train_steps"])
             if "decay_from" in data.files:
