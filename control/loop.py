@@ -12,7 +12,7 @@ Scheduling (issue 4, "The fixed-rate loop"; style.md §2 rule 21):
 - ``t0`` is aligned to the receipt of a SIP (plus ``sip_phase_s``) when ``align_to_sip`` is
   on, so with ``T`` = the SIP cycle each tick uses a SIP that is only ``sip_phase_s`` old.
 - If at ``t_k`` no SIP newer than the last tick's has arrived and one is due (the newest is at
-  least 0.95 SIP cycles old), the loop waits up to ``sip_wait_s`` more for it, like ARIA's
+  least 0.9 SIP cycles old), the loop waits up to ``sip_wait_s`` more for it, like ARIA's
   SIP-chained cycle (arcos-protocol.md §8). Otherwise it runs with the state it has (a
   *stale* tick, counted).
 - A tick that ends after the next deadline is an *overrun* (counted and logged); every slot
@@ -284,7 +284,7 @@ class ControlLoop:
                 now = self.clock.now()
                 fresh = state is not None and (last_used_t is None or state.t_s > last_used_t)
                 if not fresh and state is not None and self.sip_wait_s > 0 and \
-                        now - state.t_s >= 0.95 * self.sip_cycle_s:
+                        now - state.t_s >= 0.9 * self.sip_cycle_s:
                     state = self._wait_fresh(last_used_t, deadline + self.sip_wait_s)
                     fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
                 if not fresh:

@@ -216,6 +216,7 @@ class SafetyGate:
             The command to send, with the clamps applied.
         """
         lim = self.limits
+        v, w = float(v), float(w)
         if not (math.isfinite(v) and math.isfinite(w)):
             self.counts["nonfinite"] += 1
             log.error("fault", kind="nonfinite", v_req=v, w_req=w, action="stop")

@@ -1,0 +1,124 @@
+"""``control.safety``: speed and rate clamps, counting and logging, NaN refusal, limits."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from structlog.testing import capture_logs
+
+from control.safety import CLAMP_KINDS, Limits, SafetyGate
+
+LIM = Limits(v_max=1.0, w_max=2.0, accel=0.5, decel=1.0, rot_accel=1.0, rot_decel=2.0)
+
+
+def test_speed_bounds_clamp_count_and_log():
+    gate = SafetyGate(LIM, rate_limit=False)
+    with capture_logs() as logs:
+        res = gate.apply(3.0, -5.0, 0.1)
+    assert (res.v, res.w) == (1.0, -2.0)
+    assert res.clamps == ("v_max", "w_max") and not res.fault
+    assert gate.counts["v_max"] == 1 and gate.counts["w_max"] == 1 and gate.total == 2
+    assert [e["event"] for e in logs] == ["clamp"]
+    assert logs[0]["log_level"] == "warning" and logs[0]["kinds"] == ["v_max", "w_max"]
+    assert logs[0]["v_req"] == 3.0 and logs[0]["v"] == 1.0
+
+
+def test_within_limits_passes_unchanged_and_silent():
+    gate = SafetyGate(LIM)
+    with capture_logs() as logs:
+        res = gate.apply(0.04, -0.05, 0.1)
+    assert (res.v, res.w, res.clamps) == (0.04, -0.05, ())
+    assert logs == [] and gate.total == 0
+
+
+def test_acceleration_ramp_from_rest():
+    gate = SafetyGate(LIM)
+    vs = [gate.apply(1.0, 0.0, 0.1).v for _ in range(25)]
+    assert vs[:3] == pytest.approx([0.05, 0.10, 0.15])
+    assert vs[-1] == 1.0  # reached after 20 ticks of 0.05
+    assert gate.counts["accel"] == 19
+
+
+def test_deceleration_uses_decel_and_zero_crossing_splits_the_step():
+    gate = SafetyGate(LIM)
+    gate.reset(0.5, 0.0)
+    r = gate.apply(0.0, 0.0, 0.1)
+    assert r.v == pytest.approx(0.4) and r.clamps == ("decel",)
+    gate.reset(0.05, 0.0)
+    # 0.05 s to stop at 1 m/s^2, the remaining 0.05 s speeding up backwards at 0.5 m/s^2
+    r = gate.apply(-1.0, 0.0, 0.1)
+    assert r.v == pytest.approx(-0.025) and r.clamps == ("accel",)
+    gate.reset(0.0, 1.0)
+    r = gate.apply(0.0, -2.0, 0.1)
+    assert r.w == pytest.approx(0.8) and r.clamps == ("rot_decel",)
+    gate.reset(0.0, 0.0)
+    r = gate.apply(0.0, 2.0, 0.1)
+    assert r.w == pytest.approx(0.1) and r.clamps == ("rot_accel",)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_nonfinite_command_is_a_stop_and_a_fault(bad):
+    gate = SafetyGate(LIM)
+    gate.reset(0.5, 0.5)
+    with capture_logs() as logs:
+        res = gate.apply(bad, 0.1, 0.1)
+        res2 = gate.apply(0.2, bad, 0.1)
+    assert (res.v, res.w) == (0.0, 0.0) and res.fault and res.clamps == ("nonfinite",)
+    assert (res2.v, res2.w) == (0.0, 0.0) and res2.fault
+    assert gate.counts["nonfinite"] == 2
+    assert [(e["event"], e["log_level"]) for e in logs] == [("fault", "error")] * 2
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(0.001, 0.5)),
+                min_size=1, max_size=30))
+def test_property_output_within_speed_and_rate_bounds(seq):
+    gate = SafetyGate(LIM)
+    pv = pw = 0.0
+    for v, w, dt in seq:
+        r = gate.apply(v, w, dt)
+        assert abs(r.v) <= LIM.v_max + 1e-12 and abs(r.w) <= LIM.w_max + 1e-12
+        # never faster than the larger of the two rates allows
+        assert abs(r.v - pv) <= max(LIM.accel, LIM.decel) * dt + 1e-9
+        assert abs(r.w - pw) <= max(LIM.rot_accel, LIM.rot_decel) * dt + 1e-9
+        assert (r.v != min(max(v, -1.0), 1.0)) <= any(k in r.clamps for k in ("accel", "decel"))
+        pv, pw = r.v, r.w
+    assert set(gate.counts) == set(CLAMP_KINDS)
+
+
+def test_limits_validation_capping_and_from_robot():
+    with pytest.raises(ValueError, match="v_max"):
+        Limits(v_max=0.0)
+    with pytest.raises(ValueError, match="accel"):
+        Limits(accel=math.nan)
+    a = Limits(v_max=3.0, w_max=0.5)
+    b = Limits(v_max=1.0, w_max=1.0)
+    assert a.capped_to(b).v_max == 1.0 and a.capped_to(b).w_max == 0.5
+    assert a.exceeding(b) == ["v_max"]
+
+    @dataclass(frozen=True)
+    class Params:
+        max_vel_m_s: float = 2.0
+        max_rot_vel_rad_s: float = math.radians(360)
+
+    @dataclass(frozen=True)
+    class Config:  # raw CONFIG-packet units (mm/s, deg/s)
+        trans_vel_max_mm_s: int = 1000
+        rot_vel_max_deg_s: int = 100
+        trans_accel_mm_s2: int = 300
+        trans_decel_mm_s2: int = 500
+        rot_accel_deg_s2: int = 100
+        rot_decel_deg_s2: int = 0  # 0 = not given: ignored
+
+    lim = Limits.from_robot(Params(), Config())
+    assert lim.v_max == pytest.approx(1.0)
+    assert lim.w_max == pytest.approx(math.radians(100))
+    assert lim.accel == pytest.approx(0.3) and lim.decel == pytest.approx(0.5)
+    assert lim.rot_accel == pytest.approx(math.radians(100))
+    assert lim.rot_decel == Limits().rot_decel
+    assert Limits.from_robot(Params(), None).v_max == 2.0
+    assert Limits.from_robot() == Limits()
