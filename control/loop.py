@@ -105,8 +105,8 @@ class ControlLoop:
             ``config`` (for the SIP cycle) and ``params`` (for the limits).
         controller: ``reset(t_s, pose, wheel_rates)`` and
             ``update(t_s, dt_s, pose, wheel_rates, ref) -> (v, w)``; optional
-            ``controlled_point(pose) -> (px, py)`` (else ``lookahead_m`` ahead of the axle, else
-            the axle).
+            ``controlled_point(pose) -> (px, py)`` (else ``output(pose)``, the linearizing
+            controller's P; else ``lookahead_m``/``ell`` ahead of the axle; else the axle).
         reference: ``sample(t) -> RefSample`` and ``duration_s`` (None or inf: endless).
         velocity_source: ``update(state) -> (w_r, w_l)`` and ``reset()``.
         period_s: tick period T; None → the SIP cycle from the client's CONFIG, else 0.1 s.
@@ -390,7 +390,11 @@ class ControlLoop:
         if callable(fn):
             px, py = fn(pose)
             return float(px), float(py)
-        ell = getattr(self.controller, "lookahead_m", None)
+        fn = getattr(self.controller, "output", None)  # LinearizingController: P for a pose
+        if callable(fn):
+            px, py = fn(pose)
+            return float(px), float(py)
+        ell = getattr(self.controller, "lookahead_m", getattr(self.controller, "ell", None))
         x, y, th = pose
         if isinstance(ell, (int, float)):
             return x + ell * math.cos(th), y + ell * math.sin(th)
