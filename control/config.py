@@ -204,7 +204,8 @@ def _from_mapping(cls: type, data: Any, src: str, prefix: str) -> Any:
     for k in data:
         if k not in fields:
             key = f"{prefix}.{k}" if prefix else str(k)
-            raise ConfigError(src, key, "one of the keys " + ", ".join(fields), "unknown key")
+            raise ConfigError(src, key, "one of the keys " + ", ".join(fields),
+                              f"unknown key {k!r}")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         if name not in data:

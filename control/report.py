@@ -78,7 +78,7 @@ def summarize(contents: LogContents) -> dict[str, Any]:
     stats = TrackStats(float(settle))
     for r in ticks:
         e = r.get("e_track")
-        stats.add(float(r["t"]), e if isinstance(e, (int, float)) else None, r.get("late"))
+        stats.add(float(r.get("t_ref", r["t"])), e if isinstance(e, (int, float)) else None)
     out: dict[str, Any] = {
         "log": str(contents.parts[0]) if contents.parts else None,
         "complete": logged is not None,
@@ -101,7 +101,7 @@ def summarize(contents: LogContents) -> dict[str, Any]:
                   "rx_rejected", "rmse_track", "max_track", "ticks"):
             if k in logged:
                 out[k] = logged[k]
-    window = [r for r in ticks if float(r["t"]) >= settle]
+    window = [r for r in ticks if float(r.get("t_ref", r["t"])) >= settle]
     for side in ("r", "l"):
         est, meas = _col(window, f"w{side}_est"), _col(window, f"w{side}_meas")
         out[f"w{side}_est_rmse_vs_meas"] = _rms([a - b for a, b in zip(est, meas)])

@@ -1,0 +1,595 @@
+"""The control daemon: one supervised run of the control loop over a (re)connecting link.
+
+Owns the run's life cycle (issue 6): connect and enable the motors, anchor the reference to
+the robot's odometry, run :class:`control.loop.ControlLoop` until the reference ends, the
+duration passes or a stop is requested, then stop the robot, disable the motors and close the
+link, and write the summary. On a lost link (``LinkLost``: no SIP for ``link.link_timeout_s``,
+a pty hangup, a TCP reset) it stops commanding, logs the loss, reconnects with bounded
+exponential backoff, and resumes only on a *new* client after a fresh handshake and motor
+enable, with the controller reset from fresh state, so no stale command is ever in flight.
+After ``reconnect.max_failures`` consecutive failed attempts it gives up (exit code 4).
+
+Everything that touches the outside world is injected: the clock, a ``connect`` callable
+returning a connected client, the controller and velocity-source factories, the field log.
+``control.run`` builds them from the config (a URL, a child ``powerbot sim`` on a pty, or
+the in-process lockstep simulator).
+
+Time: ``t`` in records is loop-clock seconds since the daemon started; the reference's own
+time pauses while the link is down (the robot was stopped, the reference waits for it), and
+ticks carry it as ``t_ref``.
+
+Imports: ``arcos`` (constants, errors), ``control`` siblings, stdlib, structlog.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import structlog
+
+from arcos.constants import Command, PacketType
+from arcos.errors import ArcosError, ConnectError, LinkLost, TransportError
+from control.config import Config
+from control.fieldlog import FieldLog, TrackStats
+from control.loop import ControlLoop, LoopError
+from control.records import TickRecord
+
+log = structlog.get_logger(__name__)
+
+EXIT_OK = 0
+EXIT_CONFIG = 2
+EXIT_CONNECT = 3
+EXIT_LINK_FAILED = 4
+EXIT_ERROR = 5
+EXIT_INTERRUPTED = 130
+
+#: errors that mean "the link is not usable", handled by reconnecting
+LINK_ERRORS: tuple[type[BaseException], ...] = (LinkLost, ConnectError, TransportError, OSError,
+                                                LoopError)
+
+
+class DaemonError(RuntimeError):
+    """The daemon could not run (e.g. the first connection failed)."""
+
+
+# -------------------------------------------------------------------- names for packets
+
+_PACKET_NAMES = {int(p): p.name for p in PacketType}
+_COMMAND_NAMES = {int(c): c.name for c in Command}
+
+
+def packet_type_name(ptype: int) -> str:
+    """``PacketType`` name of a server packet type byte, else ``0x..``."""
+    return _PACKET_NAMES.get(ptype, f"0x{ptype:02x}")
+
+
+def command_name(raw: bytes) -> str:
+    """``Command`` name of an encoded client packet (``FA FB count cmd ...``), else ``0x..``."""
+    if len(raw) < 4:
+        return "short"
+    return _COMMAND_NAMES.get(raw[3], f"0x{raw[3]:02x}")
+
+
+# -------------------------------------------------------------------- reference framing
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """Planar rigid transform from the reference's world frame into odometry:
+    ``odom = R(dth) · world + (dx, dy)``."""
+
+    dx: float = 0.0
+    dy: float = 0.0
+    dth: float = 0.0
+
+    @classmethod
+    def anchoring(cls, world_pose: tuple[float, float, float],
+                  odom_pose: tuple[float, float, float]) -> Frame:
+        """The transform that maps ``world_pose`` onto ``odom_pose``."""
+        dth = odom_pose[2] - world_pose[2]
+        c, s = math.cos(dth), math.sin(dth)
+        wx, wy = world_pose[0], world_pose[1]
+        return cls(odom_pose[0] - (c * wx - s * wy), odom_pose[1] - (s * wx + c * wy), dth)
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        c, s = math.cos(self.dth), math.sin(self.dth)
+        return c * x - s * y + self.dx, s * x + c * y + self.dy
+
+    def vector(self, x: float, y: float) -> tuple[float, float]:
+        c, s = math.cos(self.dth), math.sin(self.dth)
+        return c * x - s * y, s * x + c * y
+
+    def to_dict(self) -> dict[str, float]:
+        return {"dx": self.dx, "dy": self.dy, "dth": self.dth}
+
+
+class FramedReference:
+    """A reference moved into the odometry frame and started at ``t_offset`` of its own time.
+
+    ``sample(t)`` returns the wrapped reference at ``t + t_offset`` with positions, velocities,
+    accelerations and heading transformed by ``frame``; ``duration_s`` is what remains.
+    """
+
+    def __init__(self, reference: Any, frame: Frame, t_offset: float = 0.0) -> None:
+        self.reference = reference
+        self.frame = frame
+        self.t_offset = float(t_offset)
+        d = getattr(reference, "duration_s", None)
+        self.duration_s = None if d is None else max(0.0, float(d) - self.t_offset)
+        self.name = getattr(reference, "name", type(reference).__name__)
+
+    def sample(self, t: float) -> Any:
+        s = self.reference.sample(t + self.t_offset)
+        f = self.frame
+        if f.dx == 0.0 and f.dy == 0.0 and f.dth == 0.0:
+            return s
+        x, y = f.point(s.x_m, s.y_m)
+        vx, vy = f.vector(s.vx_m_s, s.vy_m_s)
+        ax, ay = f.vector(s.ax_m_s2, s.ay_m_s2)
+        th = math.atan2(math.sin(s.th_rad + f.dth), math.cos(s.th_rad + f.dth))
+        return type(s)(t=s.t, x_m=x, y_m=y, vx_m_s=vx, vy_m_s=vy, ax_m_s2=ax, ay_m_s2=ay,
+                       th_rad=th, v_m_s=s.v_m_s, w_rad_s=s.w_rad_s,
+                       **({"finished": s.finished} if hasattr(s, "finished") else {}))
+
+
+def initial_axle_pose(reference: Any, com_offset_m: float | None = None
+                      ) -> tuple[float, float, float] | None:
+    """The reference's initial axle pose (world frame), or None when it carries none."""
+    ip = getattr(reference, "initial_pose", None)
+    if ip is None:
+        return None
+    if com_offset_m is None:
+        return tuple(ip.axle())  # type: ignore[return-value]
+    return tuple(ip.axle(com_offset_m))  # type: ignore[return-value]
+
+
+# -------------------------------------------------------------------- the daemon
+
+@dataclass(slots=True)
+class Outcome:
+    """How a run ended: exit code, exit kind (as in the summary) and a one-line message."""
+
+    code: int
+    exit: str
+    message: str
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class PacketHooks:
+    """Callbacks a connector gives the client so every packet lands in the field log."""
+
+    on_rx: Callable[[Any, float], None]
+    on_tx: Callable[[bytes, float], None]
+
+
+def _stats_dict(obj: Any) -> dict[str, Any]:
+    if obj is None:
+        return {}
+    if isinstance(obj, dict):
+        return obj
+    to_dict = getattr(obj, "to_dict", None)
+    if callable(to_dict):
+        return dict(to_dict())
+    slots = getattr(obj, "__slots__", None) or getattr(obj, "__dataclass_fields__", None)
+    if slots:
+        return {k: getattr(obj, k) for k in slots if hasattr(obj, k)}
+    return dict(getattr(obj, "__dict__", {}))
+
+
+def _rejections(client: Any) -> dict[str, int]:
+    st = _stats_dict(getattr(client, "stats", None))
+    for key in ("rx_rejected", "rejected", "decoder_rejected"):
+        v = st.get(key)
+        if isinstance(v, dict):
+            return {str(k): int(n) for k, n in v.items()}
+    dec = getattr(client, "decoder", None) or getattr(client, "_decoder", None)
+    rej = getattr(dec, "rejected", None)
+    return {str(k): int(n) for k, n in rej.items()} if isinstance(rej, dict) else {}
+
+
+def _client_clamps(client: Any) -> int:
+    st = _stats_dict(getattr(client, "stats", None))
+    v = st.get("clamps")
+    if isinstance(v, dict):
+        return int(sum(v.values()))
+    return int(v) if isinstance(v, (int, float)) else 0
+
+
+def _as_dict(obj: Any) -> dict[str, Any] | None:
+    if obj is None:
+        return None
+    import dataclasses
+
+    if dataclasses.is_dataclass(obj):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    return _stats_dict(obj)
+
+
+class Daemon:
+    """One ``powerbot run``.
+
+    Args:
+        config: the validated configuration.
+        clock: the loop clock (``now``, ``sleep_until``, ``sleep``).
+        connect: ``connect(hooks) -> client``: open, handshake and return a client whose
+            ``on_rx``/``on_tx`` call ``hooks``; raise a ``LINK_ERRORS`` member on failure.
+            The daemon enables the motors itself.
+        reference: the reference (world frame; ``initial_pose`` anchors it to odometry).
+        make_controller: ``make_controller(client) -> controller`` (called per connection).
+        make_velocity_source: ``make_velocity_source(client) -> source`` (per connection).
+        fieldlog: where records go (``None``: nowhere).
+        should_stop: polled by the loop; true after the first SIGINT/SIGTERM.
+        progress: called with a one-line status now and then (``None``: silent).
+        session_extra: extra fields for the ``session`` record (URL, truth log ...).
+        version: package version for the ``session`` record.
+        com_offset_m: d, for the reference's initial pose of the mass centre.
+        loop_options: extra keyword arguments for ``ControlLoop``.
+    """
+
+    def __init__(self, config: Config, *, clock: Any, connect: Callable[[PacketHooks], Any],
+                 reference: Any, make_controller: Callable[[Any], Any],
+                 make_velocity_source: Callable[[Any], Any], fieldlog: FieldLog | None = None,
+                 should_stop: Callable[[], bool] = lambda: False,
+                 progress: Callable[[str], None] | None = None,
+                 session_extra: dict[str, Any] | None = None, version: str = "0",
+                 com_offset_m: float | None = None,
+                 loop_options: dict[str, Any] | None = None) -> None:
+        self.cfg = config
+        self.clock = clock
+        self._connect = connect
+        self.reference = reference
+        self.make_controller = make_controller
+        self.make_velocity_source = make_velocity_source
+        self.fieldlog = fieldlog
+        self.should_stop = should_stop
+        self.progress = progress
+        self.session_extra = dict(session_extra or {})
+        self.version = version
+        self.com_offset_m = com_offset_m
+        self.loop_options = dict(loop_options or {})
+        self.client: Any = None
+        self.stats = TrackStats(config.run.settle_s)
+        self.reconnects = 0
+        self.overruns = 0
+        self.clamps = 0
+        self.time_without_link_s = 0.0
+        self.rx_rejected: dict[str, int] = {}
+        self._rej_seen: dict[str, int] = {}
+        self._t_start = 0.0
+        self._t_ref = 0.0          # reference time reached (s)
+        self._sess_offset: float | None = None
+        self._ref_offset = 0.0
+        self._last_tick: int | None = None
+        self._last_clamps: tuple[str, ...] = ()
+        self._last_pose: tuple[float, float, float] | None = None
+        self._last_e: float | None = None
+        self._progress_next = 0.0
+        self._link_up = False
+        self._frame: Frame | None = None
+        self._wall0 = time.time()
+        self._cpu0 = time.process_time()
+
+    # ---------------------------------------------------------------- packet hooks
+    def _t(self, t: float | None = None) -> float:
+        return round((self.clock.now() if t is None else t) - self._t_start, 6)
+
+    def _on_rx(self, pkt: Any, t: float) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.rx(self._t(t), pkt.raw, packet_type_name(pkt.type))
+
+    def _on_tx(self, data: bytes, t: float) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.tx(self._t(t), bytes(data), command_name(bytes(data)))
+
+    def _warn(self, kind: str, message: str, **kw: Any) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.warning(kind, message, t=self._t(), **kw)
+        else:
+            log.warning(message, kind=kind, **kw)
+
+    def _fault(self, kind: str, message: str, **kw: Any) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.fault(kind, message, t=self._t(), **kw)
+        else:
+            log.error(message, kind=kind, **kw)
+
+    def _say(self, text: str) -> None:
+        if self.progress is not None:
+            self.progress(text)
+
+    # ---------------------------------------------------------------- connecting
+    def _open(self) -> Any:
+        """Connect (handshake), enable the motors, wait for the first state."""
+        client = self._connect(PacketHooks(self._on_rx, self._on_tx))
+        try:
+            client.enable_motors(True)
+            deadline = self.clock.now() + self.cfg.link.link_timeout_s
+            while client.state is None:
+                if self.should_stop():
+                    break
+                if self.clock.now() >= deadline:
+                    raise LinkLost(f"no SIP within {self.cfg.link.link_timeout_s} s after "
+                                   "motor enable", expected="a SIP", found="nothing")
+                client.poll(min(0.05, max(0.0, deadline - self.clock.now())))
+        except BaseException:
+            self._close_client(client)
+            raise
+        return client
+
+    def _close_client(self, client: Any) -> None:
+        if client is None:
+            return
+        self._account_rejections(client)
+        try:
+            client.close()
+        except Exception as exc:  # link may be gone already; closing is best effort
+            log.info("close_failed", error=repr(exc))
+
+    def _account_rejections(self, client: Any) -> None:
+        rej = _rejections(client)
+        for k, n in rej.items():
+            seen = self._rej_seen.get(k, 0)
+            if n > seen:
+                self.rx_rejected[k] = self.rx_rejected.get(k, 0) + n - seen
+        self._rej_seen = dict(rej)
+
+    def _session_record(self, client: Any) -> None:
+        if self.fieldlog is None:
+            return
+        ident = _as_dict(getattr(client, "identity", None))
+        self.fieldlog.session(version=self.version, config=self.cfg.to_dict(), identity=ident,
+                              robot_config=_as_dict(getattr(client, "config", None)),
+                              params=_as_dict(getattr(client, "params", None)),
+                              frame=self._frame.to_dict() if self._frame else None,
+                              **self.session_extra)
+
+    def _anchor(self, client: Any, first: bool) -> Frame:
+        """World→odometry transform: the reference's initial pose onto the robot's pose at
+        the first connection; kept across reconnects unless odometry jumped (re-anchored on
+        the last known pose, as ARIA does, arcos-protocol.md §4.4)."""
+        st = client.state
+        pose = (st.x_m, st.y_m, st.th_rad)
+        if first or self._frame is None:
+            world = initial_axle_pose(self.reference, self.com_offset_m)
+            if world is None:
+                return Frame()
+            return Frame.anchoring(world, pose)
+        last = self._last_pose
+        if last is None or math.hypot(pose[0] - last[0], pose[1] - last[1]) < 0.5:
+            return self._frame
+        # odometry was reset by the robot: keep the world pose where the robot was
+        old = self._frame
+        c, s = math.cos(-old.dth), math.sin(-old.dth)
+        wx, wy = last[0] - old.dx, last[1] - old.dy
+        world_last = (c * wx - s * wy, s * wx + c * wy, last[2] - old.dth)
+        self._warn("odometry_reset", "robot odometry jumped across the reconnect; "
+                   "re-anchored the reference on the last known pose",
+                   before=list(last), after=list(pose))
+        return Frame.anchoring(world_last, pose)
+
+    # ---------------------------------------------------------------- ticks
+    def _on_record(self, rec: TickRecord) -> None:
+        if self._sess_offset is None:
+            self._sess_offset = (self.clock.now() - rec.compute_s - rec.t) - self._t_start
+        t = rec.t + self._sess_offset
+        t_ref = rec.t + self._ref_offset
+        self._t_ref = t_ref
+        self.stats.add(t_ref, rec.e_track)
+        self._last_pose = (rec.x, rec.y, rec.th)
+        self._last_e = rec.e_track
+        if self.fieldlog is not None:
+            d = rec.to_dict()
+            d["t"] = round(t, 6)
+            d["t_ref"] = round(t_ref, 6)
+            self.fieldlog.tick(d)
+            if self._last_tick is not None and rec.tick > self._last_tick + 1:
+                self.fieldlog.warning("overrun", f"skipped {rec.tick - self._last_tick - 1} "
+                                      "tick(s) after an overrun", t=round(t, 6),
+                                      tick=rec.tick)
+            if rec.clamps != self._last_clamps:
+                if rec.clamps:
+                    self.fieldlog.warning("clamp", "command clamped: " + ", ".join(rec.clamps),
+                                          t=round(t, 6), clamps=list(rec.clamps),
+                                          v_req=rec.v_req, w_req=rec.w_req, v_cmd=rec.v_cmd,
+                                          w_cmd=rec.w_cmd)
+                self._last_clamps = rec.clamps
+            if self.client is not None and rec.tick % 10 == 0:
+                self._check_rejections()
+        self._last_tick = rec.tick
+        if self.progress is not None and t >= self._progress_next:
+            self._progress_next = t + 0.5
+            self._say(self._progress_line(t))
+
+    def _check_rejections(self) -> None:
+        rej = _rejections(self.client)
+        new = {k: n - self._rej_seen.get(k, 0) for k, n in rej.items()
+               if n > self._rej_seen.get(k, 0)}
+        if new:
+            self._account_rejections(self.client)
+            self._warn("bad_packet", "decoder rejected input: " +
+                       ", ".join(f"{k} +{n}" for k, n in new.items()), rejected=new)
+
+    def _total_s(self) -> float | None:
+        d = getattr(self.reference, "duration_s", None)
+        lim = self.cfg.run.duration_s
+        if d is None or (isinstance(d, float) and not math.isfinite(d)):
+            return lim
+        return min(float(d), lim) if lim is not None else float(d)
+
+    def _progress_line(self, t: float) -> str:
+        total = self._total_s()
+        tot = f"/{total:.1f}" if total is not None else ""
+        e = f"{self._last_e:.3f} m" if self._last_e is not None else "—"
+        link = "up" if self._link_up else "DOWN"
+        return (f"t {self._t_ref:6.1f}{tot} s  e_track {e}  link {link}  "
+                f"reconnects {self.reconnects}")
+
+    # ---------------------------------------------------------------- run
+    def run(self) -> Outcome:
+        """Run to the end; never raises except ``KeyboardInterrupt`` (a second SIGINT),
+        after which the robot has been stopped and the summary written."""
+        self._t_start = self.clock.now()
+        self._wall0, self._cpu0 = time.time(), time.process_time()
+        outcome: Outcome | None = None
+        try:
+            outcome = self._run()
+        except KeyboardInterrupt:
+            self._fault("signal", "interrupted again: robot stopped, motors disabled, exiting")
+            outcome = Outcome(EXIT_INTERRUPTED, "signal", "interrupted")
+            raise
+        except Exception as exc:  # a bug or a controller error: stop the robot, say so
+            self._fault("error", f"run failed: {exc!r}")
+            outcome = Outcome(EXIT_ERROR, "error", f"run failed: {exc}")
+        finally:
+            self._close_client(self.client)
+            self.client = None
+            self._finish(outcome or Outcome(EXIT_INTERRUPTED, "signal", "interrupted"))
+        return outcome
+
+    def _finish(self, outcome: Outcome) -> None:
+        s = {
+            "exit": outcome.exit,
+            "ticks": self.stats.ticks,
+            "overruns": self.overruns,
+            "clamps": self.clamps,
+            "reconnects": self.reconnects,
+            "time_without_link_s": round(self.time_without_link_s, 6),
+            "rmse_track": self.stats.rmse_track,
+            "max_track": self.stats.max_track,
+            "settle_s": self.stats.settle_s,
+            "window_ticks": self.stats.window_ticks,
+            "rx_rejected": dict(self.rx_rejected),
+            "duration_s": round(self.clock.now() - self._t_start, 6),
+            "t_ref_end": round(self._t_ref, 6),
+            "wall_s": round(time.time() - self._wall0, 6),
+            "cpu_s": round(time.process_time() - self._cpu0, 6),
+            "message": outcome.message,
+        }
+        outcome.summary = s
+        if self.fieldlog is not None:
+            self.fieldlog.summary(**s)
+
+    def _sleep_interruptible(self, dt: float) -> None:
+        end = self.clock.now() + dt
+        while not self.should_stop():
+            remaining = end - self.clock.now()
+            if remaining <= 0:
+                return
+            self.clock.sleep(min(remaining, 0.05))
+
+    def _run(self) -> Outcome:
+        cfg = self.cfg
+        first = True
+        failures = 0
+        lost_at: float | None = None
+        backoff = cfg.reconnect.backoff_initial_s
+        while True:
+            if self.should_stop():
+                return Outcome(EXIT_OK, "signal", "stopped by signal")
+            # ---- connect
+            try:
+                self.client = self._open()
+            except LINK_ERRORS as exc:
+                self.client = None
+                if first:
+                    self._fault("connect_failed", f"could not connect: {exc}")
+                    return Outcome(EXIT_CONNECT, "connect_failed", f"could not connect: {exc}")
+                failures += 1
+                self._fault("reconnect_failed",
+                            f"reconnect attempt {failures}/{cfg.reconnect.max_failures} "
+                            f"failed: {exc}", attempt=failures)
+                if failures >= cfg.reconnect.max_failures:
+                    if lost_at is not None:
+                        self.time_without_link_s += self.clock.now() - lost_at
+                    msg = (f"link lost and {failures} reconnect attempt(s) failed "
+                           f"(reconnect.max_failures = {cfg.reconnect.max_failures}); "
+                           f"last error: {exc}")
+                    self._fault("link_failed", msg)
+                    return Outcome(EXIT_LINK_FAILED, "link_failed", msg)
+                self._say(f"link DOWN: retrying in {backoff:.1f} s "
+                          f"({failures}/{cfg.reconnect.max_failures})")
+                self._sleep_interruptible(backoff)
+                backoff = min(backoff * 2.0, cfg.reconnect.backoff_max_s)
+                continue
+            client = self.client
+            self._link_up = True
+            self._rej_seen = {}
+            self._account_rejections(client)  # handshake-time rejections count too
+            if self.should_stop():
+                return Outcome(EXIT_OK, "signal", "stopped by signal")
+            self._frame = self._anchor(client, first)
+            if first:
+                self._session_record(client)
+            else:
+                assert lost_at is not None
+                down = self.clock.now() - lost_at
+                self.time_without_link_s += down
+                self.reconnects += 1
+                self._warn("reconnected", f"link back after {down:.2f} s: fresh handshake, "
+                           "motors enabled, controller reset", down_s=round(down, 6),
+                           reconnects=self.reconnects,
+                           identity=_as_dict(getattr(client, "identity", None)))
+                lost_at = None
+            failures = 0
+            backoff = cfg.reconnect.backoff_initial_s
+            # ---- run the loop on this connection
+            ref = FramedReference(self.reference, self._frame, self._ref_offset)
+            duration = None
+            if cfg.run.duration_s is not None:
+                duration = cfg.run.duration_s - self._ref_offset
+                if duration <= 1e-9:
+                    return Outcome(EXIT_OK, "duration", "duration reached")
+            controller = self.make_controller(client)
+            source = self.make_velocity_source(client)
+            loop = ControlLoop(self.clock, client, controller, ref, source,
+                               period_s=cfg.run.period_s, on_record=self._on_record,
+                               convergence_s=cfg.run.settle_s,
+                               first_state_timeout_s=cfg.link.link_timeout_s,
+                               **self.loop_options)
+            self._sess_offset = None
+            self._last_tick = None
+            first = False
+            try:
+                summary = loop.run(duration_s=duration, should_stop=self.should_stop)
+            except LINK_ERRORS as exc:
+                self._account_loop(loop)
+                lost_at = self.clock.now()
+                self._link_up = False
+                self._ref_offset = self._t_ref + cfg.run.period_s if self._last_tick is not None \
+                    else self._ref_offset
+                self._fault("link_lost", f"link lost: {exc}; stopped commanding, reconnecting",
+                            error=repr(exc))
+                self._say(f"link LOST at t_ref {self._t_ref:.1f} s: reconnecting")
+                self._close_client(client)
+                self.client = None
+                self._sleep_interruptible(backoff)
+                backoff = min(backoff * 2.0, cfg.reconnect.backoff_max_s)
+                continue
+            except BaseException:
+                self._account_loop(loop)
+                raise
+            self._account_loop(loop)
+            reason = summary.reason
+            if reason == "reference_end":
+                return Outcome(EXIT_OK, "completed", "reference completed")
+            if reason == "duration":
+                return Outcome(EXIT_OK, "duration", "duration reached")
+            if reason == "should_stop":
+                return Outcome(EXIT_OK, "signal", "stopped by signal")
+            if reason == "fault":
+                self._fault("command_fault", "the controller produced a non-finite command; "
+                            "robot stopped")
+                return Outcome(EXIT_ERROR, "error", "non-finite command")
+            return Outcome(EXIT_ERROR, "error", f"loop ended: {reason}")
+
+    def _account_loop(self, loop: ControlLoop) -> None:
+        s = loop.summary
+        if s is not None:
+            self.overruns += s.overruns
+            self.clamps += s.clamps_total
+        if self.client is not None:
+            self.clamps += _client_clamps(self.client)

@@ -1,0 +1,474 @@
+"""``powerbot run [URL]``: the composition root that builds a :class:`control.daemon.Daemon`.
+
+Owns: the ``run`` subcommand's flags, turning config + flags into objects (reference,
+controller, velocity source, field log, clock, connector) *before* anything is opened, the
+three ways to reach a robot, signal handling, the progress line, and exit codes:
+
+- ``URL`` given: a device path, a pty path or ``tcp://host:port`` (``arcos.transport``), real
+  monotonic time;
+- no URL: the embedded simulated PowerBot, a child ``powerbot sim`` on a pty reached through
+  the same URL path as a real robot (its ``--truth-log`` beside the field log);
+- no URL and ``--lockstep``: the simulator in this process on a virtual clock
+  (``sim.lockstep``), as fast as the CPU allows; every byte still crosses both codecs.
+
+Order of work: validate config, reference and controller choices (exit 2 on any error,
+robot untouched: nothing is opened, no child is started), then create the field log (exit 2
+if it exists, unless ``--force``), then connect. The first SIGINT/SIGTERM asks the loop to
+stop (robot stopped, motors disabled, link closed, summary written, exit 0); a second one
+interrupts at once, and the client is still closed (stop + ENABLE 0) before exiting 130.
+
+Exit codes: 0 done, 2 bad config/arguments/log path, 3 first connection failed, 4 link lost
+and reconnects exhausted, 5 internal error, 130 second interrupt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import structlog
+
+from control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
+from control.daemon import (EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks)
+from control.fieldlog import FieldLog, FieldLogError
+
+HELP = "run the control daemon: track a reference on a robot (or the embedded simulator)"
+
+log = structlog.get_logger(__name__)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("url", nargs="?", metavar="URL", default=None,
+                        help="robot: device or pty path, or tcp://host:port "
+                             "(default: the embedded simulated PowerBot)")
+    parser.add_argument("--trajectory", metavar="NAME|FILE.yaml",
+                        help="reference preset name or YAML file (default seed000-circle)")
+    parser.add_argument("--controller", choices=CONTROLLERS)
+    parser.add_argument("--velocity-source", choices=VELOCITY_SOURCES)
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--period", type=float, metavar="S", help="control period (s)")
+    parser.add_argument("--log", metavar="PATH.jsonl", help="field log (docs/log-format.md)")
+    parser.add_argument("--force", action="store_true", default=None,
+                        help="replace an existing field log")
+    parser.add_argument("--config", metavar="FILE.yaml",
+                        help="config file (default: the packaged etc/powerbot.yaml)")
+    parser.add_argument("--lockstep", action="store_true", default=None,
+                        help="embedded simulator in-process on a virtual clock")
+    parser.add_argument("--max-failures", type=int, metavar="N",
+                        help="reconnect attempts before giving up (reconnect.max_failures)")
+    parser.add_argument("--link-timeout", type=float, metavar="S",
+                        help="no SIP for S seconds = link lost (link.link_timeout_s)")
+    parser.add_argument("--sim-fault", action="append", default=[], metavar="SPEC",
+                        help="embedded simulator only: inject a fault, e.g. hangup@12 or "
+                             "sip-blackout:3@10 (sim/faults.py syntax; repeatable)")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "link.url": args.url,
+        "run.trajectory": args.trajectory,
+        "run.controller": args.controller,
+        "run.velocity_source": args.velocity_source,
+        "run.duration_s": args.duration,
+        "run.period_s": args.period,
+        "log.path": args.log,
+        "log.force": args.force,
+        "sim.lockstep": args.lockstep,
+        "reconnect.max_failures": args.max_failures,
+        "link.link_timeout_s": args.link_timeout,
+    }
+
+
+# ------------------------------------------------------------------ building blocks
+
+def build_reference(name: str) -> Any:
+    """A preset by name, or a YAML file; raises ConfigError naming ``run.trajectory``."""
+    from control import references
+
+    if name.endswith((".yaml", ".yml")) or os.sep in name:
+        try:
+            return references.load_reference(name)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(name, "run.trajectory", "a readable reference YAML file",
+                              str(exc)) from exc
+    try:
+        return references.preset_reference(name)
+    except KeyError as exc:
+        raise ConfigError("<command line/config>", "run.trajectory",
+                          "a preset (" + ", ".join(references.PRESET_NAMES) + ") or FILE.yaml",
+                          name) from exc
+
+
+def physical_params(cfg: Config) -> Any:
+    """The controller's internal model: the PowerBot defaults, perturbed if configured."""
+    from sim.model import PhysicalParams
+
+    p = PhysicalParams()
+    err = cfg.controller.linearizing.param_error
+    return p.perturbed(1.0 + err) if err else p
+
+
+def controller_factory(cfg: Config) -> Callable[[Any], Any]:
+    """``make(client) -> controller``; built once now so bad gains fail before connecting."""
+    from control.safety import Limits
+
+    params = physical_params(cfg)
+    if cfg.run.controller == "linearizing":
+        from control.linearizing import LinearizingController, LinearizingGains
+
+        g = cfg.controller.linearizing
+        gains = LinearizingGains(g.kp, g.kv)
+
+        def make(client: Any) -> Any:
+            limits = Limits.from_robot(getattr(client, "params", None),
+                                       getattr(client, "config", None)) if client else None
+            return LinearizingController(params, gains, limits=limits)
+    else:
+        from control.kanayama import KanayamaController, KanayamaGains
+
+        kgains = KanayamaGains.from_config(cfg.controller.kanayama)
+
+        def make(client: Any) -> Any:
+            limits = Limits.from_robot(getattr(client, "params", None),
+                                       getattr(client, "config", None)) if client else None
+            return KanayamaController(kgains, limits=limits,
+                                      wheel_radius_m=params.wheel_radius_m,
+                                      half_track_m=params.half_track_m)
+    make(None)  # validate now
+    return make
+
+
+def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
+    from control.velocity import make_velocity_source
+    from sim.model import PhysicalParams
+
+    p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
+    kind = cfg.run.velocity_source
+
+    def make(_client: Any) -> Any:
+        return make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
+                                    half_track_m=p.half_track_m)
+    make(None)
+    return make
+
+
+def truth_log_path(log_path: str) -> pathlib.Path:
+    from control.report import truth_path_for
+
+    return truth_path_for(log_path)
+
+
+# ------------------------------------------------------------------ signals, progress
+
+class StopFlag:
+    """SIGINT/SIGTERM handling: the first asks to stop, the second interrupts at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.reason = ""
+        self.count = 0
+        self._old: dict[int, Any] = {}
+
+    def __call__(self) -> bool:
+        return self.requested
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        self.count += 1
+        name = signal.Signals(signum).name
+        if self.count == 1:
+            self.requested = True
+            self.reason = f"{name} received"
+            return
+        raise KeyboardInterrupt(f"second signal ({name})")
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
+class Progress:
+    """One rewritten status line on a TTY stderr."""
+
+    def __init__(self, stream: Any = sys.stderr) -> None:
+        self.stream = stream
+        self.used = False
+
+    def __call__(self, text: str) -> None:
+        self.stream.write("\r\x1b[K" + text)
+        self.stream.flush()
+        self.used = True
+
+    def done(self) -> None:
+        if self.used:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ------------------------------------------------------------------ connectors
+
+def _client_kwargs(cfg: Config, clock: Any, hooks: PacketHooks) -> dict[str, Any]:
+    return dict(clock=clock, link_timeout_s=cfg.link.link_timeout_s,
+                keepalive_s=cfg.link.keepalive_s, on_rx=hooks.on_rx, on_tx=hooks.on_tx)
+
+
+def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], Any]:
+    from arcos.client import ArcosClient
+
+    def connect(hooks: PacketHooks) -> Any:
+        client = ArcosClient.open(url, baud=cfg.link.baud, **_client_kwargs(cfg, clock, hooks))
+        try:
+            client.connect(timeout_s=cfg.link.connect_timeout_s)
+        except BaseException:
+            try:
+                client.close()
+            except Exception:  # noqa: BLE001 - closing a half-open link is best effort
+                pass
+            raise
+        return client
+    return connect
+
+
+class TruthWriter:
+    """Ground-truth JSON lines from the lockstep robot, decimated to ``every_s``."""
+
+    def __init__(self, path: pathlib.Path, every_s: float) -> None:
+        self.path = path
+        self.every_s = every_s
+        self._fh = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self._next = -math.inf
+
+    def __call__(self, truth: dict[str, Any]) -> None:
+        t = truth.get("t_s", 0.0)
+        if t + 1e-12 < self._next or self._fh is None:
+            return
+        self._next = t + self.every_s
+        from control.fieldlog import _clean
+
+        self._fh.write(json.dumps(_clean(truth), separators=(",", ":")) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def lockstep_connector(cfg: Config, faults: list[str], truth: TruthWriter | None
+                       ) -> tuple[Any, Callable[[PacketHooks], Any]]:
+    from arcos.client import ArcosClient
+    from sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock(start=0.0)
+    robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, on_truth=truth)
+
+    def connect(hooks: PacketHooks) -> Any:
+        client = ArcosClient(robot.transport(), **_client_kwargs(cfg, clock, hooks))
+        try:
+            client.connect(timeout_s=cfg.link.connect_timeout_s)
+        except BaseException:
+            try:
+                client.close()
+            except Exception:  # noqa: BLE001
+                pass
+            raise
+        return client
+    connect.robot = robot  # type: ignore[attr-defined]
+    return clock, connect
+
+
+def _die_with_parent() -> None:
+    """Child side (Linux): get SIGTERM when the daemon dies, even by SIGKILL."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+class ChildSim:
+    """A child ``powerbot sim`` on a pty; stopped (SIGTERM, then SIGKILL) on close."""
+
+    def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None) -> None:
+        cmd = [sys.executable, "-m", "control.cli", "sim", "--seed", str(cfg.sim.seed)]
+        if truth is not None:
+            cmd += ["--truth-log", str(truth)]
+        for f in faults:
+            cmd += ["--fault", f]
+        self.cmd = cmd
+        # own process group: a terminal's SIGINT reaches us, and we stop the child last
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                     start_new_session=True, preexec_fn=_die_with_parent)
+        self.url = self._ready(cfg.sim.ready_timeout_s)
+
+    def _ready(self, timeout_s: float) -> str:
+        assert self.proc.stdout is not None
+        deadline = time.monotonic() + timeout_s
+        buf = b""
+        fd = self.proc.stdout.fileno()
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not r:
+                break
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                break
+            buf += chunk
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    continue
+                if isinstance(msg, dict):
+                    for key in ("pty", "link", "path", "url", "port"):
+                        v = msg.get(key)
+                        if isinstance(v, str) and v:
+                            return v
+        self.close()
+        raise ConnectionError(f"embedded simulator: expected a JSON ready line naming its pty "
+                              f"on stdout within {timeout_s} s, found {buf[:200]!r} "
+                              f"(command: {' '.join(self.cmd)})")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+# ------------------------------------------------------------------ run
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("powerbot")
+    except Exception:  # noqa: BLE001 - not installed: still run
+        return "0+unknown"
+
+
+def run(args: argparse.Namespace) -> int:
+    # 1. everything that can be wrong in the configuration, before anything is opened
+    try:
+        cfg = load_config(args.config, _overrides(args))
+        reference = build_reference(cfg.run.trajectory)
+        make_controller = controller_factory(cfg)
+        make_source = velocity_source_factory(cfg)
+        if args.sim_fault:
+            if cfg.link.url is not None:
+                raise ConfigError("<command line>", "--sim-fault",
+                                  "no URL (faults apply to the embedded simulator)",
+                                  cfg.link.url)
+            from sim.faults import parse_fault
+
+            for spec in args.sim_fault:
+                try:
+                    parse_fault(spec)
+                except ValueError as exc:
+                    raise ConfigError("<command line>", "--sim-fault", "a fault spec",
+                                      str(exc)) from exc
+    except ConfigError as exc:
+        print(f"powerbot run: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except ValueError as exc:  # a controller/estimator refusing its parameters
+        print(f"powerbot run: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    # 2. the field log (refuses to overwrite)
+    try:
+        flog = FieldLog(cfg.log.path, force=cfg.log.force, rotate_bytes=cfg.log.rotate_bytes,
+                        packets=cfg.log.packets)
+    except FieldLogError as exc:
+        print(f"powerbot run: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    stop = StopFlag()
+    stop.install()
+    progress = Progress() if cfg.log.progress and sys.stderr.isatty() else None
+    child: ChildSim | None = None
+    truth: TruthWriter | None = None
+    extra: dict[str, Any] = {}
+    try:
+        embedded = cfg.link.url is None
+        truth_path = truth_log_path(cfg.log.path) if embedded and cfg.sim.truth_log else None
+        if truth_path is not None and truth_path.exists() and not cfg.log.force:
+            flog.close()
+            print(f"powerbot run: {truth_path}: expected a new truth log, found an existing "
+                  "one; pass --force to replace it", file=sys.stderr)
+            return EXIT_CONFIG
+        if embedded and cfg.sim.lockstep:
+            if truth_path is not None:
+                truth = TruthWriter(truth_path, min(cfg.run.period_s, 0.02))
+            clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth)
+            extra["url"] = "lockstep"
+        else:
+            from control.clock import MonotonicClock
+
+            clock = MonotonicClock()
+            url = cfg.link.url
+            if embedded:
+                try:
+                    child = ChildSim(cfg, list(args.sim_fault), truth_path)
+                except (OSError, ConnectionError) as exc:
+                    flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
+                    print(f"powerbot run: {exc}", file=sys.stderr)
+                    return EXIT_CONNECT
+                url = child.url
+            assert url is not None
+            extra["url"] = url
+            connect = url_connector(cfg, url, clock)
+        extra["truth_log"] = str(truth_path) if truth_path is not None else None
+        daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
+                        make_controller=make_controller, make_velocity_source=make_source,
+                        fieldlog=flog, should_stop=stop, progress=progress,
+                        session_extra=extra, version=_version())
+        try:
+            outcome = daemon.run()
+        except KeyboardInterrupt:
+            if progress is not None:
+                progress.done()
+            print("powerbot run: interrupted twice: robot stopped, motors disabled",
+                  file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if progress is not None:
+            progress.done()
+        s = outcome.summary
+        rmse = s.get("rmse_track")
+        rmse_txt = f"{rmse:.4f} m" if isinstance(rmse, float) else "n/a (run shorter than " \
+            f"settle_s = {s.get('settle_s')} s)"
+        line = (f"powerbot run: {outcome.message} ({outcome.exit}); ticks {s.get('ticks')}, "
+                f"rmse_track after {s.get('settle_s')} s {rmse_txt}, "
+                f"reconnects {s.get('reconnects')}; log {cfg.log.path}")
+        if stop.requested and outcome.exit == "signal":
+            line += f" [{stop.reason}]"
+        print(line, file=sys.stderr)
+        return outcome.code
+    finally:
+        stop.restore()
+        flog.close()
+        if truth is not None:
+            truth.close()
+        if child is not None:
+            child.close()
+
+
+__all__ = ["HELP", "configure", "run", "EXIT_CONNECT"]
