@@ -136,12 +136,18 @@ def encoder(left: int, right: int) -> bytes:
 
 
 class PlantPort:
-    """Adapter from the firmware's needs to ``sim.plant.Plant`` (the only place naming it)."""
+    """Adapter from the firmware's needs to ``sim.plant.Plant`` (the only place naming it).
 
-    __slots__ = ("plant",)
+    Optional plant features (``set_motors_enabled``, ``emergency_stop``) degrade to a plain
+    zero-velocity setpoint when a plant lacks them (e.g. a kinematic test double).
+    """
+
+    __slots__ = ("plant", "_has_enable", "_has_estop")
 
     def __init__(self, plant: Any) -> None:
         self.plant = plant
+        self._has_enable = callable(getattr(plant, "set_motors_enabled", None))
+        self._has_estop = callable(getattr(plant, "emergency_stop", None))
 
     def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
                    rot_accel: float, rot_decel: float) -> None:
@@ -154,6 +160,18 @@ class PlantPort:
 
     def set_wheel_velocities(self, left: float, right: float) -> None:
         self.plant.set_wheel_velocities(left, right)
+
+    def set_motors_enabled(self, on: bool) -> None:
+        if self._has_enable:
+            self.plant.set_motors_enabled(on)
+        elif not on:
+            self.plant.set_velocity(0.0, 0.0)
+
+    def emergency_stop(self) -> None:
+        if self._has_estop:
+            self.plant.emergency_stop()
+        else:
+            self.plant.set_velocity(0.0, 0.0)
 
     def set_wheel_blocked(self, side: str, blocked: bool) -> None:
         self.plant.set_wheel_blocked(side, blocked)

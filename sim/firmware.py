@@ -569,14 +569,10 @@ class Firmware:
         dx, dy = x - x0, y - y0
         return (c * dx + s * dy, -s * dx + c * dy, _wrap(th - th0))
 
-    def _apply_limits(self, *, force: bool = False, emergency: bool = False) -> None:
-        s, c = self._session, self.config
-        if emergency:
-            lim = (c.trans_vel_top_m_s, c.rot_vel_top_rad_s, c.trans_accel_top_m_s2,
-                   c.trans_accel_top_m_s2, c.rot_accel_top_rad_s2, c.rot_accel_top_rad_s2)
-        else:
-            lim = (s.trans_vel_max, s.rot_vel_max, s.trans_accel, s.trans_decel, s.rot_accel,
-                   s.rot_decel)
+    def _apply_limits(self, *, force: bool = False) -> None:
+        s = self._session
+        lim = (s.trans_vel_max, s.rot_vel_max, s.trans_accel, s.trans_decel, s.rot_accel,
+               s.rot_decel)
         if force or lim != self._limits_applied:
             self.plant.set_limits(*lim)
             self._limits_applied = lim
@@ -595,39 +591,56 @@ class Firmware:
 
     def _drive(self) -> None:
         s = self._session
-        halt = (not self.is_open or not self.motors_enabled or self._watchdog or s.estop_cmd)
-        self._apply_limits(emergency=s.estop_cmd or self._estop_button)
-        if halt:
-            cmd: tuple[Any, ...] = ("vel", 0.0, 0.0)
+        self._apply_limits()
+        if self._estop_button:
+            cmd: tuple[Any, ...] = ("off",) if self.plant.at_rest() else ("estop",)
+        elif s.estop_cmd:
+            cmd = ("estop",)
+        elif not self.is_open or not s.motors:
+            cmd = ("off",)
+        elif self._watchdog:
+            cmd = ("vel", 0.0, 0.0)
         elif s.wheels_set is not None:
             cmd = ("wheels", *s.wheels_set)
         else:
-            v, w = s.v_set, s.w_set
-            if s.move_start is not None or s.head_target is not None:
-                x, y, th = self.odometry()
-                if s.move_start is not None:
-                    x0, y0, th0 = s.move_start
-                    done = (x - x0) * math.cos(th0) + (y - y0) * math.sin(th0)
-                    rem = s.move_dist - done
-                    if abs(rem) <= self.config.move_tolerance_m:
-                        v = 0.0
-                    else:
-                        v = math.copysign(min(s.trans_vel_max,
-                                              math.sqrt(2 * s.trans_decel * abs(rem))), rem)
-                if s.head_target is not None:
-                    err = _wrap(s.head_target - th)
-                    if abs(err) <= self.config.heading_tolerance_rad:
-                        w = 0.0
-                    else:
-                        w = math.copysign(min(s.rot_vel_max,
-                                              math.sqrt(2 * s.rot_decel * abs(err))), err)
-            cmd = ("vel", v, w)
-        if cmd != self._applied:
-            if cmd[0] == "wheels":
-                self.plant.set_wheel_velocities(cmd[1], cmd[2])
+            cmd = ("vel", *self._position_tasks(s.v_set, s.w_set))
+        if cmd == self._applied:
+            return
+        prev = self._applied
+        self._applied = cmd
+        if cmd[0] == "off":
+            self.plant.set_motors_enabled(False)
+            return
+        if prev is None or prev[0] == "off":
+            self.plant.set_motors_enabled(True)
+        if cmd[0] == "estop":
+            self.plant.emergency_stop()
+        elif cmd[0] == "wheels":
+            self.plant.set_wheel_velocities(cmd[1], cmd[2])
+        else:
+            self.plant.set_velocity(cmd[1], cmd[2])
+
+    def _position_tasks(self, v: float, w: float) -> tuple[float, float]:
+        """MOVE and HEAD as velocity profiles on the reported odometry (decel-limited)."""
+        s = self._session
+        if s.move_start is None and s.head_target is None:
+            return v, w
+        x, y, th = self.odometry()
+        if s.move_start is not None:
+            x0, y0, th0 = s.move_start
+            rem = s.move_dist - ((x - x0) * math.cos(th0) + (y - y0) * math.sin(th0))
+            if abs(rem) <= self.config.move_tolerance_m:
+                v = 0.0
             else:
-                self.plant.set_velocity(cmd[1], cmd[2])
-            self._applied = cmd
+                v = math.copysign(min(s.trans_vel_max, math.sqrt(2 * s.trans_decel * abs(rem))),
+                                  rem)
+        if s.head_target is not None:
+            err = _wrap(s.head_target - th)
+            if abs(err) <= self.config.heading_tolerance_rad:
+                w = 0.0
+            else:
+                w = math.copysign(min(s.rot_vel_max, math.sqrt(2 * s.rot_decel * abs(err))), err)
+        return v, w
 
     # ------------------------------------------------------------------ SIP
     def _emit_sip(self) -> None:

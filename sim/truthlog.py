@@ -1,0 +1,76 @@
+"""Ground truth of the simulated robot: the snapshot and its JSON-lines log.
+
+Owns :func:`truth_snapshot` (plant truth — true pose, wheel rates, torques — plus the
+firmware's session state, as one flat dict of SI floats) and :class:`TruthLog`, the writer
+behind ``powerbot sim --truth-log PATH`` and ``LockstepRobot(on_truth=...)``. One JSON object
+per line, flushed per line, schema tag ``"schema": "powerbot.truth/1"`` on the first line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import IO, Any
+
+__all__ = ["truth_snapshot", "TruthLog", "SCHEMA"]
+
+SCHEMA = "powerbot.truth/1"
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    if hasattr(v, "item") and callable(v.item):  # numpy scalar
+        return _plain(v.item())
+    return v
+
+
+def truth_snapshot(firmware: Any) -> dict[str, Any]:
+    """Plant truth + firmware state at ``firmware.now`` (flat dict, SI units)."""
+    snap: dict[str, Any] = {"t_s": firmware.now}
+    plant = firmware.plant.plant
+    truth = getattr(plant, "truth", None)
+    if callable(truth):
+        t = truth()
+        if dataclasses.is_dataclass(t):
+            t = {f.name: getattr(t, f.name) for f in dataclasses.fields(t)}
+        if isinstance(t, dict):
+            snap.update({k: _plain(v) for k, v in t.items()})
+    snap.update(motors_enabled=firmware.motors_enabled, session=firmware.state.value,
+                watchdog=firmware.watchdog_tripped, estop=firmware.estop_pressed)
+    return snap
+
+
+class TruthLog:
+    """Writes a truth snapshot every ``period_s`` of simulated time as JSON lines.
+
+    Use as the firmware's ``on_tick`` hook: ``firmware.on_tick = truth_log.on_tick``.
+    """
+
+    def __init__(self, stream: IO[str], period_s: float = 0.01) -> None:
+        self.stream = stream
+        self.period_s = period_s
+        self._next = -math.inf
+        self.lines = 0
+
+    @classmethod
+    def open(cls, path: str, period_s: float = 0.01) -> TruthLog:
+        return cls(open(path, "w", encoding="utf-8"), period_s)  # noqa: SIM115
+
+    def write(self, snap: dict[str, Any]) -> None:
+        if self.lines == 0:
+            snap = {"schema": SCHEMA, **snap}
+        self.stream.write(json.dumps(snap, separators=(",", ":")) + "\n")
+        self.stream.flush()
+        self.lines += 1
+
+    def on_tick(self, t_s: float, firmware: Any) -> None:
+        if t_s + 1e-9 >= self._next:
+            self._next = t_s + self.period_s
+            self.write(truth_snapshot(firmware))
+
+    def close(self) -> None:
+        self.stream.close()
