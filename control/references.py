@@ -424,10 +424,16 @@ class WaypointReference(Reference):
         n_cells = max(1, int(math.ceil(self._length / ds_m)))
         s_grid = np.linspace(0.0, self._length, n_cells + 1)
         ds = s_grid[1] - s_grid[0]
-        mids = 0.5 * (s_grid[:-1] + s_grid[1:])
-        on_arc = np.array([self._piece_at(m)[0] == "arc" for m in mids])
-        curv = np.array([1.0 / self._piece_at(m)[3][1] if a else 0.0
-                         for m, a in zip(mids, on_arc)])
+        # a cell counts as arc if any part of it is (ends and middle checked), so the
+        # lateral-acceleration share of the limit applies to every cell that turns
+        curv = np.zeros(n_cells)
+        for i in range(n_cells):
+            for s_probe in (s_grid[i] + 1e-12, 0.5 * (s_grid[i] + s_grid[i + 1]),
+                            s_grid[i + 1] - 1e-12):
+                piece = self._piece_at(float(s_probe))
+                if piece[0] == "arc":
+                    curv[i] = max(curv[i], 1.0 / piece[3][1])
+        on_arc = curv > 0
         a_t = np.where(on_arc, self.a_max_m_s2 / math.sqrt(2.0), self.a_max_m_s2)
         v_cell = np.full(n_cells, self.v_max_m_s)
         with np.errstate(divide="ignore"):
@@ -452,7 +458,8 @@ class WaypointReference(Reference):
     def _kinematics(self, t: float) -> tuple[float, float, float, float, float, float, float]:
         i = int(np.searchsorted(self._t_grid, t, side="right")) - 1
         i = min(max(i, 0), len(self._acc) - 1)
-        tau = min(t - self._t_grid[i], self._t_grid[i + 1] - self._t_grid[i])
+        t0, t1 = float(self._t_grid[i]), float(self._t_grid[i + 1])
+        tau = min(t - t0, t1 - t0)
         v0, a = float(self._v_node[i]), float(self._acc[i])
         s = float(self._s_grid[i]) + v0 * tau + 0.5 * a * tau * tau
         sd = max(v0 + a * tau, 0.0)
