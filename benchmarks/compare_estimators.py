@@ -1,0 +1,195 @@
+"""Estimator comparison (issue 5): one command prints the markdown table of docs/estimators.md.
+
+    .venv/bin/python -m benchmarks.compare_estimators            # print
+    .venv/bin/python -m benchmarks.compare_estimators --write docs/estimators.md
+
+Paper mode (``control.paper.run_paper``; default physical parameters, T_s = 10 ms, RK4,
+linearizing controller with K_p 3, K_v 7): each velocity source drives the controller on
+seed 000's line (U 0.3 m/s) and circle (R 31 m, U 1 m/s) and on a figure eight
+(lemniscate, half-width 2 m, period 40 s), with Gaussian pose noise sigma = 0, 0.1 mm / 0.1 mrad
+and 1 mm / 1 mrad on the measured axle pose. Reported, per run: RMS and max of the wheel-rate
+estimate error against the simulator's truth (both wheels, t >= 5 s) and the tracking error
+|e| of the look-ahead point (RMS and max over t >= 10 s, and the time after which |e| stays
+below 1 cm). The "true" row is the controller fed the simulator's true wheel rates.
+
+A second table repeats the line and circle with every parameter of the controller and the
+observer off by +10 % (seed 000's robustness case), 0.1 mm noise.
+
+The full ARCOS path (lockstep PowerBot: encoder quantisation, 100 ms SIPs, SIP-measured
+wheel speeds) is added by ``_wire_rows`` when ``sim.lockstep`` and ``control.loop`` are
+available; otherwise the table says it is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from control.paper import run_paper
+from control.references import FigureEightReference, seed000_circle, seed000_line
+from observer import LearningSchedule, make_estimator
+from sim.model import PhysicalParams
+
+PLANT = PhysicalParams()
+DURATION_S = 40.0
+
+NOISES: tuple[tuple[str, float, float], ...] = (
+    ("0", 0.0, 0.0),
+    ("0.1 mm", 1e-4, 1e-4),
+    ("1 mm", 1e-3, 1e-3),
+)
+
+
+def _references() -> list[tuple[str, Any]]:
+    return [
+        ("line", seed000_line(0.3, DURATION_S)),
+        ("circle", seed000_circle(duration_s=DURATION_S)),
+        ("eight", FigureEightReference(half_width_m=2.0, period_s=40.0, duration_s=DURATION_S)),
+    ]
+
+
+def _sources(model: PhysicalParams) -> list[tuple[str, Callable[[], Any]]]:
+    geo = dict(wheel_radius_m=model.wheel_radius_m, half_track_m=model.half_track_m)
+    decay = LearningSchedule(kind="step", alpha_floor=0.1, start_step=500, decay_steps=200.0)
+    return [
+        ("true", lambda: "true"),
+        ("enn", lambda: make_estimator("enn", **geo)),
+        ("enn a0.8->0.1", lambda: make_estimator("enn", schedule=decay, **geo)),
+        ("kalman", lambda: make_estimator("kalman", **geo)),
+        ("finite-difference", lambda: make_estimator("finite-difference", **geo)),
+    ]
+
+
+def _settle(t: np.ndarray, e_norm: np.ndarray, tol: float = 0.01) -> float:
+    above = np.nonzero(e_norm >= tol)[0]
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == len(t) - 1:
+        return math.inf
+    return float(t[above[-1] + 1])
+
+
+def _metrics(run: Any, use_model_point: bool = False) -> dict[str, float]:
+    t = run.t
+    m_est = t >= 5.0
+    d = run.wheel_rates_est[m_est] - run.wheel_rates[m_est]
+    err = run.error_model if use_model_point else run.error
+    e = np.hypot(err[:, 0], err[:, 1])
+    m_trk = t >= 10.0
+    return {
+        "est_rms": float(np.sqrt(np.mean(d * d))),
+        "est_max": float(np.max(np.abs(d))),
+        "w_mean": float(np.mean(np.abs(run.wheel_rates[m_est]))),
+        "trk_rms": float(np.sqrt(np.mean(e[m_trk] ** 2))),
+        "trk_max": float(np.max(e[m_trk])),
+        "settle": _settle(t, e),
+    }
+
+
+def _fmt_row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _fmt_metrics(name: str, ref: str, noise: str, m: dict[str, float] | None) -> str:
+    if m is None:
+        return _fmt_row([ref, noise, name] + ["—"] * 6)
+    settle = "never" if math.isinf(m["settle"]) else f"{m['settle']:.2f}"
+    rel = 100.0 * m["est_rms"] / m["w_mean"] if m["w_mean"] > 0 else float("nan")
+    return _fmt_row([
+        ref, noise, name,
+        f"{m['est_rms']:.4f} ({rel:.1f} %)", f"{m['est_max']:.4f}",
+        f"{1000 * m['trk_rms']:.2f}", f"{1000 * m['trk_max']:.2f}", settle,
+    ])
+
+
+HEADER = _fmt_row([
+    "reference", "pose noise", "velocity source", "estimate RMS rad/s (of mean |w|)",
+    "estimate max rad/s", "tracking RMS mm", "tracking max mm", "|e| < 1 cm after s",
+])
+RULE = _fmt_row(["---"] * 8)
+
+
+def paper_table() -> list[str]:
+    lines = [HEADER, RULE]
+    for ref_name, ref in _references():
+        for noise_name, s_m, s_rad in NOISES:
+            for src_name, make in _sources(PLANT):
+                run = run_paper(ref, plant_params=PLANT, velocity_source=make(),
+                                pose_noise_m=s_m, pose_noise_rad=s_rad, seed=1)
+                m = _metrics(run)
+                if src_name == "true":
+                    m["est_rms"] = m["est_max"] = 0.0
+                lines.append(_fmt_metrics(src_name, ref_name, noise_name, m))
+    return lines
+
+
+def robustness_table() -> list[str]:
+    model = PLANT.perturbed(1.1, "all")
+    lines = [HEADER.replace("tracking", "tracking (P_model)"), RULE]
+    for ref_name, ref in _references()[:2]:
+        for src_name, make in _sources(model):
+            run = run_paper(ref, plant_params=PLANT, model_params=model,
+                            velocity_source=make(), pose_noise_m=1e-4, pose_noise_rad=1e-4,
+                            seed=1)
+            m = _metrics(run, use_model_point=True)
+            if src_name == "true":
+                m["est_rms"] = m["est_max"] = 0.0
+            lines.append(_fmt_metrics(src_name, ref_name, "0.1 mm", m))
+    return lines
+
+
+def _wire_rows() -> tuple[list[str], str]:
+    """Rows of the full ARCOS path, or an explanation of why there are none."""
+    try:
+        from benchmarks._wire_compare import wire_table  # type: ignore[import-not-found]
+    except ImportError as exc:
+        return [], f"not available in this build ({exc})"
+    return wire_table()
+
+
+def build(argv: Sequence[str] | None = None) -> str:
+    t0 = time.perf_counter()
+    out = ["## Paper mode (T_s = 10 ms, exact parameters)", "", *paper_table(), ""]
+    out += ["## Paper mode, every parameter +10 % in controller and observer, 0.1 mm noise",
+            "", *robustness_table(), ""]
+    rows, note = _wire_rows()
+    out += ["## Full ARCOS path (lockstep PowerBot, 100 ms SIPs)", ""]
+    if rows:
+        out += rows
+        if note:
+            out += ["", note]
+    else:
+        out.append(f"Missing: {note}.")
+    out += ["", f"(computed in {time.perf_counter() - t0:.0f} s)"]
+    return "\n".join(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="compare_estimators", description=__doc__.split("\n")[0])
+    parser.add_argument("--write", metavar="PATH", help="also write the tables into PATH "
+                        "between the <!-- table --> markers (whole file if absent)")
+    args = parser.parse_args(argv)
+    text = build()
+    print(text)
+    if args.write:
+        import pathlib
+
+        path = pathlib.Path(args.write)
+        begin, end = "<!-- table:begin -->", "<!-- table:end -->"
+        if path.exists() and begin in (old := path.read_text()) and end in old:
+            head, rest = old.split(begin, 1)
+            _, tail = rest.split(end, 1)
+            path.write_text(f"{head}{begin}\n{text}\n{end}{tail}")
+        else:
+            path.write_text(f"{begin}\n{text}\n{end}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
