@@ -39,8 +39,9 @@ def truth_snapshot(firmware: Any) -> dict[str, Any]:
             t = {f.name: getattr(t, f.name) for f in dataclasses.fields(t)}
         if isinstance(t, dict):
             snap.update({k: _plain(v) for k, v in t.items()})
-    snap.update(motors_enabled=firmware.motors_enabled, session=firmware.state.value,
-                watchdog=firmware.watchdog_tripped, estop=firmware.estop_pressed)
+    snap.update(t_s=firmware.now, motors_enabled=firmware.motors_enabled,
+                session=firmware.state.value, watchdog=firmware.watchdog_tripped,
+                estop=firmware.estop_pressed)
     return snap
 
 

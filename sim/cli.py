@@ -1,0 +1,144 @@
+"""``powerbot sim``: serve a simulated PowerBot on a pty or a TCP port until SIGINT/SIGTERM.
+
+Owns the subcommand (``HELP``, ``configure(parser)``, ``run(args)``, the protocol of
+``control.cli``): builds plant, firmware, world, faults and truth log from the options,
+serves with ``sim.serve``, and prints exactly one JSON line on stdout when ready, e.g.
+``{"event": "ready", "pty": "/dev/pts/5", "link": "/tmp/robot", ...}`` or
+``{"event": "ready", "tcp": "127.0.0.1:40123", ...}`` (port 0 = ephemeral; the real port is
+reported). Everything else goes to the structlog event stream on stderr. Exit status 0 after
+SIGINT/SIGTERM; 2 for bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+from typing import Any
+
+import structlog
+
+__all__ = ["HELP", "configure", "run"]
+
+HELP = "serve a simulated PowerBot (ARCOS firmware over real dynamics) on a pty or TCP"
+
+log = structlog.get_logger(__name__)
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, th = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected X_M,Y_M,TH_DEG (three numbers), found {text!r}") from None
+    return x, y, math.radians(th)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("link")
+    g.add_argument("--tcp", metavar="HOST:PORT", nargs="?", const="127.0.0.1:8101",
+                   help="listen on TCP instead of a pty (default 127.0.0.1:8101 like "
+                        "MobileSim; port 0 = ephemeral)")
+    g.add_argument("--link", metavar="PATH",
+                   help="keep a symlink PATH -> the pty (like socat's link=)")
+    g.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per wall second (default 1.0 = real time)")
+    r = parser.add_argument_group("robot")
+    r.add_argument("--name", default="PowerBotSim",
+                   help="SYNC2/CONFIG robot name (\"MobileSim\" makes ARIA take its simulator "
+                        "paths; default PowerBotSim)")
+    r.add_argument("--robot-class", default="Pioneer", help="robot class (default Pioneer)")
+    r.add_argument("--subclass", default="powerbot",
+                   help="robot subclass; selects the conversion factors (default powerbot)")
+    r.add_argument("--serial", default="PBSIM", help="CONFIG serial number (\"SIM\" = simulator)")
+    r.add_argument("--sip-cycle", type=float, default=0.1, metavar="S",
+                   help="SIP period in seconds (default 0.1)")
+    r.add_argument("--watchdog", type=float, default=2.0, metavar="S",
+                   help="stop the robot after S seconds without a client packet (default 2)")
+    r.add_argument("--no-sip-tail", action="store_true",
+                   help="end SIPs after DIGOUT (AROS-era layout)")
+    r.add_argument("--sonar-per-sip", type=int, default=32, metavar="N",
+                   help="sonar readings per SIP, 0..32 (default 32)")
+    r.add_argument("--battery", type=float, default=24.0, metavar="V",
+                   help="nominal battery voltage (default 24.0)")
+    p = parser.add_argument_group("physics and world")
+    p.add_argument("--physics", default="default",
+                   help="physics preset or etc/sim YAML (default, seed-literal, PATH)")
+    p.add_argument("--pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X_M,Y_M,TH_DEG",
+                   help="initial true axle pose (metres, metres, degrees)")
+    p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
+                   help="add a wall segment for the sonar (metres; repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed for plant noise and faults")
+    f = parser.add_argument_group("faults and logs")
+    f.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault, e.g. drop:0.05, corrupt:0.01, delay:0.2, "
+                        "sip-blackout:5@10, hangup@12, stall-left@3, estop@4, battery-low@2 "
+                        "(repeatable)")
+    f.add_argument("--truth-log", metavar="PATH",
+                   help="write ground truth (true pose, wheel rates, torques) as JSON lines")
+    f.add_argument("--truth-period", type=float, default=0.01, metavar="S",
+                   help="truth-log sample period in simulated seconds (default 0.01)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .faults import FaultError, FaultInjector
+    from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params
+    from .lockstep import make_plant
+    from ._wire import Conversions
+    from .serve import PtyEndpoint, ScaledClock, Server, ServeError, TcpEndpoint, parse_hostport
+    from .truthlog import TruthLog
+    from .world import World, WorldError, parse_wall, sonar_layout
+
+    try:
+        cfg = FirmwareConfig(name=args.name, robot_class=args.robot_class,
+                             subclass=args.subclass, serial=args.serial,
+                             sip_cycle_s=args.sip_cycle, watchdog_s=args.watchdog,
+                             sip_tail=not args.no_sip_tail, sonar_per_sip=args.sonar_per_sip,
+                             nominal_battery_v=args.battery)
+        walls = [parse_wall(w) for w in args.wall]
+        faults = FaultInjector(args.fault, seed=args.seed)
+        clock = ScaledClock(args.speed)
+    except (FirmwareError, WorldError, FaultError, ValueError) as exc:
+        print(f"powerbot sim: {exc}", file=sys.stderr)
+        return 2
+    params = _load_params(cfg.subclass)
+    plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
+                       dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
+    world = World(sonar=sonar_layout(cfg.subclass)).with_walls(walls)
+    truth: TruthLog | None = TruthLog.open(args.truth_log, args.truth_period) \
+        if args.truth_log else None
+    firmware = Firmware(plant, cfg, params=params, world=world,
+                        on_tick=truth.on_tick if truth else None, start=clock.now())
+    try:
+        if args.tcp is not None:
+            host, port = parse_hostport(args.tcp)
+            endpoint: Any = TcpEndpoint(host, port)
+        else:
+            endpoint = PtyEndpoint(args.link)
+    except ServeError as exc:
+        print(f"powerbot sim: {exc}", file=sys.stderr)
+        return 2
+    server = Server(firmware, endpoint, clock=clock, faults=faults)
+
+    def _stop(signum: int, frame: Any) -> None:
+        server.stop()
+
+    old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
+             "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed}
+    print(json.dumps(ready), flush=True)
+    log.info("sim_ready", **{k: v for k, v in ready.items() if k != "event"})
+    try:
+        server.serve_forever()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+        if truth:
+            truth.close()
+        log.info("sim_stopped", t_s=round(firmware.now, 3), sessions=firmware.stats.sessions,
+                 sips=firmware.stats.sips, rx_packets=firmware.stats.rx_packets,
+                 rejected=dict(firmware.decoder.rejected), faults=faults.counts)
+    return 0
