@@ -160,16 +160,16 @@ def rmse(runs: Sequence[Sequence[float]]) -> float:
 def arc_update(pose: Pose, v: float, w: float, dt: float) -> Pose:
     """Exact pose after ``dt`` at constant (v, w): the arc of model.md §4.4.
 
-    Heading is not wrapped (callers keep it continuous)."""
+    Written as the chord, x += v dt sinc(dth/2) cos(th + dth/2) (same for y with sin),
+    which equals x0 + R [sin(th0 + dth) - sin th0] with R = v/w but has no cancellation for
+    small w and needs no straight-line branch. Heading is not wrapped.
+    """
     x, y, th = pose
-    dth = w * dt
-    if abs(dth) < 1e-9:
-        # series of the arc in dth (second order) -- exact to rounding for |dth| < 1e-9
-        c, s = math.cos(th + 0.5 * dth), math.sin(th + 0.5 * dth)
-        return (x + v * dt * c, y + v * dt * s, th + dth)
-    r = v / w
-    return (x + r * (math.sin(th + dth) - math.sin(th)),
-            y - r * (math.cos(th + dth) - math.cos(th)), th + dth)
+    half = 0.5 * w * dt
+    sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+    chord = v * dt * sinc
+    mid = th + half
+    return (x + chord * math.cos(mid), y + chord * math.sin(mid), th + 2.0 * half)
 
 
 @dataclass(frozen=True, slots=True)
