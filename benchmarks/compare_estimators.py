@@ -55,7 +55,7 @@ def _references() -> list[tuple[str, Any]]:
 
 
 def _sources(model: PhysicalParams) -> list[tuple[str, Callable[[], Any]]]:
-    geo = dict(wheel_radius_m=model.wheel_radius_m, half_track_m=model.half_track_m)
+    geo = {"wheel_radius_m": model.wheel_radius_m, "half_track_m": model.half_track_m}
     decay = LearningSchedule(kind="step", alpha_floor=0.1, start_step=500, decay_steps=200.0)
     return [
         ("true", lambda: "true"),
@@ -109,8 +109,8 @@ def _fmt_metrics(name: str, ref: str, noise: str, m: dict[str, float] | None) ->
 
 
 HEADER = _fmt_row([
-    "reference", "pose noise", "velocity source", "estimate RMS rad/s (of mean |w|)",
-    "estimate max rad/s", "tracking RMS mm", "tracking max mm", "|e| < 1 cm after s",
+    "reference", "pose noise", "velocity source", "estimate RMS rad/s (% of mean ω)",
+    "estimate max rad/s", "tracking RMS mm", "tracking max mm", "‖e‖ < 1 cm after (s)",
 ])
 RULE = _fmt_row(["---"] * 8)
 
@@ -166,7 +166,7 @@ def build(argv: Sequence[str] | None = None) -> str:
             out += ["", note]
     else:
         out.append(f"Missing: {note}.")
-    out += ["", f"(computed in {time.perf_counter() - t0:.0f} s)"]
+    print(f"(computed in {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return "\n".join(out)
 
 
@@ -175,6 +175,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--write", metavar="PATH", help="also write the tables into PATH "
                         "between the <!-- table --> markers (whole file if absent)")
     args = parser.parse_args(argv)
+    from control.logsetup import configure_logging
+
+    configure_logging("warning")  # the script is an application: keep stdout for the table
     text = build()
     print(text)
     if args.write:

@@ -17,7 +17,7 @@ from typing import Protocol, runtime_checkable
 from observer.errors import ObserverConfigError, ObserverInputError
 from observer.kinematics import body_rates, lookahead_velocity, wrap_angle
 
-__all__ = ["WheelRates", "VelocityEstimator", "PoseStreamEstimator"]
+__all__ = ["PoseStreamEstimator", "VelocityEstimator", "WheelRates"]
 
 
 @dataclass(frozen=True, slots=True)

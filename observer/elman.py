@@ -38,7 +38,7 @@ import numpy as np
 
 from observer.errors import ObserverConfigError, WeightsFileError
 
-__all__ = ["LearningSchedule", "ElmanConfig", "ElmanNetwork", "WEIGHTS_FORMAT"]
+__all__ = ["WEIGHTS_FORMAT", "ElmanConfig", "ElmanNetwork", "LearningSchedule"]
 
 WEIGHTS_FORMAT = "powerbot-elman-v1"
 _PARAM_NAMES = ("W_s", "W_c", "b_h", "W_o", "b_o")

@@ -12,7 +12,7 @@ Every message says what was expected and what was found.
 
 from __future__ import annotations
 
-__all__ = ["ObserverError", "ObserverConfigError", "WeightsFileError", "ObserverInputError"]
+__all__ = ["ObserverConfigError", "ObserverError", "ObserverInputError", "WeightsFileError"]
 
 
 class ObserverError(Exception):

@@ -13,11 +13,11 @@ from __future__ import annotations
 import math
 
 __all__ = [
-    "wrap_angle",
-    "wheel_rates",
+    "body_finite_difference",
     "body_rates",
     "lookahead_velocity",
-    "body_finite_difference",
+    "wheel_rates",
+    "wrap_angle",
 ]
 
 _TWO_PI = 2.0 * math.pi

@@ -7,8 +7,8 @@ direction of travel, v = |p'|, omega = (p' x p'') / |p'|^2 — exact, no integra
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -34,7 +34,7 @@ class Track:
     def w_l(self) -> np.ndarray:
         return (self.v - B_HALF * self.w) / R_WHEEL
 
-    def noisy(self, sigma_m: float, sigma_rad: float, seed: int = 1) -> "Track":
+    def noisy(self, sigma_m: float, sigma_rad: float, seed: int = 1) -> Track:
         rng = np.random.default_rng(seed)
         n = len(self.t)
         return Track(
@@ -68,7 +68,7 @@ def line(t: np.ndarray, speed: float = 0.3, heading: float = math.pi / 4) -> Tra
 
 def circle(t: np.ndarray, radius: float = 31.0, speed: float = 1.0, phase: float = 1.4088) -> Track:
     om = speed / radius
-    a = lambda t: om * t + phase  # noqa: E731
+    a = lambda t: om * t + phase
     return _from_path(
         t,
         lambda t: (radius * np.cos(a(t)), radius * np.sin(a(t))),
@@ -88,7 +88,7 @@ def figure_eight(t: np.ndarray, size: float = 2.0, period: float = 40.0) -> Trac
 
 
 def times(duration: float, rate_hz: float) -> np.ndarray:
-    return np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
+    return np.arange(round(duration * rate_hz) + 1) / rate_hz
 
 
 def run(est, track: Track) -> tuple[np.ndarray, np.ndarray]:

@@ -15,10 +15,10 @@ PARAMS = ("W_s", "W_c", "b_h", "W_o", "b_o")
 
 
 def _config(**kw) -> ElmanConfig:
-    base = dict(
-        n_inputs=3, n_hidden=4, n_outputs=2, output_scale=(2.0, 0.5),
-        init_std_input=0.8, init_std_context=0.6, init_std_output=0.7, seed=3,
-    )
+    base = {
+        "n_inputs": 3, "n_hidden": 4, "n_outputs": 2, "output_scale": (2.0, 0.5),
+        "init_std_input": 0.8, "init_std_context": 0.6, "init_std_output": 0.7, "seed": 3,
+    }
     base.update(kw)
     return ElmanConfig(**base)
 
@@ -186,9 +186,9 @@ def test_converged_schedule_starts_when_the_loss_is_small() -> None:
 
 @pytest.mark.parametrize(
     "kw",
-    [dict(n_hidden=0), dict(bptt_depth=0), dict(output_scale=(1.0, 2.0, 3.0)),
-     dict(output_scale=(-1.0,)), dict(momentum=1.0), dict(learning_rate=float("nan")),
-     dict(n_inputs=2.5)],
+    [{"n_hidden": 0}, {"bptt_depth": 0}, {"output_scale": (1.0, 2.0, 3.0)},
+     {"output_scale": (-1.0,)}, {"momentum": 1.0}, {"learning_rate": float("nan")},
+     {"n_inputs": 2.5}],
 )
 def test_bad_config_names_the_field(kw) -> None:
     with pytest.raises(ObserverConfigError) as info:
@@ -234,7 +234,7 @@ def _rewrite(path, out, **changes):
 
 
 def test_bad_files_fail_loudly_naming_the_problem(tmp_path) -> None:
-    net, path = _trained(tmp_path)
+    _net, path = _trained(tmp_path)
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip file")
     with pytest.raises(WeightsFileError, match="expected an .npz"):
