@@ -1,0 +1,838 @@
+"""The simulated robot's body: dynamics integration, firmware-like wheel control, sensing.
+
+This module owns :class:`Plant`, which integrates :class:`sim.model.DynamicModel` with RK4
+(fixed physics step, ``PlantConfig.physics_dt_s``) under one of two inputs:
+
+* **wheel control** (what the ARCOS firmware does, spec issue 3 "Physics"): translational and
+  rotational setpoints (VEL/RVEL → :meth:`Plant.set_velocity`) or per-wheel setpoints (VEL2 →
+  :meth:`Plant.set_wheel_velocities`) go through trapezoidal limits (accel/decel as SETA/SETRA,
+  maxima as SETV/SETRV), then a PID on each wheel (on the position error of the profiled
+  wheel reference, i.e. PI on speed + a D term on filtered speed, like ARCOS' KP/KV/KI)
+  produces a wheel torque, converted to motor torque, saturated (the amplifier's current
+  limit ``PlantConfig.motor_torque_limit_nm`` and the motor's ``PhysicalParams.
+  motor_torque_max_nm``) and passed back through the gearbox;
+* **paper mode** (:meth:`Plant.set_torques`, seed 000's "torques straight into the plant"):
+  wheel-side torques held until the next command, saturated only by the physical motor limit.
+
+The wheel controller runs every ``control_period_s`` (default 10 ms, the firmware tick); the
+torque is held over the period (zero-order hold) and integrated with
+``control_period_s / physics_dt_s`` RK4 substeps. The default physics step equals the control
+period: ``benchmarks/bench_physics.py`` shows the position difference to a 1 ms step stays
+below 1e-6 m over 60 s (see its "step study" output), so the larger step is used.
+
+Sensing (what the firmware may read; never the truth): encoder counts quantised by the robot's
+DistConvFactor (accumulated without bound, reported wrapped to 32 bits), odometry of the axle
+integrated from the count increments with the firmware's own idea of wheel radius and track
+(``odometry_radius_scale`` / ``odometry_track_scale`` create a calibration mismatch), measured
+wheel rim speeds from the counts (first-order filtered), optional seeded noise, and stall
+flags (torque saturated while the wheel does not turn, e.g. under :meth:`Plant.stall_wheel`).
+Truth (for the truth log and tests) comes from :meth:`Plant.truth` and :meth:`Plant.true_pose`.
+
+Position-control building blocks (:meth:`Plant.set_heading_target`,
+:meth:`Plant.set_move_target`) implement HEAD/DHEAD/MOVE-style motion on the plant's own
+odometry; the firmware may use them or do the same itself with velocity commands.
+
+No I/O except :func:`load_sim_config`, which reads one YAML file from ``etc/sim/``.
+Time is advanced only by :meth:`Plant.advance` / :meth:`Plant.advance_to`.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import random
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import structlog
+
+from sim.model import (
+    DynamicModel,
+    PhysicalParams,
+    SimError,
+    load_physical_params,
+)
+
+__all__ = [
+    "PlantError",
+    "PlantConfig",
+    "SimConfig",
+    "Sensing",
+    "Odometry",
+    "Truth",
+    "Plant",
+    "load_sim_config",
+    "SIM_CONFIG_DIR",
+]
+
+log = structlog.get_logger(__name__)
+
+SIM_CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "etc" / "sim"
+
+_INT32 = 2**32
+
+
+class PlantError(SimError, ValueError):
+    """Bad plant configuration or command. ``source``/``key`` name where it came from."""
+
+    def __init__(self, source: str, key: str, expected: str, found: object) -> None:
+        self.source, self.key, self.expected, self.found = source, key, expected, found
+        super().__init__(f"{source}: key {key!r}: expected {expected}, found {found!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class PlantConfig:
+    """Wheel controller, limits and sensing of the simulated robot (SI units).
+
+    Limits default to the MobileSim PowerBot-like values of model.md §1.5 (accel 0.3 m/s²,
+    decel 0.6 m/s², 1.74 rad/s², 2 m/s, 1.74 rad/s). PID gains are wheel-side (N m/rad,
+    N m s/rad, N m/(rad s)); when ``None`` they place a triple closed-loop pole at
+    ``-pid_pole_rad_s`` for one wheel of inertia ``observer_inertia_kg_m2`` (default: the
+    model's h1, 1.30 kg m² for the default preset, i.e. Kp 250, Kd 31, Ki 666). The PID acts
+    on the estimate of a per-wheel observer (angle, rate, load torque; triple pole at
+    ``-observer_pole_rad_s``) fed by the quantised counts — this removes the hunting that a
+    frictionless wheel under count-quantised feedback would otherwise show at rest.
+    ``motor_torque_limit_nm`` is the amplifier's limit on |τ_m| in wheel-control mode (None =
+    only the physical motor limit).
+    """
+
+    control_period_s: float = 0.01
+    physics_dt_s: float = 0.01
+    max_vel_m_s: float = 2.0
+    max_rot_vel_rad_s: float = 1.74
+    accel_m_s2: float = 0.3
+    decel_m_s2: float = 0.6
+    rot_accel_rad_s2: float = 1.74
+    rot_decel_rad_s2: float = 1.74
+    pid_pole_rad_s: float = 8.0
+    pid_kp: float | None = None
+    pid_kd: float | None = None
+    pid_ki: float | None = None
+    observer_pole_rad_s: float = 25.0
+    observer_inertia_kg_m2: float | None = None
+    motor_torque_limit_nm: float | None = 2.0
+    dist_conv_mm: float = 0.5813
+    odometry_radius_scale: float = 1.0
+    odometry_track_scale: float = 1.0
+    speed_noise_std_m_s: float = 0.0
+    encoder_noise_std_counts: float = 0.0
+    seed: int = 0
+    stall_time_s: float = 0.1
+    stall_speed_m_s: float = 0.01
+    disabled_damping_nm_s: float = 2.0
+    heading_gain_s: float = 2.0
+    move_gain_s: float = 2.0
+    heading_tolerance_rad: float = math.radians(0.5)
+    move_tolerance_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        positive = ("control_period_s", "physics_dt_s", "max_vel_m_s", "max_rot_vel_rad_s",
+                    "accel_m_s2", "decel_m_s2", "rot_accel_rad_s2", "rot_decel_rad_s2",
+                    "dist_conv_mm", "odometry_radius_scale", "odometry_track_scale",
+                    "stall_time_s", "heading_gain_s", "move_gain_s", "observer_pole_rad_s",
+                    "pid_pole_rad_s")
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    math.isfinite(v) and v > 0):
+                raise PlantError("PlantConfig", name, "a finite number > 0", v)
+        for name in ("speed_noise_std_m_s",
+                     "encoder_noise_std_counts", "stall_speed_m_s", "disabled_damping_nm_s",
+                     "heading_tolerance_rad", "move_tolerance_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    math.isfinite(v) and v >= 0):
+                raise PlantError("PlantConfig", name, "a finite number >= 0", v)
+        if self.motor_torque_limit_nm is not None and not self.motor_torque_limit_nm > 0:
+            raise PlantError("PlantConfig", "motor_torque_limit_nm", "> 0 or None",
+                             self.motor_torque_limit_nm)
+        for name in ("pid_kp", "pid_kd", "pid_ki"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not (math.isfinite(v) and v >= 0)):
+                raise PlantError("PlantConfig", name, "a finite number >= 0 or None", v)
+        if self.observer_inertia_kg_m2 is not None and not self.observer_inertia_kg_m2 > 0:
+            raise PlantError("PlantConfig", "observer_inertia_kg_m2", "> 0 or None",
+                             self.observer_inertia_kg_m2)
+        n = self.control_period_s / self.physics_dt_s
+        if abs(n - round(n)) > 1e-9 or round(n) < 1:
+            raise PlantError("PlantConfig", "physics_dt_s",
+                             f"a divisor of control_period_s ({self.control_period_s})",
+                             self.physics_dt_s)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """A parsed ``etc/sim/*.yaml``: the physical parameters and the plant configuration."""
+
+    physical: PhysicalParams
+    plant: PlantConfig
+
+
+def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, Any] | None = None,
+                    ) -> SimConfig:
+    """Read a simulator YAML (``preset:``, ``physical: {...}``, ``plant: {...}``).
+
+    ``path`` may be a file or a bare name of a file in ``etc/sim/`` (``"default"``,
+    ``"seed-literal"``); ``data`` is an already-parsed mapping (then ``path`` only names the
+    source in errors). Unknown keys raise an error naming the file and the key.
+    """
+    source = "<mapping>"
+    if data is None:
+        import yaml
+
+        p = pathlib.Path(path) if path is not None else SIM_CONFIG_DIR / "default.yaml"
+        if not p.suffix and not p.exists():
+            p = SIM_CONFIG_DIR / f"{p.name}.yaml"
+        source = str(p)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise PlantError(source, "<file>", "a readable YAML file", str(exc)) from None
+        data = yaml.safe_load(text) or {}
+    elif path is not None:
+        source = str(path)
+    if not isinstance(data, Mapping):
+        raise PlantError(source, "<top>", "a mapping", type(data).__name__)
+    allowed = {"preset", "physical", "plant", "description"}
+    for key in data:
+        if key not in allowed:
+            raise PlantError(source, str(key), f"one of {sorted(allowed)}", data[key])
+    phys = data.get("physical") or {}
+    if not isinstance(phys, Mapping):
+        raise PlantError(source, "physical", "a mapping", phys)
+    physical = load_physical_params({"preset": data.get("preset", "default"), **phys},
+                                    source=source)
+    plant_data = data.get("plant") or {}
+    if not isinstance(plant_data, Mapping):
+        raise PlantError(source, "plant", "a mapping", plant_data)
+    known = {f.name: f for f in fields(PlantConfig)}
+    values: dict[str, Any] = {}
+    for key, value in plant_data.items():
+        if key not in known:
+            raise PlantError(source, f"plant.{key}", f"a PlantConfig field ({', '.join(known)})",
+                             value)
+        if key == "seed":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise PlantError(source, "plant.seed", "an integer", value)
+        elif value is None and key in ("motor_torque_limit_nm", "observer_inertia_kg_m2",
+                                       "pid_kp", "pid_kd", "pid_ki"):
+            pass
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise PlantError(source, f"plant.{key}", "a number", value)
+        values[key] = value
+    try:
+        plant = PlantConfig(**values)
+    except PlantError as exc:
+        raise PlantError(source, f"plant.{exc.key}", exc.expected, exc.found) from None
+    return SimConfig(physical, plant)
+
+
+@dataclass(frozen=True, slots=True)
+class Sensing:
+    """What the firmware measures (never truth). Speeds are wheel rim speeds (m/s)."""
+
+    left_m_s: float
+    right_m_s: float
+    w_rad_s: float
+    enc_left: int          # wrapped to signed 32 bits
+    enc_right: int
+    stall_left: bool
+    stall_right: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Odometry:
+    """Axle pose dead-reckoned from the encoders (world frame at start; heading unwrapped)."""
+
+    x_m: float
+    y_m: float
+    th_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    """Ground truth at ``t_s`` (for the truth log and tests)."""
+
+    t_s: float
+    x_g_m: float
+    y_g_m: float
+    phi_rad: float
+    x_a_m: float
+    y_a_m: float
+    th_r_rad: float
+    th_l_rad: float
+    w_r_rad_s: float
+    w_l_rad_s: float
+    v_m_s: float
+    w_rad_s: float
+    tau_r_nm: float          # wheel side, as applied
+    tau_l_nm: float
+    tau_m_r_nm: float        # motor side
+    tau_m_l_nm: float
+    saturated_r: bool
+    saturated_l: bool
+    blocked_r: bool
+    blocked_l: bool
+
+    def as_dict(self) -> dict[str, float | bool]:
+        return {f.name: getattr(self, f.name) for f in fields(Truth)}
+
+
+def _ramp(cur: float, target: float, up: float, down: float, dt: float) -> float:
+    """Trapezoidal rate limit: ``up`` while the magnitude grows, ``down`` while it shrinks
+    (through zero: decelerate to 0 first)."""
+    if cur == target:
+        return cur
+    if cur * target < 0:  # reversing: brake to zero first
+        nxt = cur - math.copysign(down * dt, cur)
+        return 0.0 if nxt * cur <= 0 else nxt
+    rate = up if abs(target) > abs(cur) else down
+    step = rate * dt
+    if target > cur:
+        return min(target, cur + step)
+    return max(target, cur - step)
+
+
+def _clamp(x: float, lim: float) -> float:
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+def _wrap(a: float) -> float:
+    return math.remainder(a, 2 * math.pi)
+
+
+_SIDES = ("right", "left")
+
+
+class Plant:
+    """The simulated robot body. See the module docstring.
+
+    Args:
+        params: true physical parameters (default preset when omitted).
+        config: :class:`PlantConfig`.
+        initial_pose: ``(x, y, th)`` of the axle midpoint A (``pose_point="axle"``) or of the
+            mass centre G (``pose_point="com"``). The odometry starts equal to the true axle
+            pose (odometry frame = world frame at start).
+        start_s: the plant's initial time.
+    """
+
+    def __init__(self, params: PhysicalParams | None = None, config: PlantConfig | None = None,
+                 *, initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 pose_point: str = "axle", start_s: float = 0.0) -> None:
+        self.params = p = params or PhysicalParams()
+        self.config = c = config or PlantConfig()
+        self.model = DynamicModel(p)
+        if pose_point == "axle":
+            xa, ya, th = initial_pose
+        elif pose_point == "com":
+            xa, ya, th = self.model.axle_from_com(*initial_pose)
+        else:
+            raise PlantError("Plant", "pose_point", "'axle' or 'com'", pose_point)
+        self._state = self.model.state_from_axle(xa, ya, th)
+        self._start = float(start_s)
+        self._ticks = 0
+        self._nsub = int(round(c.control_period_s / c.physics_dt_s))
+        self._rng = random.Random(c.seed)
+        # firmware geometry (may differ from truth: calibration mismatch)
+        self._r_fw = p.wheel_radius_m * c.odometry_radius_scale
+        self._b_fw = p.half_track_m * c.odometry_track_scale
+        self._dc = c.dist_conv_mm / 1000.0
+        self._cpr = self._r_fw / self._dc            # counts per wheel radian
+        # limits (mutable through set_limits)
+        self._vmax = c.max_vel_m_s
+        self._wmax = c.max_rot_vel_rad_s
+        self._acc = c.accel_m_s2
+        self._dec = c.decel_m_s2
+        self._racc = c.rot_accel_rad_s2
+        self._rdec = c.rot_decel_rad_s2
+        self._tau_m_lim = min(p.motor_torque_max_nm, c.motor_torque_limit_nm
+                              if c.motor_torque_limit_nm is not None else math.inf)
+        self._k_gear = p.gearbox_efficiency * p.gear_ratio
+        # command state
+        self._mode = "body"               # "body" | "wheels" | "torque"
+        self._v_cmd = self._w_cmd = 0.0
+        self._l_cmd = self._r_cmd = 0.0
+        self._v_sp = self._w_sp = 0.0
+        self._l_sp = self._r_sp = 0.0      # wheel-mode rim speed setpoints
+        self._tau_cmd = (0.0, 0.0)
+        self._head_goal: float | None = None
+        self._move: tuple[float, float, float, float] | None = None  # x0, y0, th0, dist
+        self._enabled = True
+        self._braking = False
+        # per-wheel controller state, index 0 = right, 1 = left
+        self._ref = [0.0, 0.0]            # wheel reference angle (firmware radians)
+        self._integ = [0.0, 0.0]
+        # per-wheel state observer (angle, rate, disturbance torque) on the quantised counts
+        self._th_hat = [0.5 / self._cpr, 0.5 / self._cpr]
+        self._w_hat = [0.0, 0.0]
+        self._d_hat = [0.0, 0.0]
+        j_obs = c.observer_inertia_kg_m2 or self.model.h1
+        # PID gains: a triple closed-loop pole at -pid_pole for one wheel of inertia j_obs
+        pp = c.pid_pole_rad_s
+        self._kp = c.pid_kp if c.pid_kp is not None else 3 * j_obs * pp * pp
+        self._kd = c.pid_kd if c.pid_kd is not None else 3 * j_obs * pp
+        self._ki = c.pid_ki if c.pid_ki is not None else j_obs * pp ** 3
+        self._obs_f, self._obs_l = _observer_gains(j_obs, c.control_period_s,
+                                                   c.observer_pole_rad_s)
+        # sensing
+        self._counts = [0, 0]             # right, left (unbounded ints)
+        self._noise_counts = [0, 0]
+        self._odo = [xa, ya, th]
+        self._stall_timer = [0.0, 0.0]
+        self._stall = [False, False]
+        self._blocked = [False, False]
+        self._sat = [False, False]
+        self._tau_w = (0.0, 0.0)
+        self._tau_m = (0.0, 0.0)
+        self._meas = [0.0, 0.0]           # reported rim speeds (m/s), right, left
+
+    # ------------------------------------------------------------------------- time
+    @property
+    def time_s(self) -> float:
+        return self._start + self._ticks * self.config.control_period_s
+
+    def advance(self, dt: float) -> None:
+        """Advance by ``dt`` seconds (whole control periods; a remainder is carried)."""
+        self.advance_to(self.time_s + dt)
+
+    def advance_to(self, t_s: float) -> None:
+        """Advance to the last control-period boundary at or before ``t_s``."""
+        period = self.config.control_period_s
+        n = int(math.floor((t_s - self._start) / period + 1e-9)) - self._ticks
+        for _ in range(n):
+            self._tick()
+
+    # ------------------------------------------------------------------------- commands
+    def set_velocity(self, v_m_s: float, w_rad_s: float) -> None:
+        """VEL + RVEL: body speed and yaw rate setpoints (clamped to the maxima)."""
+        self._enter_body()
+        self._v_cmd, self._w_cmd = float(v_m_s), float(w_rad_s)
+        self._head_goal = None
+        self._move = None
+
+    def set_trans_velocity(self, v_m_s: float) -> None:
+        """VEL alone (the rotational channel keeps its mode)."""
+        self._enter_body()
+        self._v_cmd = float(v_m_s)
+        self._move = None
+
+    def set_rot_velocity(self, w_rad_s: float) -> None:
+        """RVEL / ROTATE alone (the translational channel keeps its mode)."""
+        self._enter_body()
+        self._w_cmd = float(w_rad_s)
+        self._head_goal = None
+
+    def set_wheel_velocities(self, left_m_s: float, right_m_s: float) -> None:
+        """VEL2: per-wheel rim speed setpoints (each profiled with the trans accel/decel)."""
+        if self._mode != "wheels":
+            if self._mode == "torque":
+                self._reset_controller()
+            b = self._b_fw
+            self._l_sp = self._v_sp - b * self._w_sp
+            self._r_sp = self._v_sp + b * self._w_sp
+            self._mode = "wheels"
+        self._l_cmd, self._r_cmd = float(left_m_s), float(right_m_s)
+        self._head_goal = None
+        self._move = None
+
+    def set_heading_target(self, th_rad: float) -> None:
+        """HEAD: turn to an absolute odometry heading (rotational position mode)."""
+        self._enter_body()
+        self._head_goal = float(th_rad)
+
+    def set_delta_heading(self, dth_rad: float) -> None:
+        """DHEAD: turn by ``dth_rad`` relative to the current odometry heading."""
+        self.set_heading_target(self._odo[2] + dth_rad)
+
+    def set_move_target(self, d_m: float) -> None:
+        """MOVE: translate ``d_m`` along the current heading (translational position mode)."""
+        self._enter_body()
+        x, y, th = self._odo
+        self._move = (x, y, th, float(d_m))
+
+    @property
+    def motion_done(self) -> bool:
+        """True when no MOVE/HEAD goal is pending beyond its tolerance."""
+        c = self.config
+        if self._move is not None and abs(self._move_remaining()) > c.move_tolerance_m:
+            return False
+        if self._head_goal is not None and abs(_wrap(self._head_goal - self._odo[2])) > \
+                c.heading_tolerance_rad:
+            return False
+        return True
+
+    def stop(self) -> None:
+        """STOP: all setpoints to zero, decelerating at the configured decel."""
+        if self._mode == "wheels":
+            self._l_cmd = self._r_cmd = 0.0
+        else:
+            self._enter_body()
+            self._v_cmd = self._w_cmd = 0.0
+        self._head_goal = None
+        self._move = None
+
+    def emergency_stop(self) -> None:
+        """E_STOP: drop the profile to zero at once; the wheels brake as hard as the torque
+        limit allows (pure speed control until at rest, no position catch-up)."""
+        self._enter_body()
+        self._v_cmd = self._w_cmd = self._v_sp = self._w_sp = 0.0
+        self._l_cmd = self._r_cmd = self._l_sp = self._r_sp = 0.0
+        self._head_goal = None
+        self._move = None
+        self._braking = True
+
+    def set_motors_enabled(self, on: bool) -> None:
+        """ENABLE. Disabled: no drive torque; the shorted motors give a light viscous brake
+        (``disabled_damping_nm_s`` per wheel) so the robot coasts to rest. Commands and
+        setpoints are cleared, so enabling again never lurches."""
+        on = bool(on)
+        if on == self._enabled:
+            return
+        self._enabled = on
+        self._v_cmd = self._w_cmd = self._v_sp = self._w_sp = 0.0
+        self._l_cmd = self._r_cmd = self._l_sp = self._r_sp = 0.0
+        self._head_goal = None
+        self._move = None
+        self._braking = False
+        if self._mode == "torque":
+            self._mode = "body"
+            self._tau_cmd = (0.0, 0.0)
+        self._reset_controller()
+
+    @property
+    def motors_enabled(self) -> bool:
+        return self._enabled
+
+    def set_torques(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        """Paper mode: wheel-side torques, held until the next command (bypasses the wheel
+        controller and the amplifier limit; the physical motor limit still applies)."""
+        self._mode = "torque"
+        self._tau_cmd = (float(tau_r_nm), float(tau_l_nm))
+        self._head_goal = None
+        self._move = None
+
+    def set_limits(self, *, max_v_m_s: float | None = None, max_w_rad_s: float | None = None,
+                   accel_m_s2: float | None = None, decel_m_s2: float | None = None,
+                   rot_accel_rad_s2: float | None = None,
+                   rot_decel_rad_s2: float | None = None) -> None:
+        """SETV, SETRV, SETA (accel / decel), SETRA. ``None`` keeps a value."""
+        def check(name: str, v: float | None, cur: float) -> float:
+            if v is None:
+                return cur
+            if not (math.isfinite(v) and v > 0):
+                raise PlantError("Plant.set_limits", name, "a finite number > 0", v)
+            return float(v)
+        self._vmax = check("max_v_m_s", max_v_m_s, self._vmax)
+        self._wmax = check("max_w_rad_s", max_w_rad_s, self._wmax)
+        self._acc = check("accel_m_s2", accel_m_s2, self._acc)
+        self._dec = check("decel_m_s2", decel_m_s2, self._dec)
+        self._racc = check("rot_accel_rad_s2", rot_accel_rad_s2, self._racc)
+        self._rdec = check("rot_decel_rad_s2", rot_decel_rad_s2, self._rdec)
+
+    @property
+    def limits(self) -> dict[str, float]:
+        return {"max_v_m_s": self._vmax, "max_w_rad_s": self._wmax, "accel_m_s2": self._acc,
+                "decel_m_s2": self._dec, "rot_accel_rad_s2": self._racc,
+                "rot_decel_rad_s2": self._rdec}
+
+    # ------------------------------------------------------------------------- faults
+    def stall_wheel(self, side: str, on: bool) -> None:
+        """Fault: block a wheel (``'left'``/``'right'``) as if jammed against an obstacle.
+        The wheel cannot turn; the robot can only pivot about it. Reported as a stall once
+        the controller saturates against it for ``stall_time_s``."""
+        if side not in _SIDES:
+            raise PlantError("Plant.stall_wheel", "side", "'left' or 'right'", side)
+        i = _SIDES.index(side)
+        if on and not self._blocked[i]:
+            s = list(self._state)
+            s[5 + i] = 0.0
+            self._state = tuple(s)  # type: ignore[assignment]
+        self._blocked[i] = bool(on)
+        log.info("wheel_blocked", side=side, on=bool(on), t_s=round(self.time_s, 4))
+
+    set_wheel_blocked = stall_wheel  # the name sim.firmware's PlantPort uses
+
+    def reset_odometry(self, x_m: float = 0.0, y_m: float = 0.0, th_rad: float = 0.0) -> None:
+        """Set the dead-reckoned pose (the encoder counters keep running)."""
+        self._odo = [float(x_m), float(y_m), float(th_rad)]
+
+    # ------------------------------------------------------------------------- sensing
+    def sense(self) -> Sensing:
+        """Measured wheel rim speeds, yaw rate, encoder counters (int32) and stall flags."""
+        r, l = self._meas
+        return Sensing(l, r, (r - l) / (2 * self._b_fw), _wrap32(self._counts[1]),
+                       _wrap32(self._counts[0]), self._stall[1], self._stall[0])
+
+    def encoder_counts(self) -> tuple[int, int]:
+        """(left, right) encoder counters, wrapped to signed 32 bits."""
+        return _wrap32(self._counts[1]), _wrap32(self._counts[0])
+
+    def odometry(self) -> tuple[float, float, float]:
+        """Dead-reckoned axle pose (x_m, y_m, th_rad), heading unwrapped."""
+        return self._odo[0], self._odo[1], self._odo[2]
+
+    def measured_wheel_speeds(self) -> tuple[float, float]:
+        """(left, right) measured rim speeds (m/s)."""
+        return self._meas[1], self._meas[0]
+
+    @property
+    def stall_flags(self) -> tuple[bool, bool]:
+        """(left, right) stall flags."""
+        return self._stall[1], self._stall[0]
+
+    def at_rest(self) -> bool:
+        return abs(self._meas[0]) < 1e-3 and abs(self._meas[1]) < 1e-3
+
+    @property
+    def is_moving(self) -> bool:
+        """Setpoints non-zero or wheels measurably turning (SIP 0x33 vs 0x32)."""
+        return bool(self._v_sp or self._w_sp or self._l_sp or self._r_sp
+                    or self._mode == "torque" and any(self._tau_cmd) or not self.at_rest())
+
+    # ------------------------------------------------------------------------- truth
+    @property
+    def state(self) -> tuple[float, ...]:
+        """The 7-float model state (x_G, y_G, phi, th_R, th_L, w_R, w_L)."""
+        return self._state
+
+    def true_pose(self, point: str = "axle") -> tuple[float, float, float]:
+        """True pose of the axle midpoint (default) or of the mass centre (``"com"``)."""
+        x, y, phi = self._state[0], self._state[1], self._state[2]
+        if point == "com":
+            return x, y, phi
+        return self.model.axle_from_com(x, y, phi)
+
+    def truth(self) -> Truth:
+        s = self._state
+        xa, ya, _ = self.model.axle_from_com(s[0], s[1], s[2])
+        v, w = self.model.body_rates(s[5], s[6])
+        return Truth(self.time_s, s[0], s[1], s[2], xa, ya, s[3], s[4], s[5], s[6], v, w,
+                     self._tau_w[0], self._tau_w[1], self._tau_m[0], self._tau_m[1],
+                     self._sat[0], self._sat[1], self._blocked[0], self._blocked[1])
+
+    # ------------------------------------------------------------------------- internals
+    def _enter_body(self) -> None:
+        if self._mode == "body":
+            return
+        if self._mode == "wheels":
+            b = self._b_fw
+            self._v_sp = 0.5 * (self._r_sp + self._l_sp)
+            self._w_sp = (self._r_sp - self._l_sp) / (2 * b)
+            self._v_cmd, self._w_cmd = self._v_sp, self._w_sp
+        else:  # from torque mode: start the profile at the measured motion
+            r, l = self._meas
+            self._v_sp = self._v_cmd = 0.5 * (r + l)
+            self._w_sp = self._w_cmd = (r - l) / (2 * self._b_fw)
+            self._reset_controller()
+        self._mode = "body"
+
+    def _reset_controller(self) -> None:
+        for i in (0, 1):
+            self._ref[i] = self._th_hat[i]
+            self._integ[i] = 0.0
+
+    def _move_remaining(self) -> float:
+        assert self._move is not None
+        x0, y0, th0, dist = self._move
+        done = (self._odo[0] - x0) * math.cos(th0) + (self._odo[1] - y0) * math.sin(th0)
+        return dist - done
+
+    def _targets(self, dt: float) -> tuple[float, float]:
+        """Profile the setpoints one tick; return the wheel rim-speed references (R, L)."""
+        c = self.config
+        if self._mode == "wheels":
+            lim = self._vmax
+            self._r_sp = _ramp(self._r_sp, _clamp(self._r_cmd, lim), self._acc, self._dec, dt)
+            self._l_sp = _ramp(self._l_sp, _clamp(self._l_cmd, lim), self._acc, self._dec, dt)
+            return self._r_sp, self._l_sp
+        v_t = _clamp(self._v_cmd, self._vmax)
+        w_t = _clamp(self._w_cmd, self._wmax)
+        if self._move is not None:
+            rem = self._move_remaining()
+            mag = min(self._vmax, math.sqrt(2 * self._dec * abs(rem)), c.move_gain_s * abs(rem))
+            v_t = math.copysign(mag, rem) if abs(rem) > 0.25 * c.move_tolerance_m else 0.0
+        if self._head_goal is not None:
+            err = _wrap(self._head_goal - self._odo[2])
+            mag = min(self._wmax, math.sqrt(2 * self._rdec * abs(err)),
+                      c.heading_gain_s * abs(err))
+            w_t = math.copysign(mag, err) if abs(err) > 0.25 * c.heading_tolerance_rad else 0.0
+        self._v_sp = _ramp(self._v_sp, v_t, self._acc, self._dec, dt)
+        self._w_sp = _ramp(self._w_sp, w_t, self._racc, self._rdec, dt)
+        b = self._b_fw
+        return self._v_sp + b * self._w_sp, self._v_sp - b * self._w_sp
+
+    def _tick(self) -> None:
+        c = self.config
+        dt = c.control_period_s
+        model = self.model
+        lim = self._tau_m_lim
+        kg = self._k_gear
+        sat = [False, False]
+        if self._mode == "torque":
+            plim = self.params.wheel_torque_max_nm
+            tr, tl = self._tau_cmd
+            tau = [_clamp(tr, plim), _clamp(tl, plim)]
+            sat = [abs(tr) > plim, abs(tl) > plim]
+        elif not self._enabled:
+            damp = c.disabled_damping_nm_s
+            tau = [-damp * self._state[5], -damp * self._state[6]]
+        else:
+            refs = self._targets(dt)
+            tau = [0.0, 0.0]
+            kp, kd, ki = self._kp, self._kd, self._ki
+            tw_lim = lim * kg
+            braking = self._braking
+            th_hat, w_hat = self._th_hat, self._w_hat
+            for i in (0, 1):
+                w_ref = refs[i] / self._r_fw
+                if braking:
+                    self._ref[i] = th_hat[i]
+                    self._integ[i] = 0.0
+                else:
+                    self._ref[i] += w_ref * dt
+                e = self._ref[i] - th_hat[i]
+                # anti-windup: the reference never runs further ahead than the torque limit
+                if kp > 0 and abs(e) * kp > tw_lim:
+                    e = math.copysign(tw_lim / kp, e)
+                    self._ref[i] = th_hat[i] + e
+                self._integ[i] += e * dt
+                if ki > 0 and abs(self._integ[i]) * ki > tw_lim:
+                    self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
+                demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i]
+                tau_m = demand / kg
+                sat[i] = abs(tau_m) >= lim
+                tau[i] = _clamp(tau_m, lim) * kg
+            if braking and abs(w_hat[0]) < 0.02 and abs(w_hat[1]) < 0.02:
+                self._braking = False
+                self._reset_controller()
+        self._tau_w = (tau[0], tau[1])
+        self._tau_m = (tau[0] / kg, tau[1] / kg)
+        self._sat = sat
+        # --- physics: zero-order hold over the control period
+        h = c.physics_dt_s
+        state = self._state
+        if self._blocked[0] or self._blocked[1]:
+            for _ in range(self._nsub):
+                state = self._rk4_blocked(state, self._tau_w, h)
+        else:
+            step = model.rk4_step
+            tw = self._tau_w
+            for _ in range(self._nsub):
+                state = step(state, tw, h)
+        self._state = state
+        self._ticks += 1
+        self._sense(dt)
+
+    def _rk4_blocked(self, s: tuple[float, ...], tau: tuple[float, float],
+                     h: float) -> tuple[float, ...]:
+        """RK4 with one or both wheels held at zero rate (the obstacle supplies the torque)."""
+        m = self.model
+        br, bl = self._blocked
+
+        def deriv(x: tuple[float, ...]) -> tuple[float, ...]:
+            x = (*x[:5], 0.0 if br else x[5], 0.0 if bl else x[6])
+            d = list(m.derivative(x, tau))
+            if br and bl:
+                d[5] = d[6] = 0.0
+            elif br:   # ω_R ≡ 0: h1 ω̇_L = τ_L − B ω_L (the Coriolis term vanishes with ω_R)
+                d[5] = 0.0
+                d[6] = (tau[1] - m.viscous * x[6]) / m.h1
+            else:
+                d[6] = 0.0
+                d[5] = (tau[0] - m.viscous * x[5]) / m.h1
+            return tuple(d)
+
+        k1 = deriv(s)
+        k2 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k1)))
+        k3 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k2)))
+        k4 = deriv(tuple(a + h * b for a, b in zip(s, k3)))
+        out = [a + h / 6 * (p + 2 * q + 2 * r + w) for a, p, q, r, w in zip(s, k1, k2, k3, k4)]
+        if br:
+            out[5] = 0.0
+        if bl:
+            out[6] = 0.0
+        return tuple(out)
+
+    def _sense(self, dt: float) -> None:
+        c = self.config
+        s = self._state
+        cpr = self._cpr
+        dc = self._dc
+        inc = [0, 0]
+        for i in (0, 1):
+            raw = math.floor(s[3 + i] * cpr)
+            if c.encoder_noise_std_counts:
+                self._noise_counts[i] += round(self._rng.gauss(0.0, c.encoder_noise_std_counts))
+            new = raw + self._noise_counts[i]
+            inc[i] = new - self._counts[i]
+            self._counts[i] = new
+        # odometry of the axle from the increments (midpoint heading)
+        sr, sl = inc[0] * dc, inc[1] * dc
+        ds = 0.5 * (sr + sl)
+        dth = (sr - sl) / (2 * self._b_fw)
+        mid = self._odo[2] + 0.5 * dth
+        self._odo[0] += ds * math.cos(mid)
+        self._odo[1] += ds * math.sin(mid)
+        self._odo[2] += dth
+        # observer: predict with the applied torque, correct with the count (cell centre)
+        (f01, f02, f12, g0, g1), (l0, l1, l2) = self._obs_f, self._obs_l
+        for i in (0, 1):
+            tq = self._tau_w[i]
+            th = self._th_hat[i] + f01 * self._w_hat[i] + f02 * self._d_hat[i] + g0 * tq
+            w = self._w_hat[i] + f12 * self._d_hat[i] + g1 * tq
+            eps = (self._counts[i] + 0.5) / cpr - th
+            self._th_hat[i] = th + l0 * eps
+            self._w_hat[i] = w + l1 * eps
+            self._d_hat[i] += l2 * eps
+        # measured wheel rim speeds: the observer's rate estimate (+ optional seeded noise)
+        noise = c.speed_noise_std_m_s
+        for i in (0, 1):
+            m = self._w_hat[i] * self._r_fw
+            if noise:
+                m += self._rng.gauss(0.0, noise)
+            self._meas[i] = m
+        # stall: torque saturated while the wheel (nearly) does not turn
+        for i in (0, 1):
+            if self._sat[i] and abs(self._meas[i]) < c.stall_speed_m_s:
+                self._stall_timer[i] += dt
+            else:
+                self._stall_timer[i] = 0.0
+            stalled = self._stall_timer[i] >= c.stall_time_s - 1e-12
+            if stalled != self._stall[i]:
+                log.info("wheel_stall", side=_SIDES[i], stalled=stalled,
+                         t_s=round(self.time_s, 4))
+            self._stall[i] = stalled
+
+
+def _observer_gains(j: float, dt: float, pole_rad_s: float):
+    """Discrete observer for θ̇ = ω, ω̇ = (τ + d)/J, ḋ = 0 with a triple pole at
+    exp(−pole·dt) (Ackermann, predictor–corrector form). Returns the transition entries
+    (F01, F02, F12, G0, G1) and the gains (L0, L1, L2)."""
+    import numpy as np
+
+    f = np.array([[1.0, dt, dt * dt / (2 * j)], [0.0, 1.0, dt / j], [0.0, 0.0, 1.0]])
+    c = np.array([[1.0, 0.0, 0.0]]) @ f
+    a = math.exp(-pole_rad_s * dt)
+    phi = (f - a * np.eye(3)) @ (f - a * np.eye(3)) @ (f - a * np.eye(3))
+    obs = np.vstack([c, c @ f, c @ f @ f])
+    gains = phi @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
+    return ((dt, dt * dt / (2 * j), dt / j, dt * dt / (2 * j), dt / j),
+            (float(gains[0]), float(gains[1]), float(gains[2])))
+
+
+def _wrap32(n: int) -> int:
+    n %= _INT32
+    return n - _INT32 if n >= 2**31 else n
+
+
+def plant_from_config(cfg: SimConfig | str | pathlib.Path | None = None,
+                      **kw: Any) -> Plant:
+    """Convenience: a :class:`Plant` from a :class:`SimConfig` or an ``etc/sim`` name/path."""
+    if not isinstance(cfg, SimConfig):
+        cfg = load_sim_config(cfg)
+    return Plant(cfg.physical, cfg.plant, **kw)
+
+
+__all__.append("plant_from_config")
