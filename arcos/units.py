@@ -1,0 +1,231 @@
+"""Raw ARCOS units ↔ SI: the SI ``RobotState``, ARIA's odometry unwrap and ``sip_to_state``
+(spec §5.2-5.3, §7), plus the SI → wire helpers the command encoders and the simulated
+firmware use.
+
+Odometry (§5.3). XPOS/YPOS are 15-bit counters (``& 0x7FFF``). :class:`OdometryUnwrapper`
+follows ARIA: later deltas ``d = x - last_x`` are unwrapped by subtracting 0x8000 when
+``d > 0x1000`` and adding 0x8000 when ``d < -0x1000`` (so the robot must not move more than
+4096 counts between SIPs). Unlike ARIA's *global* pose (which starts at 0, 0, 0), our pose starts
+at the server's odometry: the first sample is read as a signed 15-bit value (``x ≥ 0x4000`` →
+``x − 0x8000``), so a robot sitting at small negative odometry is not reported 19 m away.
+Heading: each THPOS delta is converted with AngleConvFactor and normalised to [−π, π) before
+accumulation (ARIA adds it with angle normalisation), which absorbs the counter's wrap whatever
+its range (±2048, 0…4095). ``RobotState.th_rad`` is the accumulated heading normalised to
+[−π, π); ``th_unwrapped_rad`` is the continuous one.
+
+Velocities: ``v = (L + R)/2 × VelConv``; ``w`` from ROTVEL (0.1 °/s) when the SIP carries it,
+else ARIA's rule ``w = (R − L)/2 × DiffConvFactor`` (rad/s, with L, R in mm/s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from .packets import Sip
+
+__all__ = [
+    "OdometryUnwrapper",
+    "RobotState",
+    "battery_to_dv",
+    "deg_from_rad",
+    "deg_s_from_rad_s",
+    "mm_from_m",
+    "normalize_angle",
+    "rotvel_to_ddeg_s",
+    "sip_to_state",
+    "th_to_counts",
+    "vel_to_raw",
+    "xy_to_counts",
+]
+
+_TWO_PI = 2.0 * math.pi
+_DEFAULT_ANGLE_CONV = _TWO_PI / 4096.0
+
+
+class _Params(Protocol):  # the attributes of arcos.params.RobotParams used here
+    dist_conv_mm: float
+    angle_conv_rad: float
+    vel_conv: float
+    range_conv: float
+    diff_conv: float
+
+
+def normalize_angle(a: float) -> float:
+    """Wrap an angle to [−π, π)."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+# --- SI → wire helpers (floats; the caller rounds and range-checks) ------------------------
+
+
+def mm_from_m(x_m: float) -> float:
+    return x_m * 1000.0
+
+
+def deg_from_rad(th_rad: float) -> float:
+    return math.degrees(th_rad)
+
+
+def deg_s_from_rad_s(w_rad_s: float) -> float:
+    return math.degrees(w_rad_s)
+
+
+def xy_to_counts(x_m: float, params: _Params) -> int:
+    """Position (m) → XPOS/YPOS counts, wrapped to the 15-bit counter (robot side, §5.3)."""
+    return round(x_m * 1000.0 / params.dist_conv_mm) & 0x7FFF
+
+
+def th_to_counts(th_rad: float, params: _Params) -> int:
+    """Heading (rad) → THPOS counts in −π…π (signed; robot side, §5.3)."""
+    return round(normalize_angle(th_rad) / params.angle_conv_rad)
+
+
+def vel_to_raw(v_m_s: float, params: _Params) -> int:
+    """Wheel speed (m/s) → L/R VEL field (mm/s ÷ VelConv)."""
+    return round(v_m_s * 1000.0 / params.vel_conv)
+
+
+def rotvel_to_ddeg_s(w_rad_s: float) -> int:
+    """Rotational speed (rad/s) → ROTVEL field (0.1 °/s)."""
+    return round(math.degrees(w_rad_s) * 10.0)
+
+
+def battery_to_dv(volts: float) -> int:
+    """Battery voltage (V) → BATTERY / BATTERYX10 field (0.1 V)."""
+    return round(volts * 10.0)
+
+
+# --- odometry ---------------------------------------------------------------------------
+
+
+class OdometryUnwrapper:
+    """Turns successive raw (XPOS, YPOS, THPOS) into continuous counts / heading (§5.3)."""
+
+    __slots__ = ("_last_th", "_last_x", "_last_y", "samples", "th_rad", "x_counts", "y_counts")
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the baseline (call on reconnect); the next sample is read as absolute."""
+        self._last_x: int | None = None
+        self._last_y = 0
+        self._last_th = 0
+        self.x_counts = 0
+        self.y_counts = 0
+        self.th_rad = 0.0
+        self.samples = 0
+
+    @staticmethod
+    def _signed15(v: int) -> int:
+        v &= 0x7FFF
+        return v - 0x8000 if v >= 0x4000 else v
+
+    @staticmethod
+    def _delta(new: int, last: int) -> int:
+        d = new - last
+        if d > 0x1000:
+            d -= 0x8000
+        elif d < -0x1000:
+            d += 0x8000
+        return d
+
+    def update(self, xpos: int, ypos: int, th_counts: int,
+               angle_conv_rad: float = _DEFAULT_ANGLE_CONV) -> tuple[int, int, float]:
+        """Feed one SIP's raw fields; return (x counts, y counts, continuous heading rad)."""
+        x = xpos & 0x7FFF
+        y = ypos & 0x7FFF
+        th = th_counts
+        if self._last_x is None:
+            self.x_counts = self._signed15(x)
+            self.y_counts = self._signed15(y)
+            self.th_rad = th * angle_conv_rad
+        else:
+            self.x_counts += self._delta(x, self._last_x)
+            self.y_counts += self._delta(y, self._last_y)
+            self.th_rad += normalize_angle((th - self._last_th) * angle_conv_rad)
+        self._last_x, self._last_y, self._last_th = x, y, th
+        self.samples += 1
+        return self.x_counts, self.y_counts, self.th_rad
+
+
+# --- state --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """One SIP in SI units. Pose is the axle midpoint in the odometry frame (§5.3).
+
+    ``bumpers_front`` / ``bumpers_rear`` are segment bit masks (bit i = segment i; non-zero
+    means triggered). ``flags`` is the raw FLAGS word; ``sonar_m`` maps sonar number → range.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    th_rad: float
+    v_m_s: float
+    w_rad_s: float
+    left_m_s: float
+    right_m_s: float
+    battery_v: float
+    stall_left: bool
+    stall_right: bool
+    bumpers_front: int
+    bumpers_rear: int
+    motors_enabled: bool
+    estop: bool
+    flags: int
+    sonar_m: dict[int, float] = field(default_factory=dict)
+    sip: Sip | None = None
+    th_unwrapped_rad: float = 0.0
+    sonar_enabled: bool = False
+    moving: bool = False
+
+
+def sip_to_state(sip: Sip, params: _Params, unwrapper: OdometryUnwrapper,
+                 t_s: float) -> RobotState:
+    """Convert a decoded SIP with the robot's parameters (updates ``unwrapper``)."""
+    xc, yc, th = unwrapper.update(sip.xpos, sip.ypos, sip.th_counts, params.angle_conv_rad)
+    dist_m = params.dist_conv_mm / 1000.0
+    left_mm_s = sip.left_vel * params.vel_conv
+    right_mm_s = sip.right_vel * params.vel_conv
+    if sip.rotvel_ddeg_s is not None:
+        w = math.radians(sip.rotvel_ddeg_s / 10.0)
+    else:
+        w = (right_mm_s - left_mm_s) / 2.0 * params.diff_conv
+    if sip.battery_x10 is not None and sip.battery_x10 > 0:
+        battery_v = sip.battery_x10 / 10.0
+    else:
+        battery_v = sip.battery_dv / 10.0
+    sb = sip.stall_bumpers & 0xFFFF
+    low, high = sb & 0xFF, sb >> 8
+    numbers = getattr(params, "sonar_numbers", None)
+    rng_m = params.range_conv / 1000.0
+    sonar_m = {n: r * rng_m for n, r in sip.sonar if numbers is None or n in numbers}
+    flags = sip.flags & 0xFFFF
+    return RobotState(
+        t_s=t_s,
+        x_m=xc * dist_m,
+        y_m=yc * dist_m,
+        th_rad=normalize_angle(th),
+        v_m_s=(left_mm_s + right_mm_s) / 2000.0,
+        w_rad_s=w,
+        left_m_s=left_mm_s / 1000.0,
+        right_m_s=right_mm_s / 1000.0,
+        battery_v=battery_v,
+        stall_left=bool(low & 1),
+        stall_right=bool(high & 1),
+        bumpers_front=high >> 1,
+        bumpers_rear=low >> 1,
+        motors_enabled=bool(flags & 0x0001),
+        estop=bool(flags & 0x0020),
+        flags=flags,
+        sonar_m=sonar_m,
+        sip=sip,
+        th_unwrapped_rad=th,
+        sonar_enabled=bool(flags & 0x001E),
+        moving=sip.type == 0x33,
+    )
