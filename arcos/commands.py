@@ -24,6 +24,7 @@ from .constants import (
     Command,
 )
 from .errors import CommandError
+from .units import deg_from_rad, mm_from_m
 
 __all__ = [
     "ClientCommand",
@@ -249,11 +250,12 @@ def decode_command(pkt: Packet) -> ClientCommand:
 
 
 def rad_to_deg_int(cmd: int, rad: float) -> int:
-    return to_wire_int(cmd, math.degrees(rad), unit=" deg")
+    """rad (or rad/s, rad/s²) → whole degrees for ``cmd``, range-checked."""
+    return to_wire_int(cmd, deg_from_rad(rad), unit=" deg")
 
 
 def _m_to_mm(cmd: int, m: float) -> int:
-    return to_wire_int(cmd, m * 1000.0, unit=" mm")
+    return to_wire_int(cmd, mm_from_m(m), unit=" mm")
 
 
 def int_command(cmd: int, value: int) -> bytes:
