@@ -659,10 +659,10 @@ class Connection:
             self._deadline = min(t + BAUD_PROBE_S, self._baud_t0 + BAUD_GIVE_UP_S)
 
     def _finish(self, out: list[Event], now: float) -> None:
-        self._goto(State.CONNECTED, None)
         self._emit_send(out, cmds.batteryinfo(1), "BATTERYINFO", now)
         if self.config is None:
             self._emit_send(out, cmds.config_request(1), "CONFIG", now)
+        self._goto(State.CONNECTED, None)
         self._last_sip = max(self._last_sip, now)  # ARIA resets its timeout clocks here
         log.info("arcos connected", identity=repr(self.identity), baud=self.baud,
                  config=self.config is not None)
