@@ -214,6 +214,28 @@ class ElmanNetwork:
         self._C_rows = [self._C[i] for i in range(depth)]
         self._H_rows = [self._H[i] for i in range(depth)]
         self._depth = depth
+        # views made once (a .T, a reshape or a tuple per step would allocate); outer
+        # products are np.dot of an (n, 1) column view and a (1, m) row view, which writes
+        # into ``out`` without temporaries (np.multiply.outer does not)
+        self._W_o_T = self.W_o.T
+        self._W_c_T = self.W_c.T
+        self._S_rows2 = [self._S[i : i + 1] for i in range(depth)]
+        self._C_rows2 = [self._C[i : i + 1] for i in range(depth)]
+        self._H_rows2 = [self._H[i : i + 1] for i in range(depth)]
+        self._delta_o_col = self._delta_o.reshape(no, 1)
+        self._delta_h_col = self._delta_h.reshape(nh, 1)
+        self._ones_h = np.ones(nh)
+        self._a_max = np.array(_A_MAX)
+        self._a_min = np.array(-_A_MAX)
+        self._alpha = np.array(cfg.learning_rate)
+        self._beta = np.array(cfg.momentum)
+        self._update_sets = (
+            (self.W_s, self._dW_s, self._gW_s),
+            (self.W_c, self._dW_c, self._gW_c),
+            (self.b_h, self._db_h, self._gb_h),
+            (self.W_o, self._dW_o, self._gW_o),
+            (self.b_o, self._db_o, self._gb_o),
+        )
         self.initialize()
 
     # ------------------------------------------------------------------ state
@@ -284,7 +306,8 @@ class ElmanNetwork:
         a += self._tmp_h
         a += self.b_h
         # sigmoid in place: h = 1 / (1 + exp(-a)); clipping only avoids exp overflow
-        np.clip(a, -_A_MAX, _A_MAX, out=a)
+        np.minimum(a, self._a_max, out=a)
+        np.maximum(a, self._a_min, out=a)
         np.negative(a, out=a)
         np.exp(a, out=a)
         a += 1.0
@@ -309,32 +332,34 @@ class ElmanNetwork:
         loss = 0.5 * float(np.dot(d_o, d_o))
         head = self._head
         h_row = self._H_rows[head]
-        np.multiply.outer(d_o, h_row, out=self._gW_o)
+        np.dot(self._delta_o_col, self._H_rows2[head], out=self._gW_o)
         np.copyto(self._gb_o, d_o)
         d_h = self._delta_h
+        d_h_col = self._delta_h_col
         tmp = self._tmp_h
         tmp2 = self._tmp_h2
-        np.dot(self.W_o.T, d_o, out=d_h)
-        np.subtract(1.0, h_row, out=tmp)
+        ones = self._ones_h
+        np.dot(self._W_o_T, d_o, out=d_h)
+        np.subtract(ones, h_row, out=tmp)
         tmp *= h_row
         d_h *= tmp
-        self._gW_s[...] = 0.0
-        self._gW_c[...] = 0.0
-        self._gb_h[...] = 0.0
+        self._gW_s.fill(0.0)
+        self._gW_c.fill(0.0)
+        self._gb_h.fill(0.0)
         idx = head
         n = self._n_hist
         for j in range(n):
-            np.multiply.outer(d_h, self._S_rows[idx], out=self._tW_s)
+            np.dot(d_h_col, self._S_rows2[idx], out=self._tW_s)
             self._gW_s += self._tW_s
-            c_row = self._C_rows[idx]
-            np.multiply.outer(d_h, c_row, out=self._tW_c)
+            np.dot(d_h_col, self._C_rows2[idx], out=self._tW_c)
             self._gW_c += self._tW_c
             self._gb_h += d_h
             if j + 1 >= n:
                 break
-            # c_row is h of the previous step: push delta back through the context
-            np.dot(self.W_c.T, d_h, out=tmp2)
-            np.subtract(1.0, c_row, out=tmp)
+            # the context row is h of the previous step: push delta back through it
+            c_row = self._C_rows[idx]
+            np.dot(self._W_c_T, d_h, out=tmp2)
+            np.subtract(ones, c_row, out=tmp)
             tmp *= c_row
             np.multiply(tmp2, tmp, out=d_h)
             idx = idx - 1 if idx > 0 else self._depth - 1
@@ -347,15 +372,10 @@ class ElmanNetwork:
             the training loss E_k before the update.
         """
         loss = self.compute_gradients(target)
-        alpha = self.learning_rate_now()
-        beta = self.config.momentum
-        for w, dw, g in (
-            (self.W_s, self._dW_s, self._gW_s),
-            (self.W_c, self._dW_c, self._gW_c),
-            (self.b_h, self._db_h, self._gb_h),
-            (self.W_o, self._dW_o, self._gW_o),
-            (self.b_o, self._db_o, self._gb_o),
-        ):
+        alpha = self._alpha
+        alpha.fill(self.learning_rate_now())
+        beta = self._beta
+        for w, dw, g in self._update_sets:
             dw *= beta
             g *= alpha
             dw += g

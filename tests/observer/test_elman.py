@@ -135,23 +135,35 @@ def test_default_initialisation_follows_model_md() -> None:
     assert np.all(net.forward(np.array([0.3, 0.1])) == 0.0)
 
 
-def test_forward_reuses_buffers_and_does_not_grow_memory() -> None:
+def test_hot_path_allocates_no_arrays() -> None:
+    """forward + train write through preallocated buffers: no temporary array per step.
+
+    tracemalloc sees numpy's allocations; a single 5-element temporary costs > 500 bytes
+    (object + data), the only per-step allocation left is the loss as a Python float.
+    """
     net = ElmanNetwork(ElmanConfig(bptt_depth=3))
     s = np.array([0.3, 0.05])
     t = np.array([2.0, 2.1])
     y0 = net.forward(s)
-    net.train(t)
+    for _ in range(5):
+        net.forward(s)
+        net.train(t)
     tracemalloc.start()
     try:
         before = tracemalloc.get_traced_memory()[0]
-        for _ in range(2000):
+        worst = 0
+        for _ in range(500):
+            cur = tracemalloc.get_traced_memory()[0]
+            tracemalloc.reset_peak()
             y = net.forward(s)
             net.train(t)
+            worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)
         after = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
     assert y is y0
-    assert after - before < 4096
+    assert worst < 300, worst
+    assert after - before < 1024
 
 
 def test_step_schedule_decays_to_the_floor() -> None:
