@@ -341,11 +341,15 @@ class Daemon:
         if self.fieldlog is None:
             return
         ident = _as_dict(getattr(client, "identity", None))
+        extra = dict(self.session_extra)
+        t0 = extra.pop("truth_t0_clock", None)
+        if t0 is not None:  # log time at which the truth log's t_s is 0
+            extra["truth_t0_s"] = round(t0 - self._t_start, 6)
         self.fieldlog.session(version=self.version, config=self.cfg.to_dict(), identity=ident,
                               robot_config=_as_dict(getattr(client, "config", None)),
                               params=_as_dict(getattr(client, "params", None)),
                               frame=self._frame.to_dict() if self._frame else None,
-                              **self.session_extra)
+                              **extra)
 
     def _anchor(self, client: Any, first: bool) -> Frame:
         """World→odometry transform: the reference's initial pose onto the robot's pose at

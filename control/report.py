@@ -134,8 +134,11 @@ def write_summary(summary: dict[str, Any], out: pathlib.Path) -> None:
     (out / "summary.md").write_text("\n".join(lines))
 
 
-def _truth_wheel_rates(path: pathlib.Path) -> tuple[list[float], list[float], list[float]] | None:
-    """(t, w_r, w_l) from the simulator's truth log, if it is there and readable."""
+def _truth_wheel_rates(path: pathlib.Path, t0_s: float = 0.0
+                       ) -> tuple[list[float], list[float], list[float]] | None:
+    """(t, w_r, w_l) from the simulator's truth log (``sim.truthlog``), if it is there and
+    readable; ``t`` moved to log time (``t_s + t0_s``, ``t0_s`` = the session's
+    ``truth_t0_s``)."""
     if not path.exists():
         return None
     t, wr, wl = [], [], []
@@ -147,11 +150,11 @@ def _truth_wheel_rates(path: pathlib.Path) -> tuple[list[float], list[float], li
                 continue
             if not isinstance(rec, dict):
                 continue
-            tt = rec.get("t", rec.get("t_s"))
-            r = rec.get("w_r", rec.get("wr"))
-            lft = rec.get("w_l", rec.get("wl"))
+            tt = rec.get("t_s")
+            r = rec.get("w_r_rad_s")
+            lft = rec.get("w_l_rad_s")
             if all(isinstance(v, (int, float)) for v in (tt, r, lft)):
-                t.append(float(tt))
+                t.append(float(tt) + t0_s)
                 wr.append(float(r))
                 wl.append(float(lft))
     return (t, wr, wl) if t else None
@@ -234,7 +237,9 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     save(fig, "velocity.png")
 
     # estimated against measured wheel speeds (figs 10-11, 16-17)
-    truth = _truth_wheel_rates(truth_path) if truth_path is not None else None
+    t0 = (contents.session or {}).get("truth_t0_s")
+    truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float)) else 0.0) \
+        if truth_path is not None else None
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for ax, side, name, idx in ((axes[0], "r", "right", 1), (axes[1], "l", "left", 2)):
         ax.plot(t, _col(ticks, f"w{side}_meas"), "C0", label="measured (SIP)")

@@ -46,6 +46,9 @@ HELP = "run the control daemon: track a reference on a robot (or the embedded si
 
 log = structlog.get_logger(__name__)
 
+#: ground-truth sampling period of the embedded simulator's truth log (s)
+TRUTH_PERIOD_S = 0.01
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("url", nargs="?", metavar="URL", default=None,
@@ -243,38 +246,17 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
     return connect
 
 
-class TruthWriter:
-    """Ground-truth JSON lines from the lockstep robot, decimated to ``every_s``."""
-
-    def __init__(self, path: pathlib.Path, every_s: float) -> None:
-        self.path = path
-        self.every_s = every_s
-        self._fh = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
-        self._next = -math.inf
-
-    def __call__(self, truth: dict[str, Any]) -> None:
-        t = truth.get("t_s", 0.0)
-        if t + 1e-12 < self._next or self._fh is None:
-            return
-        self._next = t + self.every_s
-        from control.fieldlog import _clean
-
-        self._fh.write(json.dumps(_clean(truth), separators=(",", ":")) + "\n")
-        self._fh.flush()
-
-    def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
-
-
-def lockstep_connector(cfg: Config, faults: list[str], truth: TruthWriter | None
+def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None
                        ) -> tuple[Any, Callable[[PacketHooks], Any]]:
+    """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
+    fed by the firmware's tick hook, as in ``powerbot sim --truth-log``."""
     from arcos.client import ArcosClient
     from sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(start=0.0)
-    robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, on_truth=truth)
+    robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed)
+    if truth is not None:
+        robot.firmware.on_tick = truth.on_tick
 
     def connect(hooks: PacketHooks) -> Any:
         client = ArcosClient(robot.transport(), **_client_kwargs(cfg, clock, hooks))
@@ -307,7 +289,7 @@ class ChildSim:
     def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None) -> None:
         cmd = [sys.executable, "-m", "control.cli", "sim", "--seed", str(cfg.sim.seed)]
         if truth is not None:
-            cmd += ["--truth-log", str(truth)]
+            cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]
         for f in faults:
             cmd += ["--fault", f]
         self.cmd = cmd
@@ -315,6 +297,8 @@ class ChildSim:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                      start_new_session=True, preexec_fn=_die_with_parent)
         self.url = self._ready(cfg.sim.ready_timeout_s)
+        #: monotonic time of the ready line (~ the child's simulated time 0)
+        self.t_ready = time.monotonic()
 
     def _ready(self, timeout_s: float) -> str:
         assert self.proc.stdout is not None
@@ -405,7 +389,7 @@ def run(args: argparse.Namespace) -> int:
     stop.install()
     progress = Progress() if cfg.log.progress and sys.stderr.isatty() else None
     child: ChildSim | None = None
-    truth: TruthWriter | None = None
+    truth: Any = None
     extra: dict[str, Any] = {}
     try:
         embedded = cfg.link.url is None
@@ -417,9 +401,12 @@ def run(args: argparse.Namespace) -> int:
             return EXIT_CONFIG
         if embedded and cfg.sim.lockstep:
             if truth_path is not None:
-                truth = TruthWriter(truth_path, min(cfg.run.period_s, 0.02))
+                from sim.truthlog import TruthLog
+
+                truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
             clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth)
             extra["url"] = "lockstep"
+            extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
             from control.clock import MonotonicClock
 
@@ -433,6 +420,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"powerbot run: {exc}", file=sys.stderr)
                     return EXIT_CONNECT
                 url = child.url
+                extra["truth_t0_clock"] = child.t_ready  # sim time 0 ~ its ready line
             assert url is not None
             extra["url"] = url
             connect = url_connector(cfg, url, clock)

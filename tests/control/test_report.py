@@ -8,12 +8,21 @@ import subprocess
 import sys
 
 import pytest
+import structlog
 
 from control.cli import main
 from control.fieldlog import FieldLog, read_log
 from control.report import FIGURES, summarize
 
 PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(autouse=True)
+def _reset_structlog():
+    # control.cli.main configures structlog to print to the sys.stderr of the moment (pytest's
+    # capture here); put the defaults back so later tests do not write to a closed file.
+    yield
+    structlog.reset_defaults()
 
 
 def _circle_log(path, *, with_summary=True, n=300):

@@ -1,0 +1,433 @@
+"""``powerbot replay LOG.jsonl``: a recorded robot, and offline re-estimation over field logs.
+
+Owns two uses of a field log's ``rx`` records (docs/log-format.md):
+
+- ``--as-robot [--link PATH | --tcp HOST:PORT]``: serve the logged robot-side packets on a
+  pty or a TCP socket. :class:`RecordedRobot` is the sans-IO core (bytes and time in, bytes
+  out): it answers the client's SYNC0/SYNC1/SYNC2 with the logged handshake replies, a CONFIG
+  request with the logged CONFIG packet, and after OPEN streams the logged SIPs (and any
+  other logged packets) with their original relative timing; CLOSE ends the stream and
+  returns to the sync wait, so clients can connect again. Enough for ``powerbot probe`` and
+  for testing clients against field data. Commands from the client are decoded, counted
+  and otherwise ignored (the recording cannot react to them).
+- ``--estimate KIND``: rebuild the SI states from the logged SIPs, run a velocity source over
+  them offline, and compare with the logged measurements and estimates, and with the
+  simulator's ground truth when a truth log sits beside the field log.
+
+Imports: ``arcos`` (codec, constants, packets, params, units), ``control`` siblings, stdlib.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import os
+import pathlib
+import select
+import signal
+import socket
+import sys
+import time
+import tty
+from dataclasses import dataclass, field
+from typing import Any
+
+from control.fieldlog import FieldLogError, LogContents, read_log
+
+HELP = "replay a field log: serve it as a recorded robot, or re-run a velocity estimator on it"
+
+_SYNC_TYPES = (0, 1, 2)
+_CONFIG_TYPE = 0x20
+_CMD_SYNC0, _CMD_SYNC1, _CMD_SYNC2 = 0, 1, 2
+_CMD_OPEN, _CMD_CLOSE, _CMD_CONFIG = 1, 2, 18
+
+
+class ReplayError(Exception):
+    """The log cannot be replayed (no packets recorded, no handshake, ...)."""
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG.jsonl")
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--as-robot", action="store_true",
+                      help="serve the recorded robot-side packets to a client")
+    mode.add_argument("--estimate", metavar="KIND",
+                      choices=["enn", "kalman", "finite-difference", "sip"],
+                      help="re-run a velocity source offline over the logged SIPs")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--link", metavar="PATH",
+                       help="--as-robot on a new pty, with a symlink at PATH")
+    where.add_argument("--tcp", metavar="HOST:PORT",
+                       help="--as-robot listening on TCP (port 0: any free port)")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="--as-robot time scale (2 = twice as fast; default 1)")
+    parser.add_argument("--sessions", type=int, default=0, metavar="N",
+                        help="--as-robot: exit after N client sessions (0: until SIGINT)")
+    parser.add_argument("--truth", metavar="PATH", help="--estimate: ground-truth log "
+                        "(default: LOG's .truth.jsonl beside it, if present)")
+    parser.add_argument("--json", action="store_true", help="--estimate: print JSON")
+
+
+# ------------------------------------------------------------------ the recording
+
+@dataclass(frozen=True, slots=True)
+class Recording:
+    """The robot side of a logged session.
+
+    Attributes:
+        sync_replies: type byte (0, 1, 2) -> the logged packet bytes.
+        config: the logged CONFIG packet, if any.
+        stream: ``(t, bytes)`` for every other robot packet, in order, t in log seconds.
+    """
+
+    sync_replies: dict[int, bytes]
+    config: bytes | None
+    stream: list[tuple[float, bytes]] = field(default_factory=list)
+
+
+def recording_from_log(contents: LogContents) -> Recording:
+    """Split the ``rx`` records into handshake replies, CONFIG and the timed stream.
+
+    Raises:
+        ReplayError: no ``rx`` records, or no SYNC0/SYNC1/SYNC2 replies among them.
+    """
+    rx = contents.of("rx")
+    if not rx:
+        raise ReplayError("expected rx packet records (log.packets: true), found none")
+    sync: dict[int, bytes] = {}
+    config: bytes | None = None
+    stream: list[tuple[float, bytes]] = []
+    for r in rx:
+        raw = bytes.fromhex(r["hex"])
+        ptype = raw[3] if len(raw) > 3 else -1
+        if ptype in _SYNC_TYPES and not stream:
+            sync.setdefault(ptype, raw)
+        elif ptype == _CONFIG_TYPE:
+            if config is None:
+                config = raw
+        elif ptype in _SYNC_TYPES:
+            continue  # a later handshake (reconnect): the stream carries on
+        else:
+            stream.append((float(r["t"]), raw))
+    missing = [n for n in _SYNC_TYPES if n not in sync]
+    if missing:
+        raise ReplayError(f"expected the logged replies to SYNC0, SYNC1 and SYNC2, found no "
+                          f"reply to SYNC{', SYNC'.join(map(str, missing))}")
+    return Recording(sync, config, stream)
+
+
+class RecordedRobot:
+    """Sans-IO recorded robot: ``receive(data, now) -> bytes`` and ``due(now) -> bytes``.
+
+    Args:
+        recording: what to play.
+        speed: time scale for the stream (2.0 plays twice as fast).
+    """
+
+    def __init__(self, recording: Recording, speed: float = 1.0) -> None:
+        from arcos.codec import Decoder
+
+        if not speed > 0:
+            raise ValueError(f"speed: expected > 0, found {speed!r}")
+        self.rec = recording
+        self.speed = speed
+        self.decoder = Decoder()
+        self.open = False
+        self.sessions = 0          # completed sessions (OPEN ... CLOSE or stream end)
+        self.commands: dict[int, int] = {}
+        self._start = 0.0
+        self._i = 0
+        self.finished = False      # the stream of the current session ran out
+        self._sync = 0             # handshake progress: 0 none, 1/2/3 after SYNC0/1/2
+
+    def receive(self, data: bytes, now: float) -> bytes:
+        """Client bytes in; the replies to send at once out."""
+        out = bytearray()
+        for pkt in self.decoder.feed(data, now):
+            cmd = pkt.type
+            self.commands[cmd] = self.commands.get(cmd, 0) + 1
+            if not self.open:
+                if cmd == _CMD_SYNC0:
+                    self._sync = 1
+                    out += self.rec.sync_replies[0]
+                elif cmd == _CMD_SYNC1 and (self._sync < 3 and not pkt.payload):
+                    self._sync = max(self._sync, 2)
+                    out += self.rec.sync_replies[1]
+                elif cmd == _CMD_SYNC2 and not pkt.payload:
+                    self._sync = 3
+                    out += self.rec.sync_replies[2]
+                elif cmd == _CMD_OPEN:
+                    self._open(now)
+                elif cmd == _CMD_CONFIG and self.rec.config is not None:
+                    out += self.rec.config
+                continue
+            if cmd == _CMD_CLOSE:
+                self._close()
+            elif cmd == _CMD_CONFIG and self.rec.config is not None:
+                out += self.rec.config
+        return bytes(out)
+
+    def _open(self, now: float) -> None:
+        self.open = True
+        self.finished = False
+        self._start = now
+        self._i = 0
+
+    def _close(self) -> None:
+        self._sync = 0
+        if self.open:
+            self.open = False
+            self.sessions += 1
+
+    def next_due(self) -> float:
+        """When the next stream packet is due (inf when none)."""
+        if not self.open or self._i >= len(self.rec.stream):
+            return math.inf
+        t0 = self.rec.stream[0][0]
+        return self._start + (self.rec.stream[self._i][0] - t0) / self.speed
+
+    def due(self, now: float) -> bytes:
+        """Stream packets due by ``now``."""
+        out = bytearray()
+        while self.next_due() <= now:
+            out += self.rec.stream[self._i][1]
+            self._i += 1
+        if self.open and self._i >= len(self.rec.stream) and not self.finished:
+            self.finished = True
+        return bytes(out)
+
+
+# ------------------------------------------------------------------ serving
+
+def _serve_pty(robot: RecordedRobot, link: str | None, sessions: int) -> int:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    if link is not None:
+        lp = pathlib.Path(link)
+        if lp.is_symlink() or lp.exists():
+            lp.unlink()
+        lp.symlink_to(path)
+    print(json.dumps({"pty": path, "link": link}), flush=True)
+    try:
+        return _pump(robot, sessions, read_fd=master, write_fd=master)
+    finally:
+        os.close(master)
+        os.close(slave)
+        if link is not None and pathlib.Path(link).is_symlink():
+            pathlib.Path(link).unlink()
+
+
+def _pump(robot: RecordedRobot, sessions: int, *, read_fd: int,
+          write_fd: int) -> int:
+    """Move bytes between one fd and the robot until the session limit or an interrupt."""
+    while True:
+        now = time.monotonic()
+        timeout = max(0.0, min(robot.next_due() - now, 0.2))
+        r, _, _ = select.select([read_fd], [], [], timeout)
+        now = time.monotonic()
+        if r:
+            try:
+                data = os.read(read_fd, 4096)
+            except OSError:  # pty: no client has it open (EIO)
+                time.sleep(0.05)
+                continue
+            if not data:
+                return 0  # socket closed by the peer
+            reply = robot.receive(data, now)
+            if reply:
+                os.write(write_fd, reply)
+        out = robot.due(now)
+        if out:
+            try:
+                os.write(write_fd, out)
+            except OSError:
+                return 0
+        if sessions and (robot.sessions >= sessions or
+                         (robot.finished and robot.sessions + 1 >= sessions)):
+            return 0
+
+
+def _serve_tcp(robot: RecordedRobot, hostport: str, sessions: int) -> int:
+    host, _, port_s = hostport.rpartition(":")
+    try:
+        port = int(port_s)
+    except ValueError:
+        print(f"powerbot replay: --tcp: expected HOST:PORT, found {hostport!r}", file=sys.stderr)
+        return 2
+    srv = socket.create_server((host or "127.0.0.1", port))
+    try:
+        actual = srv.getsockname()
+        print(json.dumps({"tcp": f"{actual[0]}:{actual[1]}", "host": actual[0],
+                          "port": actual[1]}), flush=True)
+        served = 0
+        while not sessions or served < sessions:
+            conn, _ = srv.accept()
+            with conn:
+                before = robot.sessions
+                _pump(robot, 0 if not sessions else before + 1,
+                      read_fd=conn.fileno(), write_fd=conn.fileno())
+                robot._close()
+                robot.decoder.reset()
+            served += 1
+        return 0
+    finally:
+        srv.close()
+
+
+# ------------------------------------------------------------------ --estimate
+
+def states_from_log(contents: LogContents) -> list[Any]:
+    """The logged SIPs as SI ``RobotState`` s (``t_s`` = log time), with the robot
+    parameters chosen by the logged identity's subclass."""
+    from arcos.codec import Decoder
+    from arcos.packets import Sip, decode_packet
+    from arcos.params import load_robot_params
+    from arcos.units import OdometryUnwrapper, sip_to_state
+
+    ident = (contents.session or {}).get("identity") or {}
+    params = load_robot_params(ident.get("subclass"))
+    unwrap = OdometryUnwrapper()
+    dec = Decoder()
+    states = []
+    for r in contents.of("rx"):
+        if r.get("type") not in ("SIP_STOPPED", "SIP_MOVING"):
+            continue
+        for pkt in dec.feed(bytes.fromhex(r["hex"])):
+            sip = decode_packet(pkt)
+            if isinstance(sip, Sip):
+                states.append(sip_to_state(sip, params, unwrap, float(r["t"])))
+    return states
+
+
+
+
+def _interp(ts: list[float], vs: list[float], t: float) -> float:
+    i = bisect.bisect_left(ts, t)
+    if i <= 0:
+        return vs[0]
+    if i >= len(ts):
+        return vs[-1]
+    t0, t1 = ts[i - 1], ts[i]
+    a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+    return vs[i - 1] + a * (vs[i] - vs[i - 1])
+
+
+def _rms(xs: list[float]) -> float | None:
+    xs = [x for x in xs if math.isfinite(x)]
+    return math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else None
+
+
+def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
+             settle_s: float = 2.0) -> dict[str, Any]:
+    """Re-run velocity source ``kind`` over the logged SIPs and compare.
+
+    Errors are RMS over samples with log time ``>= settle_s`` (the estimator's own
+    convergence), in rad/s, per wheel: against the SIP's measured wheel rates, against the
+    logged estimates (nearest tick at or after the SIP), and against the truth.
+    """
+    from control.velocity import make_velocity_source
+    from sim.model import PhysicalParams
+
+    p = PhysicalParams()
+    src = make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
+                               half_track_m=p.half_track_m)
+    states = states_from_log(contents)
+    if not states:
+        raise ReplayError("expected logged SIPs (rx records of type SIP_*), found none")
+    ticks = contents.of("tick")
+    tick_t = [float(r["t"]) for r in ticks]
+    session = contents.session or {}
+    truth = None
+    if truth_path is not None and truth_path.exists():
+        from control.report import _truth_wheel_rates
+
+        t0 = session.get("truth_t0_s")
+        truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float))
+                                   else 0.0)
+    r_wheel = p.wheel_radius_m
+    errs: dict[str, list[float]] = {k: [] for k in (
+        "meas_r", "meas_l", "logged_r", "logged_l", "truth_r", "truth_l")}
+    n = 0
+    for st in states:
+        w_r, w_l = src.update(st)
+        if st.t_s < settle_s:
+            continue
+        n += 1
+        errs["meas_r"].append(w_r - st.right_m_s / r_wheel)
+        errs["meas_l"].append(w_l - st.left_m_s / r_wheel)
+        if ticks:
+            i = bisect.bisect_left(tick_t, st.t_s)
+            if i < len(ticks) and tick_t[i] - st.t_s < 0.2:
+                rec = ticks[i]
+                if isinstance(rec.get("wr_est"), (int, float)):
+                    errs["logged_r"].append(w_r - rec["wr_est"])
+                    errs["logged_l"].append(w_l - rec["wl_est"])
+        if truth is not None:
+            errs["truth_r"].append(w_r - _interp(truth[0], truth[1], st.t_s))
+            errs["truth_l"].append(w_l - _interp(truth[0], truth[2], st.t_s))
+    logged_kind = ((session.get("config") or {}).get("run") or {}).get("velocity_source")
+    return {
+        "kind": kind, "logged_kind": logged_kind, "sips": len(states), "compared": n,
+        "settle_s": settle_s,
+        "rms_vs_measured_rad_s": {"right": _rms(errs["meas_r"]), "left": _rms(errs["meas_l"])},
+        "rms_vs_logged_estimate_rad_s": {"right": _rms(errs["logged_r"]),
+                                         "left": _rms(errs["logged_l"])},
+        "rms_vs_truth_rad_s": ({"right": _rms(errs["truth_r"]), "left": _rms(errs["truth_l"])}
+                               if truth is not None else None),
+        "truth_log": str(truth_path) if truth is not None else None,
+    }
+
+
+def _print_estimate(res: dict[str, Any]) -> None:
+    def f(d: dict[str, Any] | None) -> str:
+        if d is None:
+            return "n/a"
+        return "  ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} n/a"
+                         for k, v in d.items())
+    print(f"velocity source {res['kind']} over {res['sips']} logged SIPs "
+          f"({res['compared']} after {res['settle_s']:g} s); logged source: "
+          f"{res['logged_kind']}")
+    print(f"  RMS vs SIP-measured wheel rates (rad/s): {f(res['rms_vs_measured_rad_s'])}")
+    print(f"  RMS vs logged estimate        (rad/s): {f(res['rms_vs_logged_estimate_rad_s'])}")
+    print(f"  RMS vs simulator truth        (rad/s): {f(res['rms_vs_truth_rad_s'])}")
+
+
+def run(args: argparse.Namespace) -> int:
+    log_path = pathlib.Path(args.log)
+    try:
+        contents = read_log(log_path)
+    except FieldLogError as exc:
+        print(f"powerbot replay: {exc}", file=sys.stderr)
+        return 2
+    if contents.torn is not None:
+        print(f"powerbot replay: {log_path}: skipped a torn last line", file=sys.stderr)
+    try:
+        if args.estimate:
+            from control.report import truth_path_for
+
+            tp = pathlib.Path(args.truth) if args.truth else truth_path_for(log_path)
+            res = estimate(contents, args.estimate, tp)
+            if args.json:
+                print(json.dumps(res))
+            else:
+                _print_estimate(res)
+            return 0
+        robot = RecordedRobot(recording_from_log(contents), speed=args.speed)
+    except (ReplayError, ValueError) as exc:
+        print(f"powerbot replay: {log_path}: {exc}", file=sys.stderr)
+        return 2
+    def _term(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _term)
+    try:
+        if args.tcp:
+            return _serve_tcp(robot, args.tcp, args.sessions)
+        return _serve_pty(robot, args.link, args.sessions)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        signal.signal(signal.SIGTERM, old)
