@@ -87,7 +87,7 @@ def config_packet(cfg: FirmwareConfig, s: _Session, conv: Conversions) -> bytes:
         pwm_max=500, name=cfg.name, sip_cycle_ms=round(cfg.sip_cycle_s * 1000), host_baud=0,
         aux1_baud=0, has_gripper=0, front_sonar=1, rear_sonar=1,
         low_battery_dv=round(cfg.nominal_battery_v * 0.85 * 10), rev_count=0,
-        watchdog_ms=round(cfg.watchdog_s * 1000), normal_mpacs=0, stall_val=0, stall_count=0,
+        watchdog_ms=min(65535, round(cfg.watchdog_s * 1000)), normal_mpacs=0, stall_val=0, stall_count=0,
         joy_vel=0, joy_rot_vel=0,
         rot_vel_max=round(deg(s.rot_vel_max)), trans_vel_max=round(s.trans_vel_max * 1000),
         rot_accel=round(deg(s.rot_accel)), rot_decel=round(deg(s.rot_decel)),

@@ -18,24 +18,28 @@ Deliberate choices (each one a place where the sources leave room, spec §9.6/§
   (``arcos.params``): XPOS/YPOS = odometry / DistConvFactor, THPOS = heading /
   AngleConvFactor with the *file* value (0.00153 for powerbot, §7 subtlety), so ARIA's
   reported heading equals ours and HEAD is read in the frame THPOS reports (§5.3).
-* **SIP type** 0x33 while either reported wheel speed is non-zero, else 0x32 (§5.1: ARIA
-  accepts both). The stopped/moving distinction makes a watchdog stop visible on the wire.
+* **SIP type** 0x32 always by default, as MobileSim (§5.1: ARIA parses 0x32 and 0x33 alike).
+  Reason: ARIA's reconnect path (§4.2 step 2) sends CLOSE only on a 0x32 reply to SYNC0; a
+  robot still moving when a client comes back would answer 0x33 and never be closed.
+  ``FirmwareConfig(sip_moving_type=True)`` sends 0x33 while a wheel speed is non-zero.
 * **Unsynced packets.** Before the handshake completes every packet numbered 0 or 1 is a
   SYNC0/SYNC1 (echoed; the robot adopts the client's number, as MobileSim does), a *bare*
   packet 2 is SYNC2 (identity reply); ``CLOSE(1)`` (packet 2 *with* an argument, which ARIA
   sends to a robot it thinks still open, §4.2 step 2) is ignored, and other numbers are
   ignored and counted.
 * **Watchdog** (default 2 s without any valid client packet while open): the robot stops
-  (plant setpoints 0) and :attr:`Firmware.watchdog_tripped` is set; SIPs go to type 0x32
-  with zero speeds, which is the state ARIA reads. Motion resumes with the stored setpoints on
+  (plant setpoints 0, decelerating at the session decel) and
+  :attr:`Firmware.watchdog_tripped` is set; the SIPs show zero wheel speeds, which is the state
+  ARIA reads (there is no watchdog bit in FLAGS, §5.2). Motion resumes with the stored setpoints on
   the next client command that is not a bare PULSE (a PULSE only feeds the watchdog; the safer
   reading of "the next command" in §4.1, since SYNC0 of a reconnecting client is a PULSE).
 * **Motors** are disabled after every OPEN until ENABLE 1; on ENABLE 1 the setpoints are
   zeroed so an old VEL never jumps the robot.
-* **E-stop.** E_STOP (55) and 57 stop with the top decelerations and ignore motion commands
-  until the robot is at rest (MobileSim, §9.3). The e-stop *button* (fault API) disables the
-  motors and sets FLAGS bit 5 while pressed; ENABLE is refused meanwhile; motors stay off
-  after release until ENABLE 1.
+* **E-stop.** E_STOP (55) and 57 brake as hard as the motor torque limit allows
+  (``Plant.emergency_stop``) and ignore motion commands until the robot is at rest
+  (MobileSim, §9.3). The e-stop *button* (fault API) sets FLAGS bit 5 and clears bit 0 at
+  once, brakes the same way, then cuts motor power at rest; ENABLE is refused while pressed
+  and the motors stay off after release until ENABLE 1.
 * **Sessions.** A client that disappears leaves the session open: SIPs keep flowing, so a
   reconnecting ARIA sees a 0x32 reply to its SYNC0 and sends CLOSE (§4.4). CLOSE at any time
   disables the motors, stops the SIPs and returns to the sync wait. After CLOSE the session
@@ -103,7 +107,7 @@ class FirmwareConfig:
     watchdog_s: float = 2.0
     tick_s: float = 0.01
     sip_tail: bool = True
-    sip_moving_type: bool = True
+    sip_moving_type: bool = False
     sonar_per_sip: int = 32
     nominal_battery_v: float = 24.0
     trans_vel_top_m_s: float = 2.0
