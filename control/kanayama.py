@@ -199,7 +199,7 @@ def simulate_kinematic(reference: Any, pose0: Pose, gains: KanayamaGains, *, dt_
     ``sample(t)`` returning a :class:`RefSample`-like object (x_m, y_m, th_rad, v_m_s,
     w_rad_s); the units are whatever the reference and gains use.
     """
-    n = int(round(duration_s / dt_s))
+    n = int(duration_s / dt_s + 0.5)
     t = np.arange(n + 1) * dt_s
     pose = np.empty((n + 1, 3))
     ref = np.empty((n + 1, 3))

@@ -201,7 +201,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
         cmodel = DynamicModel(model_p)
         ell_true = ell_model = 0.0
     dur = reference.duration_s if duration_s is None else float(duration_s)
-    n = int(round(dur / dt_s)) + 1
+    n = int(dur / dt_s + 0.5) + 1
     rng = np.random.default_rng(seed)
 
     axle0 = _initial_axle(reference, initial_pose, plant_p, controller)

@@ -33,11 +33,11 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_COM_OFFSET_M",
+    "PRESET_NAMES",
     "CircleReference",
     "FigureEightReference",
     "InitialPose",
     "LineReference",
-    "PRESET_NAMES",
     "RefSample",
     "Reference",
     "ReferenceConfigError",
@@ -421,7 +421,7 @@ class WaypointReference(Reference):
 
     # -- speed profile ---------------------------------------------------------------
     def _build_profile(self, ds_m: float) -> None:
-        n_cells = max(1, int(math.ceil(self._length / ds_m)))
+        n_cells = max(1, math.ceil(self._length / ds_m))
         s_grid = np.linspace(0.0, self._length, n_cells + 1)
         ds = s_grid[1] - s_grid[0]
         # a cell counts as arc if any part of it is (ends and middle checked), so the

@@ -51,7 +51,7 @@ def test_gain_conversion_and_stability_conditions():
     assert KanayamaGains.from_cm() == g
     cm = g.in_length_unit(0.01)
     assert (cm.k_x, cm.k_y, cm.k_theta) == pytest.approx((0.27, 0.003, 0.06))
-    for bad in (dict(k_x=0.0), dict(k_y=-1.0), dict(k_theta=float("nan"))):
+    for bad in ({"k_x": 0.0}, {"k_y": -1.0}, {"k_theta": float("nan")}):
         with pytest.raises(ControllerError, match="stability"):
             KanayamaGains(**bad)
 

@@ -123,11 +123,11 @@ def _kinematic_loop(ctrl, ref, dt, duration, lag_s=0.0):
     eta = (0.0, 0.0)
     ctrl.reset(0.0, pose, eta)
     errs, ts = [], []
-    for k in range(int(round(duration / dt))):
+    for k in range(round(duration / dt)):
         t = k * dt
         v, w = ctrl.update(t, dt, pose, eta, ref.sample(t))
         target = model.wheel_rates(v, w)
-        for _ in range(int(round(dt / 1e-3))):
+        for _ in range(round(dt / 1e-3)):
             eta = target if lag_s == 0 else tuple(
                 e + (g - e) * 1e-3 / lag_s for e, g in zip(eta, target))
             pose = arc_update(pose, *model.body_rates(*eta), 1e-3)

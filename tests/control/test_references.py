@@ -23,7 +23,6 @@ from control.references import (
     reference_from_mapping,
     seed000_circle,
     seed000_circle_compact,
-    seed000_line,
     seed001_line,
 )
 from sim.model import PhysicalParams
