@@ -106,6 +106,8 @@ class PlantConfig:
     rot_accel_rad_s2: float = 1.74
     rot_decel_rad_s2: float = 1.74
     pid_pole_rad_s: float = 8.0
+    pid_feedforward: bool = True
+    hold_pole_rad_s: float = 2.0
     pid_kp: float | None = None
     pid_kd: float | None = None
     pid_ki: float | None = None
@@ -120,7 +122,7 @@ class PlantConfig:
     seed: int = 0
     stall_time_s: float = 0.1
     stall_speed_m_s: float = 0.01
-    disabled_damping_nm_s: float = 2.0
+    disabled_damping_nm_s: float = 0.5
     heading_gain_s: float = 2.0
     move_gain_s: float = 2.0
     heading_tolerance_rad: float = math.radians(0.5)
@@ -131,7 +133,7 @@ class PlantConfig:
                     "accel_m_s2", "decel_m_s2", "rot_accel_rad_s2", "rot_decel_rad_s2",
                     "dist_conv_mm", "odometry_radius_scale", "odometry_track_scale",
                     "stall_time_s", "heading_gain_s", "move_gain_s", "observer_pole_rad_s",
-                    "pid_pole_rad_s")
+                    "pid_pole_rad_s", "hold_pole_rad_s")
         for name in positive:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
@@ -213,7 +215,10 @@ def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, A
         if key not in known:
             raise PlantError(source, f"plant.{key}", f"a PlantConfig field ({', '.join(known)})",
                              value)
-        if key == "seed":
+        if key == "pid_feedforward":
+            if not isinstance(value, bool):
+                raise PlantError(source, "plant.pid_feedforward", "true or false", value)
+        elif key == "seed":
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PlantError(source, "plant.seed", "an integer", value)
         elif value is None and key in ("motor_torque_limit_nm", "observer_inertia_kg_m2",
@@ -332,6 +337,7 @@ class Plant:
             raise PlantError("Plant", "pose_point", "'axle' or 'com'", pose_point)
         self._state = self.model.state_from_axle(xa, ya, th)
         self._start = float(start_s)
+        self._clock = self._start
         self._ticks = 0
         self._nsub = int(round(c.control_period_s / c.physics_dt_s))
         self._rng = random.Random(c.seed)
@@ -364,6 +370,7 @@ class Plant:
         # per-wheel controller state, index 0 = right, 1 = left
         self._ref = [0.0, 0.0]            # wheel reference angle (firmware radians)
         self._integ = [0.0, 0.0]
+        self._w_ref_prev = (0.0, 0.0)
         # per-wheel state observer (angle, rate, disturbance torque) on the quantised counts
         self._th_hat = [0.5 / self._cpr, 0.5 / self._cpr]
         self._w_hat = [0.0, 0.0]
@@ -374,6 +381,9 @@ class Plant:
         self._kp = c.pid_kp if c.pid_kp is not None else 3 * j_obs * pp * pp
         self._kd = c.pid_kd if c.pid_kd is not None else 3 * j_obs * pp
         self._ki = c.pid_ki if c.pid_ki is not None else j_obs * pp ** 3
+        hp = c.hold_pole_rad_s
+        self._kp_hold = j_obs * hp * hp       # PD double pole at -hold_pole when at rest
+        self._kd_hold = 2 * j_obs * hp
         self._obs_f, self._obs_l = _observer_gains(j_obs, c.control_period_s,
                                                    c.observer_pole_rad_s)
         # sensing
@@ -395,12 +405,15 @@ class Plant:
 
     def advance(self, dt: float) -> None:
         """Advance by ``dt`` seconds (whole control periods; a remainder is carried)."""
-        self.advance_to(self.time_s + dt)
+        self.advance_to(self._clock + dt)
 
     def advance_to(self, t_s: float) -> None:
-        """Advance to the last control-period boundary at or before ``t_s``."""
+        """Advance to the last control-period boundary at or before ``t_s`` (the requested
+        time is remembered, so successive short advances add up)."""
+        if t_s > self._clock:
+            self._clock = t_s
         period = self.config.control_period_s
-        n = int(math.floor((t_s - self._start) / period + 1e-9)) - self._ticks
+        n = int(math.floor((self._clock - self._start) / period + 1e-9)) - self._ticks
         for _ in range(n):
             self._tick()
 
@@ -632,6 +645,7 @@ class Plant:
         for i in (0, 1):
             self._ref[i] = self._th_hat[i]
             self._integ[i] = 0.0
+        self._w_ref_prev = (self._w_hat[0], self._w_hat[1])
 
     def _move_remaining(self) -> float:
         assert self._move is not None
@@ -685,8 +699,18 @@ class Plant:
             tw_lim = lim * kg
             braking = self._braking
             th_hat, w_hat = self._th_hat, self._w_hat
+            w_refs = (refs[0] / self._r_fw, refs[1] / self._r_fw)
+            if c.pid_feedforward and not braking:
+                a_r = (w_refs[0] - self._w_ref_prev[0]) / dt
+                a_l = (w_refs[1] - self._w_ref_prev[1]) / dt
+                ff = (model.h1 * a_r + model.h2 * a_l, model.h2 * a_r + model.h1 * a_l)
+            else:
+                ff = (0.0, 0.0)
+            holding = (not braking and w_refs[0] == 0.0 and w_refs[1] == 0.0 and self._w_ref_prev[0] == 0.0
+                       and self._w_ref_prev[1] == 0.0)
+            self._w_ref_prev = w_refs
             for i in (0, 1):
-                w_ref = refs[i] / self._r_fw
+                w_ref = w_refs[i]
                 if braking:
                     self._ref[i] = th_hat[i]
                     self._integ[i] = 0.0
@@ -697,10 +721,16 @@ class Plant:
                 if kp > 0 and abs(e) * kp > tw_lim:
                     e = math.copysign(tw_lim / kp, e)
                     self._ref[i] = th_hat[i] + e
-                self._integ[i] += e * dt
-                if ki > 0 and abs(self._integ[i]) * ki > tw_lim:
-                    self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
-                demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i]
+                if holding:
+                    # holding still: soft PD (no integrator), so the frictionless wheel does
+                    # not hunt across a count edge with the full-bandwidth gains
+                    self._integ[i] = 0.0
+                    demand = self._kp_hold * e - self._kd_hold * w_hat[i]
+                else:
+                    self._integ[i] += e * dt
+                    if ki > 0 and abs(self._integ[i]) * ki > tw_lim:
+                        self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
+                    demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i] + ff[i]
                 tau_m = demand / kg
                 sat[i] = abs(tau_m) >= lim
                 tau[i] = _clamp(tau_m, lim) * kg
