@@ -47,7 +47,7 @@ HELP = "run the control daemon: track a reference on a robot (or the embedded si
 log = structlog.get_logger(__name__)
 
 #: ground-truth sampling period of the embedded simulator's truth log (s)
-TRUTH_PERIOD_S = 0.01
+TRUTH_PERIOD_S = 0.02
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
