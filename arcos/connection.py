@@ -473,6 +473,8 @@ class Connection:
 
     def _on_packet(self, out: list[Event], pkt: Packet, now: float) -> None:
         st = self.state
+        decoded = self._decode(pkt)
+        out.append(PacketReceived(pkt, decoded, now))  # every valid packet, for logging hooks
         if st in (State.INIT, State.SYNC_PAUSE, State.OPEN_PAUSE):
             self.stats.ignored_packets += 1  # stale input / late replies: drained
             return
@@ -485,8 +487,6 @@ class Connection:
             else:
                 self.stats.ignored_packets += 1
             return
-        decoded = self._decode(pkt)
-        out.append(PacketReceived(pkt, decoded, now))
         if st in (State.CLOSING, State.LOST):
             return
         if pkt.type in RESET_TYPES:
@@ -515,7 +515,7 @@ class Connection:
                 self._step = step + 1
                 self._goto(State.SYNC_PAUSE, now + SYNC_PAUSE_S)
                 return
-            self.identity = self._decode(pkt)
+            self.identity = decode_packet(pkt)
             log.info("arcos identity", identity=repr(self.identity))
             out.append(IdentityReceived(self.identity))
             self._goto(State.OPEN_PAUSE, now + OPEN_PAUSE_S)
