@@ -316,6 +316,16 @@ class KanayamaController:
         self.last_command = (v, w)
         return (v, w)
 
+    def controlled_point(self, pose: Pose) -> tuple[float, float]:
+        """The point tracked: the axle midpoint itself (for tick records)."""
+        return (pose[0], pose[1])
+
+    def command_sent(self, v_m_s: float, w_rad_s: float) -> None:
+        """What was actually sent; the rate limits continue from it. Optional for callers."""
+        if self._gate is not None:
+            self._gate.reset(v_m_s, w_rad_s)
+        self.last_command = (v_m_s, w_rad_s)
+
     def wheel_setpoints(self, v: float, w: float) -> tuple[float, float]:
         """(w_R, w_L) = ((v + b w)/r, (v - b w)/r) (model.md §4.1)."""
         r, b = self.wheel_radius_m, self.half_track_m

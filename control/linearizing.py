@@ -295,6 +295,17 @@ class LinearizingController:
         self._xi = xi
         return (v, w)
 
+    def command_sent(self, v_m_s: float, w_rad_s: float) -> None:
+        """Tell the extension what was actually sent (e.g. after the loop's own safety gate
+        clamped it): the setpoints become that command, so a clamp outside the controller
+        cannot wind the integrator up either. Optional for callers."""
+        if not self.finished:
+            self._xi = self.model.wheel_rates(v_m_s, w_rad_s)
+
+    def controlled_point(self, pose: Pose) -> Vec2:
+        """The point this controller tracks the reference with: P (for tick records)."""
+        return self.output(pose)
+
     def wheel_speed_setpoints(self) -> Vec2:
         """(left, right) rim speeds of the setpoints, m/s -- for VEL2 (20 mm/s steps)."""
         return (self.r * self._xi[1], self.r * self._xi[0])

@@ -218,3 +218,14 @@ def test_finished_reference_stops():
     # reset clears the flag
     ctrl.reset(0.0, pose, (0.0, 0.0))
     assert not ctrl.finished
+
+
+def test_command_sent_resets_the_extension_and_controlled_point():
+    ctrl = LinearizingController(P)
+    pose, eta = (0.0, -0.0717, math.pi / 2), (0.0, 0.0)
+    ctrl.reset(0.0, pose, eta)
+    ctrl.update(0.0, 0.1, pose, eta, seed000_line(1.0).sample(0.0))
+    assert ctrl.setpoints != (0.0, 0.0)
+    ctrl.command_sent(0.05, 0.0)
+    assert DynamicModel(P).body_rates(*ctrl.setpoints) == pytest.approx((0.05, 0.0))
+    assert ctrl.controlled_point(pose) == pytest.approx((0.0, -0.0717 + P.lookahead_m))
