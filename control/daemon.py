@@ -31,7 +31,7 @@ from typing import Any
 
 import structlog
 
-from arcos.constants import Command, PacketType
+from arcos.constants import Command, PacketType, command_names
 from arcos.errors import ArcosError, ConnectError, LinkLost, TransportError
 from control.config import Config
 from control.fieldlog import FieldLog, TrackStats
@@ -59,7 +59,7 @@ class DaemonError(RuntimeError):
 # -------------------------------------------------------------------- names for packets
 
 _PACKET_NAMES = {int(p): p.name for p in PacketType}
-_COMMAND_NAMES = {int(c): c.name for c in Command}
+_COMMAND_NAMES = {int(c): "/".join(command_names(int(c))) for c in Command}
 
 
 def packet_type_name(ptype: int) -> str:
@@ -68,7 +68,8 @@ def packet_type_name(ptype: int) -> str:
 
 
 def command_name(raw: bytes) -> str:
-    """``Command`` name of an encoded client packet (``FA FB count cmd ...``), else ``0x..``."""
+    """``Command`` name(s) of an encoded client packet (``FA FB count cmd ...``), else ``0x..``;
+    numbers with several names give all of them (``SYNC1/OPEN``)."""
     if len(raw) < 4:
         return "short"
     return _COMMAND_NAMES.get(raw[3], f"0x{raw[3]:02x}")
