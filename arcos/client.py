@@ -127,6 +127,7 @@ class ArcosClient:
         on_sip: ``on_sip(state)`` for every SIP, as a :class:`RobotState`.
         switch_baud: allow the HOSTBAUD switch on serial links (§4.2 step 6).
         url: a name for messages (default: the transport's ``url`` or its repr).
+        connect_timeout_s: handshake limit used when ``with`` connects the client.
     """
 
     def __init__(
@@ -142,6 +143,7 @@ class ArcosClient:
         on_sip: Callable[[RobotState], None] | None = None,
         switch_baud: bool = True,
         url: str | None = None,
+        connect_timeout_s: float = 10.0,
     ) -> None:
         if isinstance(transport, str):
             url = url or transport
@@ -149,6 +151,7 @@ class ArcosClient:
         self.transport = transport
         self.url = url or getattr(transport, "url", None) or repr(transport)
         self._clock = clock if clock is not None else MonotonicClock()
+        self.connect_timeout_s = connect_timeout_s
         self.on_rx, self.on_tx, self.on_sip = on_rx, on_tx, on_sip
         serial_link = bool(getattr(transport, "is_serial", False))
         self._conn = Connection(
@@ -415,7 +418,7 @@ class ArcosClient:
         self._install_sigterm()
         try:
             if not self.is_connected:
-                self.connect()
+                self.connect(self.connect_timeout_s)
         except BaseException:
             self.close()
             self._restore_sigterm()

@@ -464,7 +464,7 @@ class Connection:
             self._fail(out, f"link lost during the handshake: {reason}")
             return
         self._goto(State.LOST, None)
-        log.warning("arcos link lost", reason=reason)
+        log.info("arcos link lost", reason=reason)
         out.append(LinkDown(reason))
 
     # --- internals: packets ---------------------------------------------------------------
@@ -688,7 +688,7 @@ class Connection:
     def _fail(self, out: list[Event], reason: str) -> None:
         tried, heard = self.describe_attempts()
         self._goto(State.FAILED, None)
-        log.warning("arcos handshake failed", reason=reason, tried=tried, heard=heard)
+        log.info("arcos handshake failed", reason=reason, tried=tried, heard=heard)
         out.append(HandshakeFailed(reason, tried, heard))
 
     def describe_attempts(self) -> tuple[str, str]:

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     out: TextIO = sys.stdout
     err: TextIO = sys.stderr
     try:
-        client = ArcosClient.open(args.url, baud=args.baud,
+        client = ArcosClient.open(args.url, baud=args.baud, connect_timeout_s=args.timeout,
                                   switch_baud=not args.no_baud_switch)
     except TransportError as exc:
         print(f"powerbot probe: {exc}", file=err)
