@@ -5,8 +5,8 @@
 
 Paper mode (``control.paper.run_paper``; default physical parameters, T_s = 10 ms, RK4,
 linearizing controller with K_p 3, K_v 7): each velocity source drives the controller on
-seed 000's line (U 0.3 m/s) and circle (R 31 m, U 1 m/s) and on a figure eight
-(lemniscate, half-width 2 m, period 40 s), with Gaussian pose noise sigma = 0, 0.1 mm / 0.1 mrad
+seed 000's line (U 0.3 m/s) and circle (R 31 m, U 1 m/s), on a figure eight
+(lemniscate, half-width 2 m, period 40 s) and on the compact circle (R 3.1 m, U 0.3 m/s), with Gaussian pose noise sigma = 0, 0.1 mm / 0.1 mrad
 and 1 mm / 1 mrad on the measured axle pose. Reported, per run: RMS and max of the wheel-rate
 estimate error against the simulator's truth (both wheels, t >= 5 s) and the tracking error
 |e| of the look-ahead point (RMS and max over t >= 10 s, and the time after which |e| stays
@@ -15,9 +15,11 @@ below 1 cm). The "true" row is the controller fed the simulator's true wheel rat
 A second table repeats the line and circle with every parameter of the controller and the
 observer off by +10 % (seed 000's robustness case), 0.1 mm noise.
 
-The full ARCOS path (lockstep PowerBot: encoder quantisation, 100 ms SIPs, SIP-measured
-wheel speeds) is added by ``_wire_rows`` when ``sim.lockstep`` and ``control.loop`` are
-available; otherwise the table says it is missing.
+A third table runs the full ARCOS path: ``ArcosClient`` against the lockstep simulated
+PowerBot (``sim.lockstep``: firmware wheel control with its acceleration limits, encoder
+quantisation, 100 ms SIPs, 15-bit odometry) driven by ``control.loop.ControlLoop`` at the
+SIP cycle, the linearizing controller through its dynamic extension, with the SIP-measured
+wheel speeds as a fourth source.
 """
 
 from __future__ import annotations
@@ -32,7 +34,12 @@ from typing import Any
 import numpy as np
 
 from control.paper import run_paper
-from control.references import FigureEightReference, seed000_circle, seed000_line
+from control.references import (
+    FigureEightReference,
+    seed000_circle,
+    seed000_circle_compact,
+    seed000_line,
+)
 from observer import LearningSchedule, make_estimator
 from sim.model import PhysicalParams
 
@@ -51,6 +58,7 @@ def _references() -> list[tuple[str, Any]]:
         ("line", seed000_line(0.3, DURATION_S)),
         ("circle", seed000_circle(duration_s=DURATION_S)),
         ("eight", FigureEightReference(half_width_m=2.0, period_s=40.0, duration_s=DURATION_S)),
+        ("circle R 3.1 m", seed000_circle_compact(DURATION_S)),
     ]
 
 
@@ -144,13 +152,100 @@ def robustness_table() -> list[str]:
     return lines
 
 
+def _wire_references() -> list[tuple[str, Any]]:
+    """Line and eight as in paper mode; the circle is seed 000's compact reading.
+
+    Seed 000's R 31 m circle does not fit the wire path: ARCOS odometry is 15-bit (the start
+    31 m from the centre is read as signed at the first SIP), and U = 1 m/s equals the
+    PowerBot's speed limit, so the robot can never catch up with the reference (all sources
+    alike: a constant 1.2 m lag). The decimetre reading (R 3.1 m, U 0.3 m/s, start
+    (0.5, 3.06, 225 deg) of G; model.md §6) is used instead.
+    """
+    refs = _references()
+    return [refs[0], refs[3], refs[2]]
+
+
+def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float) -> dict[str, float]:
+    """One lockstep run: ArcosClient <-> LockstepRobot on a virtual clock, ControlLoop at
+    ``period_s`` (the SIP cycle), linearizing controller through its dynamic extension."""
+    from arcos.client import ArcosClient
+    from control.linearizing import LinearizingController, LinearizingGains
+    from control.loop import ControlLoop
+    from control.safety import Limits
+    from control.velocity import make_velocity_source
+    from sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock(0.0)
+    ip = reference.initial_pose
+    if ip is not None:
+        axle = ip.axle(PLANT.com_offset_m)
+    else:  # at rest with P on the reference start, as in paper mode
+        s0 = reference.sample(0.0)
+        ell = PLANT.lookahead_m
+        axle = (s0.x_m - ell * math.cos(s0.th_rad), s0.y_m - ell * math.sin(s0.th_rad), s0.th_rad)
+    robot = LockstepRobot(clock, initial_pose=axle, seed=1)
+    client = ArcosClient(robot.transport(), clock=clock)
+    rows: list[tuple[float, float, float, float, float, float]] = []
+    try:
+        client.connect(timeout_s=10.0)
+        client.enable_motors(True)
+        while client.state is None:
+            client.poll(0.05)
+        limits = Limits.from_robot(client.params, client.config)
+        ctrl = LinearizingController(PLANT, LinearizingGains(3.0, 7.0), limits=limits)
+        vs = make_velocity_source(kind, wheel_radius_m=PLANT.wheel_radius_m,
+                                  half_track_m=PLANT.half_track_m, **est_kw)
+
+        def on_record(rec: Any) -> None:
+            tr = robot.truth()
+            rows.append((rec.t, rec.wr_est, rec.wl_est, tr["w_r_rad_s"], tr["w_l_rad_s"],
+                         rec.e_track))
+
+        ControlLoop(clock, client, ctrl, reference, vs, period_s=period_s,
+                    on_record=on_record).run(duration_s=DURATION_S)
+    finally:
+        client.close()
+    a = np.array(rows)
+    t = a[:, 0]
+    m_est = t >= 5.0
+    d = np.concatenate([a[m_est, 1] - a[m_est, 3], a[m_est, 2] - a[m_est, 4]])
+    w_mean = float(np.mean(np.abs(a[m_est, 3:5])))
+    e = a[:, 5]
+    m_trk = t >= 10.0
+    return {
+        "est_rms": float(np.sqrt(np.mean(d * d))), "est_max": float(np.max(np.abs(d))),
+        "w_mean": w_mean, "trk_rms": float(np.sqrt(np.mean(e[m_trk] ** 2))),
+        "trk_max": float(np.max(e[m_trk])), "settle": _settle(t, e),
+    }
+
+
 def _wire_rows() -> tuple[list[str], str]:
     """Rows of the full ARCOS path, or an explanation of why there are none."""
     try:
-        from benchmarks._wire_compare import wire_table  # type: ignore[import-not-found]
+        import arcos.client  # noqa: F401
+        import control.loop  # noqa: F401
+        import sim.lockstep  # noqa: F401
     except ImportError as exc:
         return [], f"not available in this build ({exc})"
-    return wire_table()
+    period = 0.1
+    steps = round(1.0 / period)  # training steps per second at the SIP rate
+    decay = LearningSchedule(kind="step", alpha_floor=0.1, start_step=5 * steps,
+                             decay_steps=2.0 * steps)
+    sources: list[tuple[str, str, dict[str, Any]]] = [
+        ("sip", "sip", {}),
+        ("enn", "enn", {}),
+        ("enn a0.8->0.1", "enn", {"schedule": decay}),
+        ("kalman", "kalman", {}),
+        ("finite-difference", "finite-difference", {}),
+    ]
+    lines = [HEADER, RULE]
+    for ref_name, ref in _wire_references():
+        for name, kind, kw in sources:
+            m = _wire_run(ref, kind, kw, period)
+            lines.append(_fmt_metrics(name, ref_name, "quantised", m))
+    note = ("Estimate error is against the simulator's true wheel rates at the tick; tracking "
+            "error is the loop's own |P - P_ref| from the odometry pose (TickRecord.e_track).")
+    return lines, note
 
 
 def build(argv: Sequence[str] | None = None) -> str:
