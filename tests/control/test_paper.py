@@ -274,3 +274,34 @@ def test_figure_eight_tracked(controller):
     ref = FigureEightReference((0.0, 0.0), 2.0, 40.0)
     run = run_paper(ref, controller=controller, duration_s=39.9)
     assert run.rms_error(10.0) < (1e-3 if controller == "linearizing" else 1e-2)
+
+
+def test_physics_substeps_and_initial_wheel_rates():
+    base = _line_run(duration=10.0)
+    fine = _line_run(duration=10.0, substeps=10)
+    dev = np.abs(fine.error - _analytic_error(fine.t, 0.3)).max()
+    assert dev <= 2e-3
+    assert 0 < np.abs(fine.p - base.p).max() < 1e-4
+    moving = run_paper(seed000_line(0.3, 5.0), duration_s=1.0,
+                       initial_wheel_rates=(1.0, 1.0))
+    assert moving.wheel_rates[0] == pytest.approx((1.0, 1.0))
+    with pytest.raises(ControllerError, match="kanayama_mode"):
+        run_paper(seed000_line(), controller="kanayama", kanayama_mode="dynamic")
+
+
+def test_limits_in_paper_mode_bound_the_plant():
+    from control.safety import Limits
+
+    lim = Limits(v_max=0.25, w_max=0.4, accel=0.1, decel=0.1, rot_accel=0.3, rot_decel=0.3)
+    run = _line_run(0.2, duration=30.0, limits=lim)
+    assert run.saturations > 0
+    dv = np.diff(run.v) / run.dt_s
+    dw = np.diff(run.w) / run.dt_s
+    assert np.abs(dv).max() <= 0.1 * 1.02
+    assert np.abs(dw).max() <= 0.3 * 1.02
+    assert run.v.max() <= 0.25 + 0.1 * run.dt_s
+    unlimited = _line_run(0.2, duration=30.0)
+    assert np.abs(np.diff(unlimited.w)).max() / unlimited.dt_s > 0.3 * 1.5  # limits did bite
+    # the reference (0.2 m/s) is inside the limits: it still converges, later
+    assert run.settling_time(0.01) > unlimited.settling_time(0.01)
+    assert run.error_norm[-1] < 0.01
