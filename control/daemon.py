@@ -68,11 +68,17 @@ def packet_type_name(ptype: int) -> str:
 
 
 def command_name(raw: bytes) -> str:
-    """``Command`` name(s) of an encoded client packet (``FA FB count cmd ...``), else ``0x..``;
-    numbers with several names give all of them (``SYNC1/OPEN``)."""
-    if len(raw) < 4:
-        return "short"
-    return _COMMAND_NAMES.get(raw[3], f"0x{raw[3]:02x}")
+    """``Command`` name(s) of one write of client packets (``FA FB count cmd ...``).
+
+    A number with several names gives all of them (``SYNC1/OPEN``); a write holding several
+    packets names each, joined by ``+`` (``VEL+RVEL``); ``0x..`` for an unknown number.
+    """
+    names = []
+    i = 0
+    while i + 3 < len(raw) and raw[i] == 0xFA and raw[i + 1] == 0xFB:
+        names.append(_COMMAND_NAMES.get(raw[i + 3], f"0x{raw[i + 3]:02x}"))
+        i += 3 + raw[i + 2]
+    return "+".join(names) if names else "short"
 
 
 # -------------------------------------------------------------------- reference framing

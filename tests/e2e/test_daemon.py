@@ -1,0 +1,152 @@
+"""`powerbot run` end to end: lockstep and real-time pty runs against the simulated PowerBot,
+the log checked against docs/log-format.md, and config errors that leave the robot untouched."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import subprocess
+import sys
+
+import pytest
+
+from control.fieldlog import read_log, validate_log
+
+PY = sys.executable
+RMS_BOUND_M = 0.02  # issue 4: < 2 cm RMS on the circle after 10 s (linearizing controller)
+
+
+def powerbot(*args, cwd, timeout=60, **kw):
+    return subprocess.run([PY, "-m", "control.cli", "--log-level", "error", *map(str, args)],
+                          cwd=cwd, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def _check_log(path, *, exit_kind):
+    c = read_log(path)
+    assert c.torn is None
+    assert validate_log(c) == []
+    s = c.summary
+    assert s["exit"] == exit_kind
+    sess = c.session
+    assert sess["identity"]["subclass"] == "powerbot" and sess["robot_config"] is not None
+    assert sess["config"]["run"]["trajectory"] == "seed000-circle-compact"
+    tx = {r["type"] for r in c.of("tx")}
+    assert {"VEL+RVEL", "ENABLE", "SYNC0/PULSE", "SYNC1/OPEN", "CONFIG"} <= tx
+    assert any(r["type"].startswith("SIP_") for r in c.of("rx"))
+    return c
+
+
+@pytest.mark.parametrize("controller, source", [
+    ("linearizing", "enn"), ("linearizing", "sip"), ("kanayama", "kalman"),
+])
+def test_lockstep_circle_completes_and_tracks(tmp_path, controller, source):
+    p = powerbot("run", "--lockstep", "--trajectory", "seed000-circle-compact",
+                 "--controller", controller, "--velocity-source", source,
+                 "--log", "run.jsonl", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "reference completed" in p.stderr
+    c = _check_log(tmp_path / "run.jsonl", exit_kind="completed")
+    s = c.summary
+    assert s["ticks"] == len(c.of("tick")) >= 600  # the 60 s reference at 10 Hz
+    assert s["window_ticks"] >= 500 and s["settle_s"] == 10.0
+    assert s["rmse_track"] < RMS_BOUND_M, s
+    assert s["reconnects"] == 0 and s["time_without_link_s"] == 0.0
+    # the run ends stopped: the last command is zero and motors were disabled on close
+    last_vel = [r for r in c.of("tx") if r["type"] == "VEL+RVEL"][-1]
+    assert last_vel["hex"] == "fafb060b3b00000b3b" + "fafb06153b0000153b"
+    enable = [r["hex"] for r in c.of("tx") if r["type"] == "ENABLE"]
+    assert enable[0] == "fafb06043b0100053b" and enable[-1] == "fafb06043b0000043b"
+    # ground truth beside the log, on the same clock
+    truth = (tmp_path / "run.truth.jsonl").read_text().splitlines()
+    assert json.loads(truth[0])["schema"] == "powerbot.truth/1" and len(truth) > 2000
+    assert c.session["truth_t0_s"] == 0.0
+
+
+def test_realtime_run_over_a_pty_with_the_child_simulator(tmp_path):
+    """No URL, no --lockstep: a child `powerbot sim` on a pty, reached like a real robot."""
+    p = powerbot("run", "--trajectory", "seed000-circle-compact", "--duration", "12.5",
+                 "--log", "rt.jsonl", cwd=tmp_path, timeout=60)
+    assert p.returncode == 0, p.stderr
+    c = _check_log(tmp_path / "rt.jsonl", exit_kind="duration")
+    s = c.summary
+    assert c.session["url"].startswith("/dev/pts/")
+    assert 120 <= s["ticks"] <= 127 and s["window_ticks"] >= 20
+    assert s["rmse_track"] < RMS_BOUND_M, s
+    assert s["overruns"] <= 2
+    assert 12.0 < s["duration_s"] < 16.0
+    assert (tmp_path / "rt.truth.jsonl").stat().st_size > 10000
+
+
+# ------------------------------------------------------------------------ refusals
+
+def _quiet_pty():
+    """A pty pair: the slave path is the 'robot'; whatever a client writes shows up on master."""
+    master, slave = os.openpty()
+    return master, slave, os.ttyname(slave)
+
+
+def _bytes_sent(master, wait_s=0.3):
+    r, _, _ = select.select([master], [], [], wait_s)
+    return os.read(master, 4096) if r else b""
+
+
+@pytest.mark.parametrize("yaml_text, key", [
+    ("run:\n  controler: kanayama\n", "run.controler"),
+    ("reconnect:\n  max_failures: many\n", "reconnect.max_failures"),
+    ("link:\n  link_timeout_s: 0.0\n", "link.link_timeout_s"),
+    ("run:\n  trajectory: no-such-preset\n", "run.trajectory"),
+    ("controller:\n  kanayama:\n    kx: -1\n", "controller.kanayama.kx"),
+])
+def test_bad_config_exits_2_and_sends_nothing(tmp_path, yaml_text, key):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml_text)
+    master, slave, path = _quiet_pty()
+    try:
+        p = powerbot("run", path, "--config", cfg, "--log", "x.jsonl", cwd=tmp_path)
+        assert p.returncode == 2
+        assert key in p.stderr and "config error" in p.stderr
+        if key != "run.trajectory":
+            assert str(cfg) in p.stderr
+        assert "Traceback" not in p.stderr
+        assert _bytes_sent(master) == b""            # the robot was never touched
+        assert not (tmp_path / "x.jsonl").exists()   # nothing started, not even the log
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_bad_flags_and_existing_log_exit_2_before_connecting(tmp_path):
+    master, slave, path = _quiet_pty()
+    try:
+        p = powerbot("run", path, "--duration", "-3", "--log", "x.jsonl", cwd=tmp_path)
+        assert p.returncode == 2 and "<command line>" in p.stderr and "run.duration_s" in p.stderr
+        p = powerbot("run", path, "--sim-fault", "hangup@1", "--log", "x.jsonl", cwd=tmp_path)
+        assert p.returncode == 2 and "--sim-fault" in p.stderr
+        log = tmp_path / "old.jsonl"
+        log.write_text("precious\n")
+        p = powerbot("run", path, "--log", log, cwd=tmp_path)
+        assert p.returncode == 2 and "--force" in p.stderr
+        assert log.read_text() == "precious\n"       # never silently truncated
+        assert _bytes_sent(master) == b""
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_no_robot_answering_is_a_clear_error(tmp_path):
+    cfg = tmp_path / "fast.yaml"
+    cfg.write_text("link:\n  connect_timeout_s: 1.0\n")
+    master, slave, path = _quiet_pty()
+    try:
+        p = powerbot("run", path, "--config", cfg, "--log", "n.jsonl", cwd=tmp_path)
+        assert p.returncode == 3, p.stderr
+        assert "could not connect" in p.stderr and path in p.stderr
+        assert "Traceback" not in p.stderr
+        sent = _bytes_sent(master, 0.1)
+        assert b"\xfa\xfb\x06\x04\x3b\x01" not in sent  # never ENABLE 1
+        c = read_log(tmp_path / "n.jsonl")
+        assert validate_log(c) == [] and c.summary["exit"] == "connect_failed"
+    finally:
+        os.close(master)
+        os.close(slave)
