@@ -117,7 +117,7 @@ def _schedule(p: Plant, t: float) -> None:
 def _closed_loop(dt: float) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
     p = Plant(config=PlantConfig(control_period_s=PERIOD_S, physics_dt_s=dt))
     poses, taus = [], []
-    for k in range(int(round(DURATION_S / PERIOD_S))):
+    for k in range(round(DURATION_S / PERIOD_S)):
         if k % 10 == 0:
             _schedule(p, k * PERIOD_S)
         p.advance(PERIOD_S)
@@ -130,7 +130,7 @@ def _closed_loop(dt: float) -> tuple[list[tuple[float, float]], list[tuple[float
 def _open_loop(taus: list[tuple[float, float]], dt: float) -> list[tuple[float, float]]:
     m = DynamicModel(PhysicalParams())
     s = m.state_from_axle(0.0, 0.0, 0.0)
-    n = int(round(PERIOD_S / dt))
+    n = round(PERIOD_S / dt)
     out = []
     for tau in taus:
         for _ in range(n):

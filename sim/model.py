@@ -32,25 +32,25 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "SimError",
-    "PhysicalParamsError",
-    "PhysicalParams",
     "INERTIAL_FIELDS",
     "KINEMATIC_FIELDS",
     "PRESETS",
-    "preset",
-    "load_physical_params",
-    "SeedData",
-    "Identification",
-    "identify_from_seed",
     "DynamicModel",
+    "Identification",
+    "PhysicalParams",
+    "PhysicalParamsError",
+    "SeedData",
+    "SimError",
     "State",
     "axle_from_com",
-    "com_from_axle",
-    "wheel_rates",
     "body_rates",
+    "com_from_axle",
     "constraint_matrix",
+    "identify_from_seed",
+    "load_physical_params",
     "null_space_basis",
+    "preset",
+    "wheel_rates",
 ]
 
 State = tuple[float, float, float, float, float, float, float]
@@ -460,11 +460,27 @@ class DynamicModel:
     """Reduced Euler–Lagrange dynamics ``H η̇ + C(φ̇) η + B η = τ_w`` (model.md §2.3).
 
     ``H = [[h1, h2], [h2, h1]]``, ``C = coriolis_k · φ̇ · [[0, 1], [-1, 0]]``, ``B = b_visc I``.
-    Floats only on the hot path; instances are immutable after construction.
+    Floats only on the hot path; nothing mutates an instance after construction.
     """
 
-    __slots__ = ("params", "r", "b", "d", "c", "m", "i_g", "i_w", "h1", "h2", "coriolis_k",
-                 "viscous", "_det", "_hi11", "_hi12", "_half_r")
+    __slots__ = (
+        "_det",
+        "_half_r",
+        "_hi11",
+        "_hi12",
+        "b",
+        "c",
+        "coriolis_k",
+        "d",
+        "h1",
+        "h2",
+        "i_g",
+        "i_w",
+        "m",
+        "params",
+        "r",
+        "viscous",
+    )
 
     def __init__(self, params: PhysicalParams | None = None) -> None:
         p = params or PhysicalParams()

@@ -55,15 +55,15 @@ from sim.model import (
 )
 
 __all__ = [
-    "PlantError",
-    "PlantConfig",
-    "SimConfig",
-    "Sensing",
-    "Odometry",
-    "Truth",
-    "Plant",
-    "load_sim_config",
     "SIM_CONFIG_DIR",
+    "Odometry",
+    "Plant",
+    "PlantConfig",
+    "PlantError",
+    "Sensing",
+    "SimConfig",
+    "Truth",
+    "load_sim_config",
 ]
 
 log = structlog.get_logger(__name__)
@@ -119,6 +119,7 @@ class PlantConfig:
     odometry_track_scale: float = 1.0
     speed_noise_std_m_s: float = 0.0
     encoder_noise_std_counts: float = 0.0
+    saturation_slip_ratio: float = 0.0
     seed: int = 0
     stall_time_s: float = 0.1
     stall_speed_m_s: float = 0.01
@@ -140,7 +141,8 @@ class PlantConfig:
                     math.isfinite(v) and v > 0):
                 raise PlantError("PlantConfig", name, "a finite number > 0", v)
         for name in ("speed_noise_std_m_s",
-                     "encoder_noise_std_counts", "stall_speed_m_s", "disabled_damping_nm_s",
+                     "encoder_noise_std_counts", "saturation_slip_ratio", "stall_speed_m_s",
+                     "disabled_damping_nm_s",
                      "heading_tolerance_rad", "move_tolerance_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
@@ -301,7 +303,7 @@ def _ramp(cur: float, target: float, up: float, down: float, dt: float) -> float
 
 
 def _clamp(x: float, lim: float) -> float:
-    return lim if x > lim else (-lim if x < -lim else x)
+    return lim if x > lim else max(x, -lim)
 
 
 def _wrap(a: float) -> float:
@@ -339,7 +341,7 @@ class Plant:
         self._start = float(start_s)
         self._clock = self._start
         self._ticks = 0
-        self._nsub = int(round(c.control_period_s / c.physics_dt_s))
+        self._nsub = round(c.control_period_s / c.physics_dt_s)
         self._rng = random.Random(c.seed)
         # firmware geometry (may differ from truth: calibration mismatch)
         self._r_fw = p.wheel_radius_m * c.odometry_radius_scale
@@ -389,6 +391,8 @@ class Plant:
         # sensing
         self._counts = [0, 0]             # right, left (unbounded ints)
         self._noise_counts = [0, 0]
+        self._slip = [0.0, 0.0]           # encoder-visible extra wheel angle from slip
+        self._th_prev = [0.0, 0.0]
         self._odo = [xa, ya, th]
         self._stall_timer = [0.0, 0.0]
         self._stall = [False, False]
@@ -410,10 +414,9 @@ class Plant:
     def advance_to(self, t_s: float) -> None:
         """Advance to the last control-period boundary at or before ``t_s`` (the requested
         time is remembered, so successive short advances add up)."""
-        if t_s > self._clock:
-            self._clock = t_s
+        self._clock = max(self._clock, t_s)
         period = self.config.control_period_s
-        n = int(math.floor((self._clock - self._start) / period + 1e-9)) - self._ticks
+        n = math.floor((self._clock - self._start) / period + 1e-9) - self._ticks
         for _ in range(n):
             self._tick()
 
@@ -471,10 +474,8 @@ class Plant:
         c = self.config
         if self._move is not None and abs(self._move_remaining()) > c.move_tolerance_m:
             return False
-        if self._head_goal is not None and abs(_wrap(self._head_goal - self._odo[2])) > \
-                c.heading_tolerance_rad:
-            return False
-        return True
+        return self._head_goal is None or abs(_wrap(self._head_goal - self._odo[2])) <= \
+            c.heading_tolerance_rad
 
     def stop(self) -> None:
         """STOP: all setpoints to zero, decelerating at the configured decel."""
@@ -791,8 +792,17 @@ class Plant:
         cpr = self._cpr
         dc = self._dc
         inc = [0, 0]
+        slip_ratio = c.saturation_slip_ratio
         for i in (0, 1):
-            raw = math.floor(s[3 + i] * cpr)
+            th = s[3 + i]
+            if slip_ratio and self._sat[i]:
+                # saturated torque: the tyre slips; driving it spins ahead of the ground,
+                # braking it lags behind (encoder-level slip: the body keeps the no-slip model)
+                d_th = th - self._th_prev[i]
+                self._slip[i] += slip_ratio * abs(d_th) * (
+                    1.0 if self._tau_w[i] * s[5 + i] > 0 else -1.0)
+            self._th_prev[i] = th
+            raw = math.floor((th + self._slip[i]) * cpr)
             if c.encoder_noise_std_counts:
                 self._noise_counts[i] += round(self._rng.gauss(0.0, c.encoder_noise_std_counts))
             new = raw + self._noise_counts[i]

@@ -7,6 +7,8 @@ import random
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sim.model import (
     DynamicModel,
@@ -131,7 +133,7 @@ def test_item5_axle_never_slips_sideways_and_g_circles_a():
     x_g, y_g, phi = com_from_axle(1.0, 2.0, 0.3)
     state = (x_g, y_g, phi, 0.0, 0.0, 1.0, -1.0)
     for _ in range(5000):
-        dx, dy, dphi, dtr, dtl, _, _ = m.derivative(state, (0.0, 0.0))
+        dphi = m.derivative(state, (0.0, 0.0))[2]
         h = 1e-3
         # integrate kinematics only (η held)
         state = m.rk4_step(state, m.computed_torque((1.0, -1.0), dphi, (0.0, 0.0)), h)
@@ -224,3 +226,16 @@ def test_motor_torque_saturation_through_gearbox():
     assert m.saturate_wheel_torque((100.0, -100.0)) == pytest.approx((40.14, -40.14))
     assert m.wheel_to_motor_torque(m.motor_to_wheel_torque((1.5, -0.5))) == pytest.approx(
         (1.5, -0.5))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(phi=st.floats(-20, 20), w_r=st.floats(-15, 15), w_l=st.floats(-15, 15),
+       t_r=st.floats(-100, 100), t_l=st.floats(-100, 100), d=st.floats(-0.3, 0.3))
+def test_property_reduced_model_is_the_constrained_model(phi, w_r, w_l, t_r, t_l, d):
+    m = DynamicModel(PhysicalParams(com_offset_m=d))
+    state = (0.0, 0.0, phi, 0.0, 0.0, w_r, w_l)
+    qdot = m.derivative(state, (t_r, t_l))[:5]
+    assert np.abs(constraint_matrix(phi, m.params) @ np.array(qdot)).max() < 1e-10
+    qdd_full, _ = m.full_dynamics(state[:5], qdot, (t_r, t_l))
+    qdd_red = m.reduced_acceleration(state, (t_r, t_l))
+    assert np.abs(qdd_full - qdd_red).max() < 1e-9 * max(1.0, np.abs(qdd_full).max())

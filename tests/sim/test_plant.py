@@ -11,15 +11,15 @@ from sim.plant import (
     Plant,
     PlantConfig,
     PlantError,
+    _wrap32,
     load_sim_config,
     plant_from_config,
 )
-from sim.plant import _wrap32  # noqa: PLC2701 - the 32-bit counter wrap is worth its own check
 
 
 def _run(p: Plant, seconds: float, dt: float = 0.01):
     out = []
-    for _ in range(int(round(seconds / dt))):
+    for _ in range(round(seconds / dt)):
         p.advance(dt)
         out.append(p.truth())
     return out
@@ -120,7 +120,7 @@ def test_odometry_matches_truth_within_quantisation_on_a_straight_run():
     assert abs(th - tth) < 1e-9
     assert math.hypot(tx - 0.5, ty + 1.0) > 9.0
     # counts agree with the wheel travel
-    left, right = p.encoder_counts()
+    left, _right = p.encoder_counts()
     travel = p.truth().th_l_rad * 0.135
     assert abs(left * 0.5813e-3 - travel) <= 0.5813e-3
 
@@ -203,7 +203,8 @@ def test_emergency_stop_brakes_harder_than_stop():
         return p.true_pose()[0] - x0
 
     d_estop, d_stop = stop_distance(True), stop_distance(False)
-    assert d_estop < 0.2 < 0.6 < d_stop    # ~0.11 m vs 1/(2·0.6) = 0.83 m
+    assert d_estop < 0.2    # ~0.11 m at the torque limit
+    assert d_stop > 0.6     # 1/(2·0.6) = 0.83 m at the profile decel
 
 
 def test_motors_disabled_no_drive_torque_and_coast_to_rest():
@@ -250,7 +251,7 @@ def test_heading_and_move_targets():
     p.set_move_target(1.0)
     _run(p, 8.0)
     assert p.motion_done
-    x, y, th = p.odometry()
+    x, y, _th = p.odometry()
     assert (x, y) == pytest.approx((0.0, 1.0), abs=0.01)
     p.set_delta_heading(-math.pi / 2)
     _run(p, 5.0)
@@ -312,3 +313,18 @@ def test_seed_literal_preset_also_follows_the_profile():
     t95 = next(tr.t_s for tr in log if tr.v_m_s >= 0.95)
     assert t95 == pytest.approx(0.95 / 0.3, rel=0.2)
     assert max(tr.v_m_s for tr in log) < 1.03
+
+
+def test_slip_when_saturating_makes_odometry_drift():
+    def odo_minus_truth(ratio: float) -> float:
+        p = Plant(config=PlantConfig(saturation_slip_ratio=ratio))
+        p.set_velocity(1.0, 0.0)
+        _run(p, 5.0)
+        p.emergency_stop()            # brakes at the torque limit: saturated for ~0.2 s
+        log = _run(p, 2.0)
+        assert any(tr.saturated_r for tr in log)
+        return p.odometry()[0] - p.true_pose()[0]
+
+    assert abs(odo_minus_truth(0.0)) < 2 * 0.5813e-3
+    # braking wheels lag the ground: odometry under-reads by ≈ ratio × braking distance
+    assert odo_minus_truth(0.1) == pytest.approx(-0.1 * 0.105, rel=0.35)
