@@ -286,3 +286,69 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
                     tracked_point="lookahead" if controller == "linearizing" else "axle",
                     dt_s=dt_s, meta={"kanayama_mode": kanayama_mode if controller ==
                                      "kanayama" else None, "substeps": substeps})
+
+
+# ------------------------------------------------------------------ figures for the README
+
+def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
+            with_enn: bool = True) -> list[dict[str, Any]]:
+    """Paper-mode tracking figures: RMS and max |e| for t >= ``t_from`` on the seed line, both
+    seed circles and a figure eight, for both controllers, with exact parameters and with
+    every parameter of ``sim.model.KINEMATIC_FIELDS + INERTIAL_FIELDS`` at +-10 % in the
+    controller (true velocities), plus the linearizing controller with the ENN observer.
+
+    |e| is measured at the *true* tracked point (P with the plant's ell; the axle for
+    Kanayama), so with kinematic errors it includes the ell_model - ell_true offset.
+    """
+    from control.references import (FigureEightReference, seed000_circle,
+                                     seed000_circle_compact, seed000_line)
+
+    plant = PhysicalParams()
+    end = duration_s + 1.0
+    refs = {"line U=0.3": seed000_line(0.3, end), "circle R=31 U=1": seed000_circle(
+        duration_s=end), "circle R=3.1 U=0.3": seed000_circle_compact(end),
+        "eight 4x2 m, 40 s": FigureEightReference((0.0, 0.0), 2.0, 40.0, duration_s=end)}
+    params = (("exact", plant), ("+10 %", plant.perturbed(1.1)),
+              ("-10 %", plant.perturbed(0.9)))
+    rows: list[dict[str, Any]] = []
+    for ref_name, ref in refs.items():
+        sources: list[tuple[str, str]] = [("linearizing", "true"), ("kanayama", "true")]
+        if with_enn:
+            sources.append(("linearizing", "enn"))
+        for ctrl, vs in sources:
+            for label, model in params:
+                source: Any = "true"
+                if vs == "enn":
+                    from observer import EnnObserver
+
+                    source = EnnObserver(model.wheel_radius_m, model.half_track_m, seed=0)
+                run = run_paper(ref, plant_params=plant, model_params=model, controller=ctrl,
+                                velocity_source=source, duration_s=duration_s)
+                rows.append({"reference": ref_name, "controller": ctrl, "velocity": vs,
+                             "params": label, "rms_m": run.rms_error(t_from),
+                             "max_m": run.max_error(t_from),
+                             "settle_1cm_s": run.settling_time(0.01)})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m control.paper``: print :func:`figures` as a Markdown table."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m control.paper", description=main.__doc__)
+    ap.add_argument("--t-from", type=float, default=10.0)
+    ap.add_argument("--duration", type=float, default=40.0)
+    ap.add_argument("--no-enn", action="store_true")
+    args = ap.parse_args(argv)
+    rows = figures(t_from=args.t_from, duration_s=args.duration, with_enn=not args.no_enn)
+    print(f"| reference | controller | velocity | params | RMS e, t>={args.t_from:g} s (mm) "
+          f"| max e (mm) | |e| < 1 cm after (s) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['reference']} | {r['controller']} | {r['velocity']} | {r['params']} | "
+              f"{1e3 * r['rms_m']:.2f} | {1e3 * r['max_m']:.2f} | {r['settle_1cm_s']:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

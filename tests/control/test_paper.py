@@ -305,3 +305,15 @@ def test_limits_in_paper_mode_bound_the_plant():
     # the reference (0.2 m/s) is inside the limits: it still converges, later
     assert run.settling_time(0.01) > unlimited.settling_time(0.01)
     assert run.error_norm[-1] < 0.01
+
+
+def test_figures_table():
+    from control.paper import figures
+
+    rows = figures(t_from=10.0, duration_s=15.0, with_enn=False)
+    assert len(rows) == 4 * 2 * 3
+    for r in rows:
+        if r["params"] == "exact":
+            assert r["rms_m"] < 0.01 and r["max_m"] < 0.015
+        elif r["controller"] == "linearizing":
+            assert r["rms_m"] > 0.05  # the lag of kinematic parameter errors
