@@ -300,8 +300,12 @@ def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
     |e| is measured at the *true* tracked point (P with the plant's ell; the axle for
     Kanayama), so with kinematic errors it includes the ell_model - ell_true offset.
     """
-    from control.references import (FigureEightReference, seed000_circle,
-                                     seed000_circle_compact, seed000_line)
+    from control.references import (
+        FigureEightReference,
+        seed000_circle,
+        seed000_circle_compact,
+        seed000_line,
+    )
 
     plant = PhysicalParams()
     end = duration_s + 1.0
