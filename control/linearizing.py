@@ -16,11 +16,11 @@ Outputs:
 * ``reset(t, pose, wheel_rates)`` / ``update(t, dt, pose, wheel_rates, ref) -> (v, w)``: the
   loop interface of ``docs/interfaces.md``. The extension state xi = (w_R*, w_L*) starts at
   the measured wheel rates and integrates xi += u dt each tick; (v, w) are xi's body rates,
-  sent as VEL + RVEL (1 mm/s and 1 deg/s wire resolution -- about 0.4 % of the seed's
-  0.3 m/s cruise, far below the tracking tolerances). VEL2 (per-wheel, in Vel2Divisor =
-  20 mm/s steps on a PowerBot, arcos-protocol.md) is the alternative: use
-  :meth:`LinearizingController.wheel_speed_setpoints`; its 20 mm/s step is 7 % of the
-  cruise wheel speed and shows up as a limit cycle of a few mm at P.
+  sent as VEL + RVEL (wire resolution 1 mm/s and 1 deg/s = 0.0175 rad/s; 1 mm/s is 0.3 % of
+  the seed's 0.3 m/s cruise). VEL2 (per-wheel rim speeds in Vel2Divisor = 20 mm/s steps on a
+  PowerBot, arcos-protocol.md) is the alternative: use
+  :meth:`LinearizingController.wheel_speed_setpoints`; its 20 mm/s step is 6.7 % of that
+  cruise speed, so expect visibly coarser tracking (not measured here).
 
 Which wheel rates feed the law in ``update`` is chosen by ``velocity_feedback``:
 ``"measured"`` (default; the ``wheel_rates`` argument, i.e. the pluggable velocity source) or
