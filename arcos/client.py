@@ -33,7 +33,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import FrameType
-from typing import Any
+from typing import Any, Self
 
 import structlog
 
@@ -414,7 +414,7 @@ class ArcosClient:
                 log.info("arcos transport close failed", error=repr(exc))
         log.info("arcos closed", url=self.url, stats=self.stats.to_dict())
 
-    def __enter__(self) -> ArcosClient:
+    def __enter__(self) -> Self:
         self._install_sigterm()
         try:
             if not self.is_connected:

@@ -65,23 +65,23 @@ from .errors import ArcosError, LinkLost
 from .packets import decode_packet
 
 __all__ = [
-    "State",
     "TRANSITIONS",
+    "WMS2",
+    "Closed",
+    "ConfigReceived",
+    "Connected",
     "Connection",
     "ConnectionStats",
     "Event",
+    "HandshakeFailed",
+    "IdentityReceived",
+    "LinkDown",
+    "PacketReceived",
+    "RobotReset",
     "Send",
     "SetBaud",
-    "PacketReceived",
-    "IdentityReceived",
-    "ConfigReceived",
     "SipReceived",
-    "Connected",
-    "LinkDown",
-    "RobotReset",
-    "HandshakeFailed",
-    "Closed",
-    "WMS2",
+    "State",
 ]
 
 log = structlog.get_logger(__name__)

@@ -34,7 +34,7 @@ import structlog
 
 from .errors import LinkLost, TransportError
 
-__all__ = ["Transport", "SerialTransport", "open_transport", "SCHEMES"]
+__all__ = ["SCHEMES", "SerialTransport", "Transport", "open_transport"]
 
 log = structlog.get_logger(__name__)
 

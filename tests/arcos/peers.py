@@ -29,9 +29,15 @@ from arcos.codec import Decoder, Packet
 from arcos.commands import decode_command
 from arcos.connection import Connection, Event, Send, SetBaud
 from arcos.constants import BAUD_FOR_CODE, Command
-from arcos.packets import ConfigPacket, Identity, Sip, encode_config, encode_identity, \
-    encode_sip, encode_sync_reply
-
+from arcos.packets import (
+    ConfigPacket,
+    Identity,
+    Sip,
+    encode_config,
+    encode_identity,
+    encode_sip,
+    encode_sync_reply,
+)
 
 _START_AT_FIRST_LOOK = float("-inf")
 

@@ -211,11 +211,10 @@ def test_context_manager_stops_and_closes_on_exception():
     clock = FakeClock()
     peer = ScriptedPeer()
     tr = PeerTransport(peer, clock)
-    with pytest.raises(RuntimeError):
-        with ArcosClient(tr, clock=clock) as c:
-            c.set_velocity(0.5, 0.0)
-            t = len(tr.writes)
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError), ArcosClient(tr, clock=clock) as c:
+        c.set_velocity(0.5, 0.0)
+        t = len(tr.writes)
+        raise RuntimeError("boom")
     assert _cmds_after(tr, t) == SHUTDOWN
     assert tr.closed and c.connection.state is State.CLOSED
 
@@ -225,13 +224,12 @@ def test_sigterm_inside_with_unwinds_through_close_and_restores_the_handler():
     clock = FakeClock()
     peer = ScriptedPeer()
     tr = PeerTransport(peer, clock)
-    with pytest.raises(SystemExit) as ei:
-        with ArcosClient(tr, clock=clock) as c:
-            c.set_velocity(0.5, 0.0)
-            t = len(tr.writes)
-            os.kill(os.getpid(), signal.SIGTERM)
-            for _ in range(100):  # the handler runs between bytecodes
-                c.poll(0.05)
+    with pytest.raises(SystemExit) as ei, ArcosClient(tr, clock=clock) as c:
+        c.set_velocity(0.5, 0.0)
+        t = len(tr.writes)
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100):  # the handler runs between bytecodes
+            c.poll(0.05)
     assert ei.value.code == 143
     assert _cmds_after(tr, t)[-4:] == SHUTDOWN
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
@@ -239,10 +237,9 @@ def test_sigterm_inside_with_unwinds_through_close_and_restores_the_handler():
 
 def test_keyboard_interrupt_inside_with_closes():
     c, peer, tr, clock = _client(connect=False)
-    with pytest.raises(KeyboardInterrupt):
-        with c:
-            t = len(tr.writes)
-            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt), c:
+        t = len(tr.writes)
+        raise KeyboardInterrupt
     assert _cmds_after(tr, t) == SHUTDOWN
 
 
@@ -328,3 +325,27 @@ def test_pty_hangup_mid_stream_raises_link_lost():
             c.close()
     finally:
         os.close(slave)
+
+
+# --- against the simulated PowerBot (sim, issue 3) ---------------------------------------------
+def test_client_drives_the_lockstep_robot_in_virtual_time():
+    from sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock(start=0.0)
+    robot = LockstepRobot(clock)
+    with ArcosClient(robot.transport(), clock=clock) as c:
+        assert c.identity.subclass == "powerbot" and c.config is not None
+        c.enable_motors(True)
+        c.poll(0.5)
+        assert c.state.motors_enabled
+        c.set_velocity(0.3, 0.0)
+        x0 = c.state.x_m
+        for _ in c.stream(3.0):  # keep-alive repeats VEL: the watchdog must not stop it
+            pass
+        assert c.state.v_m_s == pytest.approx(0.3, abs=0.03)
+        assert c.state.x_m - x0 == pytest.approx(0.3 * 3.0, rel=0.25)
+        c.set_velocity(0.0, math.radians(30))
+        for _ in c.stream(2.0):
+            pass
+        assert c.state.w_rad_s == pytest.approx(math.radians(30), abs=math.radians(4))
+    assert clock.now() < 30.0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import select
+import signal
 import socket
 import subprocess
 import sys
@@ -122,3 +124,35 @@ def test_probe_link_lost_mid_stream_exit_3(pty_pair, capsys):
     assert rc == 3
     assert "link lost" in err and len(err.strip().splitlines()) == 1
     assert all(json.loads(line) for line in out.splitlines())
+
+
+# --- against the simulated PowerBot (powerbot sim, issue 3) -----------------------------------
+@pytest.fixture
+def sim_pty():
+    proc = subprocess.Popen([sys.executable, "-m", "control.cli", "sim"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        r, _, _ = select.select([proc.stdout], [], [], 20)
+        assert r, "powerbot sim printed no ready line"
+        ready = json.loads(proc.stdout.readline())
+        assert ready["event"] == "ready"
+        yield ready["pty"]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def test_probe_reads_powerbot_sim_over_a_pty(sim_pty, capsys):
+    rc = main(["probe", sim_pty, "--seconds", "1", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert lines[0]["type"] == "identity" and lines[0]["subclass"] == "powerbot"
+    assert lines[2]["type"] == "config" and lines[2]["present"]
+    sips = [d for d in lines if d["type"] == "sip"]
+    assert 7 <= len(sips) <= 13
+    assert all(abs(d["v_m_s"]) < 1e-6 for d in sips)  # probe never moves the robot
+    assert lines[-1]["type"] == "summary" and lines[-1]["rx_rejected"] == {}
