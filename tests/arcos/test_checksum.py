@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arcos.checksum import checksum
@@ -43,6 +43,7 @@ def test_overflow_discarded() -> None:
     assert checksum(b"\xff\xff" * 1000) == (0xFFFF * 1000) & 0xFFFF
 
 
+@settings(derandomize=True)
 @given(st.binary(max_size=300))
 def test_matches_reference(body: bytes) -> None:
     assert checksum(body) == reference_checksum(body)

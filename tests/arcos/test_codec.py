@@ -193,6 +193,7 @@ def test_stall_recovers_packet_hidden_behind_false_header() -> None:
 bodies = st.binary(min_size=1, max_size=253)
 
 
+@settings(derandomize=True)
 @given(bodies)
 def test_encode_decode_identity(body: bytes) -> None:
     raw = encode_packet(body)
@@ -200,6 +201,7 @@ def test_encode_decode_identity(body: bytes) -> None:
     assert pkt.type == body[0] and pkt.payload == body[1:] and pkt.raw == raw
 
 
+@settings(derandomize=True)
 @given(st.binary(max_size=2000), st.lists(st.integers(1, 64), max_size=50),
        st.lists(st.floats(0, 0.3), max_size=50))
 def test_arbitrary_stream_never_raises(data: bytes, cuts: list[int], dts: list[float]) -> None:
@@ -224,7 +226,7 @@ garbage_chunks = st.lists(
 ).map(b"".join)
 
 
-@settings(max_examples=200)
+@settings(derandomize=True, max_examples=200)
 @given(
     st.lists(st.tuples(garbage_chunks, bodies), min_size=1, max_size=8),
     st.lists(st.integers(1, 40), min_size=1, max_size=30),

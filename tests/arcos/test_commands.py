@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arcos import commands as c
@@ -178,30 +178,35 @@ def test_decode_short_and_odd() -> None:
 cmd_numbers = st.integers(0, 255)
 
 
+@settings(derandomize=True)
 @given(cmd_numbers, st.integers(-32767, 32767))
 def test_int_roundtrip(cmd: int, v: int) -> None:
     (pkt,) = Decoder().feed(c.encode_command(cmd, v))
     assert c.decode_command(pkt) == c.ClientCommand(cmd, v)
 
 
+@settings(derandomize=True)
 @given(cmd_numbers, st.text(alphabet=st.characters(max_codepoint=127), max_size=199))
 def test_str_roundtrip(cmd: int, s: str) -> None:
     (pkt,) = Decoder().feed(c.encode_command(cmd, s))
     assert c.decode_command(pkt) == c.ClientCommand(cmd, s.encode())
 
 
+@settings(derandomize=True)
 @given(cmd_numbers, st.binary(max_size=199))
 def test_bytes_roundtrip(cmd: int, b: bytes) -> None:
     (pkt,) = Decoder().feed(c.encode_command(cmd, b))
     assert c.decode_command(pkt) == c.ClientCommand(cmd, b)
 
 
+@settings(derandomize=True)
 @given(cmd_numbers)
 def test_bare_roundtrip(cmd: int) -> None:
     (pkt,) = Decoder().feed(c.encode_command(cmd))
     assert c.decode_command(pkt) == c.ClientCommand(cmd, None)
 
 
+@settings(derandomize=True)
 @given(st.integers(-128, 127), st.integers(-128, 127))
 def test_vel2_roundtrip(left: int, right: int) -> None:
     (pkt,) = Decoder().feed(c.vel2(left * 0.02, right * 0.02, 20))
@@ -209,6 +214,7 @@ def test_vel2_roundtrip(left: int, right: int) -> None:
     assert c.split_2bytes(cmd.value) == (left, right)
 
 
+@settings(derandomize=True)
 @given(st.floats(-30.0, 30.0))
 def test_vel_rounds_to_mm(v: float) -> None:
     (pkt,) = Decoder().feed(c.vel(v))

@@ -210,7 +210,7 @@ def sips(draw: st.DrawFn) -> Sip:
     return Sip(**kw)
 
 
-@settings(max_examples=300)
+@settings(derandomize=True, max_examples=300)
 @given(sips())
 def test_sip_roundtrip(sip: Sip) -> None:
     raw = encode_sip(sip)
@@ -231,6 +231,7 @@ def configs(draw: st.DrawFn) -> ConfigPacket:
     return ConfigPacket(**kw)
 
 
+@settings(derandomize=True)
 @given(configs())
 def test_config_roundtrip(cfg: ConfigPacket) -> None:
     raw = encode_config(cfg)
@@ -241,12 +242,14 @@ def test_config_roundtrip(cfg: ConfigPacket) -> None:
     assert got == cfg
 
 
+@settings(derandomize=True)
 @given(latin, latin, latin)
 def test_identity_roundtrip(a: str, b: str, c: str) -> None:
     ident = Identity(a, b, c)
     assert decode_packet(one(encode_identity(ident))) == ident
 
 
+@settings(derandomize=True)
 @given(st.integers(0, 255), st.binary(max_size=250))
 def test_decode_arbitrary_never_raises(t: int, payload: bytes) -> None:
     decode_packet(Packet(t, payload, encode_packet(bytes((t,)) + payload[:200])))

@@ -50,7 +50,7 @@ def test_wrap_forward_and_back() -> None:
     assert u.update(0x1001, 0, 0)[0] == 0x1001 - 0x8000
 
 
-@settings(max_examples=300)
+@settings(derandomize=True, max_examples=300)
 @given(st.integers(-20000, 20000),
        st.lists(st.integers(-0x1000, 0x1000), min_size=1, max_size=200))
 def test_unwrap_tracks_true_counts(start: int, steps: list[int]) -> None:
@@ -72,7 +72,7 @@ def test_unwrap_tracks_true_counts(start: int, steps: list[int]) -> None:
         assert y - base_y == true_y + start
 
 
-@settings(max_examples=200)
+@settings(derandomize=True, max_examples=200)
 @given(st.floats(-math.pi, math.pi), st.lists(st.floats(-1.0, 1.0), max_size=200),
        st.sampled_from([0.00153, 0.001534, 2 * math.pi / 4096]))
 def test_heading_unwrap(start: float, steps: list[float], conv: float) -> None:
