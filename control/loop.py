@@ -110,8 +110,13 @@ class ControlLoop:
         reference: ``sample(t) -> RefSample`` and ``duration_s`` (None or inf: endless).
         velocity_source: ``update(state) -> (w_r, w_l)`` and ``reset()``.
         period_s: tick period T; None → the SIP cycle from the client's CONFIG, else 0.1 s.
-        limits: safety limits; None → the robot's (``Limits.from_robot``). Given limits are
-            capped to the robot's (a warning names the fields that were higher).
+        limits: safety limits; None → the robot's current ones (``Limits.from_robot``).
+            Given limits are capped to the robot's absolute ones (``Limits.absolute``; a
+            warning names the fields that were higher) and sent to the firmware at the start
+            of ``run`` (SETV/SETRV/SETA/SETRA through ``client.set_velocity_limits`` and
+            ``client.set_accel_limits``), so the firmware's own clamps and ramps agree.
+            Give the same limits to a controller that integrates its command (the
+            linearizing controller's dynamic extension), so it back-calculates on a clamp.
         on_record: called with each ``TickRecord``, after the command is sent.
         align_to_sip: put the grid ``sip_phase_s`` after a SIP's receipt.
         sip_phase_s: see ``align_to_sip``, s.
@@ -152,16 +157,18 @@ class ControlLoop:
         self.convergence_s = float(convergence_s)
         self.first_state_timeout_s = float(first_state_timeout_s)
         self.stop_on_fault = stop_on_fault
-        robot = Limits.from_robot(getattr(client, "params", None), getattr(client, "config", None))
+        params, config = getattr(client, "params", None), getattr(client, "config", None)
         if limits is None:
-            eff = robot
+            eff = Limits.from_robot(params, config)
         else:
-            high = limits.exceeding(robot)
+            top = Limits.absolute(params, config)
+            high = limits.exceeding(top)
             if high:
                 log.warning("limits_capped", fields=high, requested=limits.to_dict(),
-                            robot=robot.to_dict())
-            eff = limits.capped_to(robot)
+                            robot=top.to_dict())
+            eff = limits.capped_to(top)
         self.limits = eff
+        self._push_limits = limits is not None
         self.gate = SafetyGate(eff, rate_limit=rate_limit)
         self.wheel_radius_m = self._resolve_wheel_radius(wheel_radius_m)
         self.summary: LoopSummary | None = None
@@ -265,6 +272,8 @@ class ControlLoop:
         if ref_end is not None and not math.isfinite(ref_end):
             ref_end = None
         try:
+            if self._push_limits:
+                self._send_limits()
             t0 = self._start_time()
             k = 0
             last_used_t: float | None = None
@@ -314,6 +323,16 @@ class ControlLoop:
             self.summary = self._summarise(reason, error)
             log.info("loop_end", reason=reason, ticks=self.ticks, overruns=self.overruns)
         return self.summary
+
+    def _send_limits(self) -> None:
+        lim, client = self.limits, self.client
+        set_v = getattr(client, "set_velocity_limits", None)
+        set_a = getattr(client, "set_accel_limits", None)
+        if callable(set_v):
+            set_v(lim.v_max, lim.w_max)
+        if callable(set_a):
+            set_a(lim.accel, lim.decel, lim.rot_accel, lim.rot_decel)
+        log.info("limits_sent", **lim.to_dict())
 
     def _stop_robot(self, reason: str) -> None:
         try:

@@ -2,8 +2,10 @@
 
 Owns ``Limits`` (speed and acceleration bounds, SI) and ``SafetyGate`` (clamps a requested
 ``(v, w)`` to those bounds, counts and logs every clamp, and turns a non-finite request into a
-stop logged as a fault). The limits default to the robot's own (``RobotParams`` and the
-CONFIG packet's current maxima) and are never allowed above them.
+stop logged as a fault). The limits default to the robot's own current ones
+(``Limits.from_robot``: ``RobotParams`` and the CONFIG packet's current maxima and
+accelerations) and may be raised at most to its absolute ones (``Limits.absolute``: the
+param file's MaxVelocity and CONFIG's "Top" values), never above.
 
 The gate limits the *rate* of change between consecutive commands with the same trapezoid the
 firmware uses (accelerate with ``accel``, slow towards zero with ``decel``), so what the gate
@@ -92,6 +94,34 @@ class Limits:
                     add(name, getattr(config, attr, None), scale)
         base = cls()
         return replace(base, **{k: min(v) for k, v in cands.items() if v})
+
+    @classmethod
+    def absolute(cls, params: Any = None, config: Any = None) -> Limits:
+        """The robot's absolute limits: what the firmware can be *raised* to.
+
+        From the params' ``MaxVelocity``/``MaxRVelocity`` and CONFIG's "Top" fields
+        (``TransVelTop``, ``RotVelTop``, ``TransAccelTop``, ``RotAccelTop``, spec §6.1); a
+        field neither gives is the current limit (:meth:`from_robot`).
+        """
+        cands: dict[str, list[float]] = {f.name: [] for f in fields(cls)}
+
+        def add(name: str, value: Any, scale: float = 1.0) -> None:
+            if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
+                cands[name].append(float(value) * scale)
+
+        if params is not None:
+            add("v_max", getattr(params, "max_vel_m_s", None))
+            add("w_max", getattr(params, "max_rot_vel_rad_s", None))
+        if config is not None:
+            add("v_max", getattr(config, "trans_vel_top", None), _MM)
+            add("w_max", getattr(config, "rot_vel_top", None), _DEG)
+            for name in ("accel", "decel"):
+                add(name, getattr(config, "trans_accel_top", None), _MM)
+            for name in ("rot_accel", "rot_decel"):
+                add(name, getattr(config, "rot_accel_top", None), _DEG)
+        current = cls.from_robot(params, config)
+        return replace(current, **{k: max(min(v), getattr(current, k))
+                                   for k, v in cands.items() if v})
 
     def to_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
