@@ -40,19 +40,18 @@ def _time_updates(est, stream, repeats: int = 3) -> float:
 def main() -> None:
     n = 20000
     stream = _stream(n)
-    for kind, kw in (
-        ("enn", {}),
-        ("enn-bptt3", {"bptt_depth": 3}),
-        ("enn-h10", {"n_hidden": 10}),
-        ("kalman", {}),
-        ("finite-difference", {}),
+    for label, kind, kw in (
+        ("enn", "enn", {}),
+        ("enn-bptt3", "enn", {"bptt_depth": 3}),
+        ("enn-h10", "enn", {"n_hidden": 10}),
+        ("kalman", "kalman", {}),
+        ("finite-difference", "finite-difference", {}),
     ):
-        est = make_estimator(kind.split("-bptt")[0].split("-h10")[0],
-                             wheel_radius_m=R, half_track_m=B, **kw)
+        est = make_estimator(kind, wheel_radius_m=R, half_track_m=B, **kw)
         us = _time_updates(est, stream)
-        print(f"observer_step_{kind}: {us:.1f} us")
-        print(f"observer_step_{kind}_share_of_10ms: {us / 1e4 * 100:.2f} %")
-        print(f"observer_step_{kind}_share_of_100ms: {us / 1e5 * 100:.3f} %")
+        print(f"observer_step_{label}: {us:.1f} us")
+        print(f"observer_step_{label}_share_of_10ms: {us / 1e4 * 100:.2f} %")
+        print(f"observer_step_{label}_share_of_100ms: {us / 1e5 * 100:.3f} %")
     net = ElmanNetwork(ElmanConfig())
     s = np.array([0.3, 0.01])
     tgt = np.array([2.2, 2.2])

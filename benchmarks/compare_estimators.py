@@ -64,7 +64,7 @@ def _references() -> list[tuple[str, Any]]:
 
 def _sources(model: PhysicalParams) -> list[tuple[str, Callable[[], Any]]]:
     geo = {"wheel_radius_m": model.wheel_radius_m, "half_track_m": model.half_track_m}
-    decay = LearningSchedule(kind="step", alpha_floor=0.1, start_step=500, decay_steps=200.0)
+    decay = LearningSchedule.timed(0.1, start_s=5.0, decay_s=2.0, rate_hz=100.0)
     return [
         ("true", lambda: "true"),
         ("enn", lambda: make_estimator("enn", **geo)),
@@ -228,9 +228,7 @@ def _wire_rows() -> tuple[list[str], str]:
     except ImportError as exc:
         return [], f"not available in this build ({exc})"
     period = 0.1
-    steps = round(1.0 / period)  # training steps per second at the SIP rate
-    decay = LearningSchedule(kind="step", alpha_floor=0.1, start_step=5 * steps,
-                             decay_steps=2.0 * steps)
+    decay = LearningSchedule.timed(0.1, start_s=5.0, decay_s=2.0, rate_hz=1.0 / period)
     sources: list[tuple[str, str, dict[str, Any]]] = [
         ("sip", "sip", {}),
         ("enn", "enn", {}),

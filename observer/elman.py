@@ -65,6 +65,21 @@ class LearningSchedule:
     loss_threshold: float = 1e-4
     ema_steps: float = 50.0
 
+    @classmethod
+    def timed(
+        cls, alpha_floor: float, start_s: float, decay_s: float, rate_hz: float
+    ) -> LearningSchedule:
+        """The ``"step"`` schedule expressed in seconds at a sample rate (e.g. 100 Hz, or
+        10 Hz for ARCOS SIPs): decay from ``start_s`` with time constant ``decay_s``."""
+        if not rate_hz > 0.0:
+            raise ObserverConfigError("rate_hz", "> 0", rate_hz)
+        return cls(
+            kind="step",
+            alpha_floor=alpha_floor,
+            start_step=round(start_s * rate_hz),
+            decay_steps=decay_s * rate_hz,
+        )
+
     def __post_init__(self) -> None:
         if self.kind not in ("constant", "step", "converged"):
             raise ObserverConfigError(

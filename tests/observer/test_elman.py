@@ -180,6 +180,13 @@ def test_step_schedule_decays_to_the_floor() -> None:
     assert alphas[-1] == pytest.approx(0.1, abs=1e-6)
 
 
+def test_timed_schedule_converts_seconds_to_steps() -> None:
+    s = LearningSchedule.timed(0.1, start_s=5.0, decay_s=2.0, rate_hz=10.0)
+    assert (s.kind, s.start_step, s.decay_steps, s.alpha_floor) == ("step", 50, 20.0, 0.1)
+    with pytest.raises(ObserverConfigError, match="rate_hz"):
+        LearningSchedule.timed(0.1, 5.0, 2.0, 0.0)
+
+
 def test_converged_schedule_starts_when_the_loss_is_small() -> None:
     sched = LearningSchedule(kind="converged", alpha_floor=0.05, decay_steps=10.0,
                              loss_threshold=1e-6, ema_steps=5.0)
