@@ -450,3 +450,22 @@ def test_structlog_is_not_configured_by_the_loop():
     before = structlog.get_config()
     make()[3].run(duration_s=0.2)
     assert structlog.get_config() == before
+
+
+def test_explicit_limits_are_sent_to_the_robot_before_the_first_command():
+    clock = ManualClock()
+    client = FakeClient(clock)
+    sent = []
+    client.set_velocity_limits = lambda v, w: sent.append(("v", v, w))
+    client.set_accel_limits = lambda a, d, ra, rd: sent.append(("a", a, d, ra, rd))
+    lim = Limits(v_max=0.7, w_max=0.9, accel=0.4, decel=0.5, rot_accel=0.6, rot_decel=0.8)
+    loop = ControlLoop(clock, client, FakeController(clock), LineRef(),
+                       SipVelocitySource(wheel_radius_m=R, half_track_m=B), limits=lim)
+    loop.run(duration_s=0.2)
+    assert sent == [("v", 0.7, 0.9), ("a", 0.4, 0.5, 0.6, 0.8)]
+    # default limits (None) are the robot's current ones: nothing to send
+    client2 = FakeClient(clock)
+    client2.set_velocity_limits = lambda v, w: sent.append("again")
+    ControlLoop(clock, client2, FakeController(clock), LineRef(),
+                SipVelocitySource(wheel_radius_m=R, half_track_m=B)).run(duration_s=0.2)
+    assert "again" not in sent

@@ -122,3 +122,20 @@ def test_limits_validation_capping_and_from_robot():
     assert lim.rot_decel == Limits().rot_decel
     assert Limits.from_robot(Params(), None).v_max == 2.0
     assert Limits.from_robot() == Limits()
+
+
+def test_absolute_limits_from_a_real_config_packet():
+    from arcos.packets import ConfigPacket
+
+    cfg = ConfigPacket(rot_vel_top=360, trans_vel_top=2000, rot_accel_top=300,
+                       trans_accel_top=2000, rot_vel_max=100, trans_vel_max=1000, rot_accel=100,
+                       rot_decel=100, trans_accel=300, trans_decel=300, sip_cycle_ms=100)
+    cur = Limits.from_robot(None, cfg)
+    top = Limits.absolute(None, cfg)
+    assert (cur.v_max, cur.accel, cur.decel) == pytest.approx((1.0, 0.3, 0.3))
+    assert cur.w_max == pytest.approx(math.radians(100))
+    assert cur.rot_accel == pytest.approx(math.radians(100))
+    assert (top.v_max, top.accel, top.decel) == pytest.approx((2.0, 2.0, 2.0))
+    assert top.w_max == pytest.approx(math.radians(360))
+    assert top.rot_accel == pytest.approx(math.radians(300))
+    assert Limits(v_max=5.0).capped_to(top).v_max == 2.0
