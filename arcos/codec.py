@@ -97,9 +97,9 @@ class Decoder:
             and now - self._last_rx > self.inter_byte_timeout_s
         ):
             self._parse(out, flush=True)
-        if now is not None:
-            self._last_rx = now
         if data:
+            if now is not None:
+                self._last_rx = now  # time of the last *byte*; empty feeds do not reset it
             self._buf += data
             self._parse(out, flush=False)
         return out

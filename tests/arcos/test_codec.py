@@ -171,6 +171,15 @@ def test_slow_but_within_timeout_is_kept() -> None:
     assert d.rejected["truncated"] == 0
 
 
+def test_empty_feeds_do_not_reset_the_stall_timer() -> None:
+    raw = GOLDEN_BYTES["SIP example"]
+    d = Decoder()
+    d.feed(raw[:10], now=0.0)
+    for k in range(1, 4):
+        d.feed(b"", now=0.04 * k)  # polls that return nothing
+    assert d.rejected["truncated"] == 1 and d.pending == 0
+
+
 def test_no_timeout_without_now() -> None:
     raw = GOLDEN_BYTES["SIP example"]
     d = Decoder()
