@@ -458,11 +458,12 @@ def test_explicit_limits_are_sent_to_the_robot_before_the_first_command():
     sent = []
     client.set_velocity_limits = lambda v, w: sent.append(("v", v, w))
     client.set_accel_limits = lambda a, d, ra, rd: sent.append(("a", a, d, ra, rd))
-    lim = Limits(v_max=0.7, w_max=0.9, accel=0.4, decel=0.5, rot_accel=0.6, rot_decel=0.8)
+    # no CONFIG: the absolute limits are the class defaults (0.3 m/s^2), so 0.5 is capped
+    lim = Limits(v_max=0.7, w_max=0.9, accel=0.25, decel=0.5, rot_accel=0.6, rot_decel=0.8)
     loop = ControlLoop(clock, client, FakeController(clock), LineRef(),
                        SipVelocitySource(wheel_radius_m=R, half_track_m=B), limits=lim)
     loop.run(duration_s=0.2)
-    assert sent == [("v", 0.7, 0.9), ("a", 0.4, 0.5, 0.6, 0.8)]
+    assert sent == [("v", 0.7, 0.9), ("a", 0.25, 0.3, 0.6, 0.8)]
     # default limits (None) are the robot's current ones: nothing to send
     client2 = FakeClient(clock)
     client2.set_velocity_limits = lambda v, w: sent.append("again")
