@@ -99,12 +99,13 @@ def test_baselines_are_exact_on_constant_twist_tracks(kit, kind, shape) -> None:
     assert _err(kit, track, wr, wl, track.t >= 2.0).max() < 1e-6
 
 
+@pytest.mark.parametrize(("rate_hz", "tol"), [(100.0, 0.02), (10.0, 0.06)])
 @pytest.mark.parametrize("kind", KINDS)
-def test_figure_eight_is_followed(kit, kind) -> None:
-    track = kit.figure_eight(kit.times(45.0, 100.0))
+def test_figure_eight_is_followed(kit, kind, rate_hz, tol) -> None:
+    track = kit.figure_eight(kit.times(45.0, rate_hz))
     wr, wl = kit.run(_est(kit, kind), track)
-    # wheel rates vary over +-1 rad/s around 2.3 rad/s; every estimator follows within 0.02
-    assert _err(kit, track, wr, wl, track.t >= 5.0).max() < 0.02
+    # wheel rates swing by about +-1 rad/s around 2 rad/s; the finite difference lags dt/2
+    assert _err(kit, track, wr, wl, track.t >= 5.0).max() < tol
 
 
 # -------------------------------------------------------------- stream handling
