@@ -256,3 +256,26 @@ def test_valid_packets_survive_garbage(items: list[tuple[bytes, bytes]], cuts: l
     # every valid packet is recovered, in order (garbage may add packets only if it happens to
     # form a valid one, which these garbage pieces cannot)
     assert got == packets
+
+
+@settings(derandomize=True, max_examples=200)
+@given(
+    st.lists(st.tuples(st.binary(max_size=40), bodies), min_size=1, max_size=6),
+    st.lists(st.integers(1, 300), min_size=1, max_size=30),
+)
+def test_valid_packets_survive_arbitrary_garbage(items: list[tuple[bytes, bytes]],
+                                                 cuts: list[int]) -> None:
+    """Fully arbitrary garbage (FA, FB, counts...): every valid packet is still recovered, in
+    order; extra packets may only come from garbage that is itself a valid packet."""
+    packets = [encode_packet(b) for _, b in items]
+    stream = b"".join(g + p for (g, _), p in zip(items, packets)) + b"\x00" * 260
+    d = Decoder()
+    got = []
+    pos = i = 0
+    while pos < len(stream):
+        c = cuts[i % len(cuts)]
+        got += [p.raw for p in d.feed(stream[pos : pos + c])]
+        pos += c
+        i += 1
+    it = iter(got)
+    assert all(any(g == p for g in it) for p in packets), (packets, got)
