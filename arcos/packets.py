@@ -69,10 +69,6 @@ class _Reader:
             chunk = chunk + bytes(size - len(chunk))
         return struct.unpack(_FMT[kind], chunk)[0]
 
-    def opt(self, kind: str) -> int | None:
-        """Read one integer if any data remains, else ``None``."""
-        return self.num(kind) if self.remaining() > 0 else None
-
     def string(self) -> str:
         end = self.data.find(b"\x00", self.pos)
         if end < 0:
@@ -82,9 +78,6 @@ class _Reader:
             s = self.data[self.pos : end]
             self.pos = end + 1
         return s.decode("latin-1")
-
-    def opt_string(self) -> str | None:
-        return self.string() if self.remaining() > 0 else None
 
 
 def _pack(kind: str, value: int, name: str) -> bytes:
