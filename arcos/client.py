@@ -269,20 +269,16 @@ class ArcosClient:
         self._require_connected("poll")
         states: list[RobotState] = []
         end = self._clock.now() + max(0.0, timeout_s)
-        read_once = False
+        wait = 0.0  # first take what is already buffered, so a late poll() is not a timeout
         while True:
+            data = self._read(wait)
             now = self._clock.now()
-            self._dispatch(self._conn.tick(now), states)
-            if states or (read_once and now >= end):
+            evs = self._conn.receive_data(data, now) if data else self._conn.tick(now)
+            self._dispatch(evs, states)
+            if states or now >= end:
                 return states
             dl = self._conn.next_deadline()
-            wait = end - now if dl is None else min(end - now, dl - now)
-            data = self._read(max(0.0, wait))
-            read_once = True
-            if data:
-                self._dispatch(self._conn.receive_data(data, self._clock.now()), states)
-                if states:
-                    return states
+            wait = max(0.0, end - now if dl is None else min(end - now, dl - now))
 
     def stream(self, duration_s: float | None = None, *,
                poll_s: float = 0.1) -> Iterator[RobotState]:

@@ -349,3 +349,18 @@ def test_client_drives_the_lockstep_robot_in_virtual_time():
             pass
         assert c.state.w_rad_s == pytest.approx(math.radians(30), abs=math.radians(4))
     assert clock.now() < 30.0
+
+
+def test_a_late_poll_reads_the_backlog_before_judging_the_link():
+    # the application was busy for 3 s while SIPs kept arriving: that is not a lost link
+    master, path, slave = _pty()
+    try:
+        with PeerRunner(ScriptedPeer(), fd=master):
+            c = ArcosClient.open(path)
+            c.connect(timeout_s=3)
+            time.sleep(2.5)
+            states = c.poll(0.0)
+            assert states and c.is_connected
+            c.close()
+    finally:
+        os.close(slave)
