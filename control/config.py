@@ -81,6 +81,7 @@ class RunConfig:
     duration_s: float | None = field(default=None, metadata=_rng(0.0, 86400.0, lo_open=True))
     period_s: float = field(default=0.1, metadata=_rng(0.005, 1.0))
     settle_s: float = field(default=10.0, metadata=_rng(0.0, 86400.0))
+    stop_timeout_s: float = field(default=5.0, metadata=_rng(0.0, 60.0))
 
 
 @dataclass(frozen=True, slots=True)

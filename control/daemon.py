@@ -52,6 +52,11 @@ LINK_ERRORS: tuple[type[BaseException], ...] = (LinkLost, ConnectError, Transpor
                                                 LoopError)
 
 
+#: the robot counts as standing still below these measured speeds (SIP resolution ~1 mm/s)
+_REST_V_M_S = 0.005
+_REST_W_RAD_S = 0.01
+
+
 class DaemonError(RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
@@ -327,14 +332,42 @@ class Daemon:
             raise
         return client
 
-    def _close_client(self, client: Any) -> None:
+    def _close_client(self, client: Any, *, settle: bool = False) -> None:
+        """Close a client (stop, ENABLE 0, CLOSE). With ``settle``, first stop the robot and
+        wait (up to ``run.stop_timeout_s``) until its SIPs show it standing still: motors
+        disabled while moving would let it coast instead of braking."""
         if client is None:
             return
         self._account_rejections(client)
+        if settle:
+            try:
+                self._bring_to_rest(client)
+            except KeyboardInterrupt:  # yet another signal: give up waiting, still close
+                self._fault("signal", "interrupted while braking: disabling the motors now")
+            except Exception as exc:  # noqa: BLE001 - the link may be gone; close anyway
+                log.info("stop_wait_failed", error=repr(exc))
         try:
             client.close()
         except Exception as exc:  # link may be gone already; closing is best effort
             log.info("close_failed", error=repr(exc))
+
+    def _bring_to_rest(self, client: Any) -> None:
+        if not getattr(client, "is_connected", True):
+            return
+        client.stop()
+        t0 = self.clock.now()
+        deadline = t0 + self.cfg.run.stop_timeout_s
+        while True:
+            st = client.state
+            if st is not None and st.t_s > t0 and abs(st.v_m_s) < _REST_V_M_S and \
+                    abs(st.w_rad_s) < _REST_W_RAD_S:
+                return
+            if self.clock.now() >= deadline:
+                self._warn("stop_timeout", f"robot still moving {self.cfg.run.stop_timeout_s}"
+                           " s after the stop command; disabling the motors anyway",
+                           v=getattr(st, "v_m_s", None), w=getattr(st, "w_rad_s", None))
+                return
+            client.poll(min(0.1, max(0.0, deadline - self.clock.now())))
 
     def _account_rejections(self, client: Any) -> None:
         rej = _rejections(client)
@@ -456,7 +489,7 @@ class Daemon:
             self._fault("error", f"run failed: {exc!r}")
             outcome = Outcome(EXIT_ERROR, "error", f"run failed: {exc}")
         finally:
-            self._close_client(self.client)
+            self._close_client(self.client, settle=True)
             self.client = None
             self._finish(outcome or Outcome(EXIT_INTERRUPTED, "signal", "interrupted"))
         return outcome

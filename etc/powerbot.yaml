@@ -25,7 +25,9 @@ run:
   velocity_source: enn       # enn | kalman | finite-difference | sip
   duration_s: null           # stop after this long; null = the reference's own duration
   period_s: 0.1              # control period (0.1 s = the default SIP cycle)
-  settle_s: 10.0             # summary rmse_track/max_track use ticks with t >= settle_s
+  settle_s: 10.0             # summary rmse_track/max_track use ticks with t_ref >= settle_s
+  stop_timeout_s: 5.0        # on exit, wait up to this long for the robot to stand still
+                             # (SIP speeds ~0) before disabling the motors (they free-wheel)
 
 controller:
   linearizing:               # seed 000, model.md §3
