@@ -15,6 +15,24 @@ _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARN
            "error": logging.ERROR}
 
 
+class _StderrLogger:
+    """Writes each rendered event to whatever ``sys.stderr`` is *now*.
+
+    ``structlog.PrintLoggerFactory(file=sys.stderr)`` would bind the stream object at
+    configuration time; under pytest's capture (or after a redirect) that object is later
+    closed, and every subsequent log call fails with "I/O operation on closed file".
+    """
+
+    def msg(self, message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
+
+    log = debug = info = warning = warn = error = err = critical = fatal = exception = msg
+
+
+def _stderr_logger_factory(*_args: object) -> _StderrLogger:
+    return _StderrLogger()
+
+
 def configure_logging(level: str = "warning") -> None:
     structlog.configure(
         processors=[
@@ -24,6 +42,6 @@ def configure_logging(level: str = "warning") -> None:
             structlog.dev.ConsoleRenderer(colors=sys.stderr.isatty()),
         ],
         wrapper_class=structlog.make_filtering_bound_logger(_LEVELS[level]),
-        logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
+        logger_factory=_stderr_logger_factory,
         cache_logger_on_first_use=False,
     )
