@@ -11,10 +11,19 @@ import subprocess
 import sys
 
 import pytest
+import structlog
 
 from control.cli import main
 
 from .peers import PeerRunner, PeerScript, ScriptedPeer
+
+
+@pytest.fixture(autouse=True)
+def _restore_structlog():
+    # control.cli.main configures structlog for the process; put it back for other tests
+    saved = structlog.get_config()
+    yield
+    structlog.configure(**saved)
 
 
 @pytest.fixture
