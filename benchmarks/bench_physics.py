@@ -12,7 +12,7 @@ Prints ``name: value unit`` lines:
   10 ms wheel-controller period. Larger steps than the control period are not possible (the
   torque changes every period), so the candidates are divisors of 10 ms.
 
-Run: ``.venv/bin/python -m benchmarks physics`` (or ``.venv/bin/python benchmarks/bench_physics.py``).
+Run: ``.venv/bin/python -m benchmarks physics``.
 """
 
 from __future__ import annotations

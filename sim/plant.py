@@ -6,8 +6,9 @@ This module owns :class:`Plant`, which integrates :class:`sim.model.DynamicModel
 * **wheel control** (what the ARCOS firmware does, spec issue 3 "Physics"): translational and
   rotational setpoints (VEL/RVEL → :meth:`Plant.set_velocity`) or per-wheel setpoints (VEL2 →
   :meth:`Plant.set_wheel_velocities`) go through trapezoidal limits (accel/decel as SETA/SETRA,
-  maxima as SETV/SETRV), then a PID on each wheel (on the position error of the profiled
-  wheel reference, i.e. PI on speed + a D term on filtered speed, like ARCOS' KP/KV/KI)
+  maxima as SETV/SETRV), then a PID on each wheel (P on the angle error to the integrated
+  profiled reference, D on the rate error, I on the angle error, like ARCOS' KP/KV/KI, fed by
+  a per-wheel observer of the quantised counts, plus acceleration feed-forward through H)
   produces a wheel torque, converted to motor torque, saturated (the amplifier's current
   limit ``PlantConfig.motor_torque_limit_nm`` and the motor's ``PhysicalParams.
   motor_torque_max_nm``) and passed back through the gearbox;
@@ -23,9 +24,10 @@ below 1e-6 m over 60 s (see its "step study" output), so the larger step is used
 Sensing (what the firmware may read; never the truth): encoder counts quantised by the robot's
 DistConvFactor (accumulated without bound, reported wrapped to 32 bits), odometry of the axle
 integrated from the count increments with the firmware's own idea of wheel radius and track
-(``odometry_radius_scale`` / ``odometry_track_scale`` create a calibration mismatch), measured
-wheel rim speeds from the counts (first-order filtered), optional seeded noise, and stall
-flags (torque saturated while the wheel does not turn, e.g. under :meth:`Plant.stall_wheel`).
+(``odometry_radius_scale`` / ``odometry_track_scale`` create a calibration mismatch; optional
+encoder-level slip while a torque saturates), measured wheel rim speeds (the observer's rate
+estimate from the counts), optional seeded noise, and stall flags (torque saturated while the
+wheel does not turn, e.g. under :meth:`Plant.stall_wheel`).
 Truth (for the truth log and tests) comes from :meth:`Plant.truth` and :meth:`Plant.true_pose`.
 
 Position-control building blocks (:meth:`Plant.set_heading_target`,
@@ -86,15 +88,26 @@ class PlantConfig:
     """Wheel controller, limits and sensing of the simulated robot (SI units).
 
     Limits default to the MobileSim PowerBot-like values of model.md §1.5 (accel 0.3 m/s²,
-    decel 0.6 m/s², 1.74 rad/s², 2 m/s, 1.74 rad/s). PID gains are wheel-side (N m/rad,
-    N m s/rad, N m/(rad s)); when ``None`` they place a triple closed-loop pole at
-    ``-pid_pole_rad_s`` for one wheel of inertia ``observer_inertia_kg_m2`` (default: the
-    model's h1, 1.30 kg m² for the default preset, i.e. Kp 250, Kd 31, Ki 666). The PID acts
-    on the estimate of a per-wheel observer (angle, rate, load torque; triple pole at
-    ``-observer_pole_rad_s``) fed by the quantised counts — this removes the hunting that a
-    frictionless wheel under count-quantised feedback would otherwise show at rest.
+    decel 0.6 m/s², 1.74 rad/s², 2 m/s, 1.74 rad/s).
+
+    PID gains are wheel-side (N m/rad, N m s/rad, N m/(rad s)); when ``None`` they place a
+    triple closed-loop pole at ``-pid_pole_rad_s`` for one wheel of inertia
+    ``observer_inertia_kg_m2`` (default: the model's h1, 1.30 kg m² for the default preset,
+    i.e. Kp 250, Kd 31, Ki 666). The PID acts on the estimate of a per-wheel observer (angle,
+    rate, load torque; triple pole at ``-observer_pole_rad_s``) fed by the quantised counts,
+    which removes the torque noise a count-difference speed would inject.
+    ``pid_feedforward`` adds H·(profiled wheel acceleration) with the plant's own H (an
+    idealised, perfectly calibrated firmware), so ramps are followed without lag or
+    overshoot. Once both wheel references are zero the wheels hold position with a soft PD
+    (double pole at ``-hold_pole_rad_s``, no integrator): the model has no static friction,
+    and the full gains would make a wheel dither across a count edge at rest.
+
     ``motor_torque_limit_nm`` is the amplifier's limit on |τ_m| in wheel-control mode (None =
-    only the physical motor limit).
+    only the physical motor limit). ``saturation_slip_ratio`` (default 0) makes a wheel whose
+    torque saturates slip by that fraction of its rotation as seen by its encoder (driving:
+    ahead of the ground; braking: behind), so odometry drifts under hard acceleration or an
+    e-stop; the body's motion keeps the no-slip model. Disabled motors give no drive torque,
+    only a light dynamic brake ``disabled_damping_nm_s`` per wheel.
     """
 
     control_period_s: float = 0.01
@@ -707,8 +720,8 @@ class Plant:
                 ff = (model.h1 * a_r + model.h2 * a_l, model.h2 * a_r + model.h1 * a_l)
             else:
                 ff = (0.0, 0.0)
-            holding = (not braking and w_refs[0] == 0.0 and w_refs[1] == 0.0 and self._w_ref_prev[0] == 0.0
-                       and self._w_ref_prev[1] == 0.0)
+            holding = (not braking and w_refs[0] == 0.0 and w_refs[1] == 0.0
+                       and self._w_ref_prev[0] == 0.0 and self._w_ref_prev[1] == 0.0)
             self._w_ref_prev = w_refs
             for i in (0, 1):
                 w_ref = w_refs[i]
