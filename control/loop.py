@@ -241,7 +241,7 @@ class ControlLoop:
             state = self._wait_fresh(have.t_s, self.clock.now() + 2.0 * self.sip_cycle_s)
         t0 = state.t_s + self.sip_phase_s
         now = self.clock.now()
-        return t0 if t0 >= now else now  # no fresh SIP (or slow to see it): start now
+        return max(t0, now)  # no fresh SIP (or slow to see it): start now
 
     # ------------------------------------------------------------------ run
     def run(self, duration_s: float | None = None,
@@ -337,7 +337,7 @@ class ControlLoop:
     def _stop_robot(self, reason: str) -> None:
         try:
             self.client.stop()
-        except Exception as exc:  # the link may be gone; never mask the original error
+        except Exception as exc:  # noqa: BLE001 -- link may be gone; never mask the cause
             log.error("stop_failed", reason=reason, error=repr(exc))
         self.gate.reset()
 

@@ -19,9 +19,9 @@ import math
 from typing import Any, Protocol
 
 __all__ = [
+    "VELOCITY_KINDS",
     "EstimatorVelocitySource",
     "SipVelocitySource",
-    "VELOCITY_KINDS",
     "VelocitySource",
     "VelocitySourceError",
     "make_velocity_source",

@@ -160,7 +160,7 @@ def starts(records):
 
 
 def test_ticks_on_absolute_grid_aligned_to_sip():
-    clock, client, ctrl, loop, recs = make(ctrl_kw={"work": {i: 0.003 * (i % 7)
+    _clock, _client, _ctrl, loop, recs = make(ctrl_kw={"work": {i: 0.003 * (i % 7)
                                                                for i in range(50)}})
     summary = loop.run(duration_s=2.0)
     assert summary.reason == "duration"
@@ -179,7 +179,7 @@ def test_ticks_on_absolute_grid_aligned_to_sip():
 
 
 def test_long_tick_is_an_overrun_and_the_next_tick_stays_on_the_grid():
-    clock, client, ctrl, loop, recs = make(ctrl_kw={"work": {3: 0.15}})
+    _clock, _client, _ctrl, loop, recs = make(ctrl_kw={"work": {3: 0.15}})
     summary = loop.run(duration_s=1.0)
     assert summary.overruns == 1
     assert summary.skipped == 1
@@ -191,7 +191,7 @@ def test_long_tick_is_an_overrun_and_the_next_tick_stays_on_the_grid():
 
 
 def test_missed_ticks_are_skipped_not_bunched():
-    clock, client, ctrl, loop, recs = make(ctrl_kw={"work": {2: 0.32}})
+    _clock, _client, _ctrl, loop, recs = make(ctrl_kw={"work": {2: 0.32}})
     summary = loop.run(duration_s=1.0)
     assert summary.overruns == 1 and summary.skipped == 3
     ticks = [r.tick for r in recs]
@@ -202,7 +202,7 @@ def test_missed_ticks_are_skipped_not_bunched():
 
 
 def test_command_sent_each_tick_then_stop_last():
-    clock, client, ctrl, loop, recs = make()
+    _clock, client, ctrl, loop, _recs = make()
     loop.run(duration_s=0.5)
     kinds = [e[0] for e in client.log]
     assert kinds == ["vel"] * 5 + ["stop"]
@@ -230,7 +230,7 @@ def test_robot_stopped_first_on_every_exit_path(path):
         client_kw["lose_link_at"] = 0.43
     elif path == "fault":
         ctrl_kw["nan_at"] = 2
-    clock, client, ctrl, loop, recs = make(ctrl_kw=ctrl_kw, client_kw=client_kw, ref=ref, **kw)
+    _clock, client, _ctrl, loop, recs = make(ctrl_kw=ctrl_kw, client_kw=client_kw, ref=ref, **kw)
 
     def count(rec):
         stop_after["n"] += 1
@@ -270,7 +270,7 @@ def test_robot_stopped_first_on_every_exit_path(path):
 
 
 def test_stop_failure_does_not_mask_link_lost():
-    clock, client, ctrl, loop, recs = make(client_kw={"lose_link_at": 0.3,
+    _clock, client, _ctrl, loop, _recs = make(client_kw={"lose_link_at": 0.3,
                                                       "stop_raises": LinkLost("gone")})
     with capture_logs() as logs, pytest.raises(LinkLost, match="no SIP"):
         loop.run(duration_s=5.0)
@@ -320,7 +320,7 @@ def test_default_period_is_the_sip_cycle_from_config():
 
 
 def test_faster_than_sip_rate_reuses_state_and_counts_stale():
-    clock, client, ctrl, loop, recs = make(period_s=0.02)
+    _clock, _client, _ctrl, loop, recs = make(period_s=0.02)
     summary = loop.run(duration_s=1.0)
     assert summary.ticks == 50
     fresh = [r.fresh for r in recs]
@@ -362,7 +362,7 @@ def test_waits_for_a_due_sip_after_the_deadline():
 
 
 def test_sip_blackout_runs_stale_ticks_after_the_wait():
-    clock, client, ctrl, loop, recs = make(client_kw={"blackout": (0.3, 0.6)})
+    _clock, _client, _ctrl, loop, recs = make(client_kw={"blackout": (0.3, 0.6)})
     summary = loop.run(duration_s=1.0)
     # SIPs at 0.35, 0.45, 0.55 missing: ticks 3, 4, 5 wait T/4 and then run stale
     stale = [r.tick for r in recs if not r.fresh]
@@ -376,16 +376,19 @@ def test_sip_blackout_runs_stale_ticks_after_the_wait():
 
 
 def test_extrapolation_of_a_stale_state():
-    clock, client, ctrl, loop, recs = make(ctrl_kw={"v": 0.4, "w": 0.5}, period_s=0.05,
-                                           extrapolate_after_s=0.01)
+    _clock, client, _ctrl, loop, recs = make(ctrl_kw={"v": 0.4, "w": 0.5}, period_s=0.05,
+                                             extrapolate_after_s=0.01, rate_limit=False)
+    truth = {}
+    # the fake robot's true pose at each tick (its last integration was the command write)
+    loop.on_record = lambda r: (recs.append(r), truth.__setitem__(r.tick, client.pose))
     loop.run(duration_s=0.5)
     stale = [r for r in recs if not r.fresh]
     assert stale and all(r.extrapolated for r in stale)
     assert not any(r.extrapolated for r in recs if r.fresh)
-    # the extrapolated pose equals the fake robot's true pose (same arc model)
-    for r in stale:
-        st = [c for c in ctrl.calls if c[0] == pytest.approx(r.t)][0]
-        assert st[2] == (r.x, r.y, r.th)
+    # constant command between SIPs: the extrapolated pose is the true pose (same arc model)
+    for r in stale[1:]:
+        assert (r.x, r.y, r.th) == pytest.approx(truth[r.tick], abs=1e-12)
+        assert r.state_age == pytest.approx(0.048, abs=1e-12)
     assert loop.summary.extrapolated_ticks == len(stale)
     # and it is the exact unicycle arc: a quarter turn
     x, y, th = extrapolate_pose(0.0, 0.0, 0.0, 1.0, math.pi / 2, 1.0)
