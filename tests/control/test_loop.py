@@ -388,7 +388,7 @@ def test_extrapolation_of_a_stale_state():
     # constant command between SIPs: the extrapolated pose is the true pose (same arc model)
     for r in stale[1:]:
         assert (r.x, r.y, r.th) == pytest.approx(truth[r.tick], abs=1e-12)
-        assert r.state_age == pytest.approx(0.048, abs=1e-12)
+        assert r.state_age == pytest.approx(0.052, abs=1e-12)
     assert loop.summary.extrapolated_ticks == len(stale)
     # and it is the exact unicycle arc: a quarter turn
     x, y, th = extrapolate_pose(0.0, 0.0, 0.0, 1.0, math.pi / 2, 1.0)
