@@ -746,8 +746,11 @@ class Plant:
                         self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
                     demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i] + ff[i]
                 tau_m = demand / kg
-                sat[i] = abs(tau_m) >= lim
-                tau[i] = _clamp(tau_m, lim) * kg
+                if tau_m >= lim or tau_m <= -lim:
+                    sat[i] = True
+                    tau[i] = (lim if tau_m > 0 else -lim) * kg
+                else:
+                    tau[i] = demand
             if braking and abs(w_hat[0]) < 0.02 and abs(w_hat[1]) < 0.02:
                 self._braking = False
                 self._reset_controller()
