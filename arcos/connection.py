@@ -30,7 +30,8 @@ Handshake, exactly as ARIA does it (spec §4.2, ``asyncConnectHandler``)::
         nothing for 1 s        → a miss; give up when misses > 5 and misses ≥ tries, or
                                  misses > 10, or tries > 50; 2nd miss on serial with no reply
                                  yet: blind CLOSE(1) at 5 bauds; from the 4th miss: OPEN(1)
-    OPEN_PAUSE ─(100 ms)─► send OPEN(1), choose params by subclass, CONFIG(1) ─► CONFIG
+    OPEN_PAUSE ─(100 ms)─► send OPEN(1), choose params by subclass (IOREQUEST 2 / ENCODER 2
+      if they ask), CONFIG(1) ─► CONFIG
     CONFIG: CONFIG(1) again every ≥ 200 ms until a 0x20 arrives or 1 s after OPEN
     BAUD (serial, CONFIG AutoBaud == 2, params ask for a faster rate): HOSTBAUD n, 10 ms,
       SetBaud, 10 ms, PULSE; PULSE every 100 ms until any packet arrives (success) or 900 ms
@@ -611,6 +612,11 @@ class Connection:
         self._last_sip = now  # the link timer runs from OPEN
         if not self._params_given:
             self.params = self._params_loader(_subclass_of(self.identity))
+        # accessory packet streams the param file asks for (§4.2 step 4; false for PowerBot)
+        if getattr(self.params, "request_io_packets", False):
+            self._emit_send(out, cmds.iorequest(2), "IOREQUEST", now)
+        if getattr(self.params, "request_encoder_packets", False):
+            self._emit_send(out, cmds.encoder(2), "ENCODER", now)
         self._goto(State.CONFIG, min(now + CONFIG_RETRY_S, now + CONFIG_GIVE_UP_S))
         self._emit_send(out, cmds.config_request(1), "CONFIG", now)
         self._config_t = now

@@ -382,3 +382,11 @@ def test_illegal_transition_is_refused():
 def test_setbaud_events_only_on_serial():
     _, _, evs, _, _, _ = _run()
     assert not any(isinstance(e, SetBaud) for e in evs)
+
+
+def test_params_asking_for_encoder_and_io_packets_get_them_after_open():
+    params = SimpleNamespace(switch_to_baud=0, request_io_packets=True,
+                             request_encoder_packets=True)
+    conn, peer, evs, tx, _, _ = _run(params=params)
+    names = _sent_names(tx)
+    assert names[3:7] == ["OPEN", "IOREQUEST", "ENCODER", "CONFIG"]

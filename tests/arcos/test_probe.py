@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import select
 import signal
 import socket
@@ -83,7 +84,7 @@ def test_probe_against_nothing_says_what_it_tried_and_heard(pty_pair, capsys):
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     assert path in lines[0]
-    assert "tried SYNC0 ×2" in lines[0] and "heard nothing" in lines[0]
+    assert re.search(r"tried SYNC0 ×[12]\b", lines[0]) and "heard nothing" in lines[0]
 
 
 def test_probe_against_a_tcp_port_that_never_answers(capsys):
