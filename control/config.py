@@ -60,6 +60,7 @@ class LinkConfig:
     connect_timeout_s: float = field(default=10.0, metadata=_rng(0.0, 600.0, lo_open=True))
     link_timeout_s: float = field(default=2.0, metadata=_rng(0.05, 60.0))
     keepalive_s: float = field(default=0.5, metadata=_rng(0.05, 1.9))
+    stale_stop_s: float = field(default=0.5, metadata=_rng(0.05, 60.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +225,10 @@ def _cross_checks(cfg: Config, src: str) -> None:
         raise ConfigError(src, "reconnect.backoff_max_s",
                           f">= reconnect.backoff_initial_s ({rc.backoff_initial_s})",
                           rc.backoff_max_s)
+    if cfg.link.stale_stop_s >= cfg.link.link_timeout_s:
+        raise ConfigError(src, "link.stale_stop_s",
+                          f"< link.link_timeout_s ({cfg.link.link_timeout_s})",
+                          cfg.link.stale_stop_s)
     if cfg.link.keepalive_s >= cfg.link.link_timeout_s:
         raise ConfigError(src, "link.keepalive_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",

@@ -32,7 +32,7 @@ from typing import Any
 import structlog
 
 from arcos.constants import Command, PacketType, command_names
-from arcos.errors import ArcosError, ConnectError, LinkLost, TransportError
+from arcos.errors import ConnectError, LinkLost, TransportError
 from control.config import Config
 from control.fieldlog import FieldLog, TrackStats
 from control.loop import ControlLoop, LoopError
@@ -156,6 +156,53 @@ def initial_axle_pose(reference: Any, com_offset_m: float | None = None
     if com_offset_m is None:
         return tuple(ip.axle())  # type: ignore[return-value]
     return tuple(ip.axle(com_offset_m))  # type: ignore[return-value]
+
+
+# -------------------------------------------------------------------- stale-state guard
+
+class StaleGuard:
+    """Wraps a controller: while the newest SIP is older than ``stale_s``, command (0, 0)
+    (the safety gate ramps it down at the decel limit) instead of steering on a frozen pose;
+    when SIPs return, reset the controller from the fresh state before using it again.
+
+    Everything else (``controlled_point``, ``lookahead_m``, ``params`` ...) is the wrapped
+    controller's.
+    """
+
+    def __init__(self, inner: Any, client: Any, clock: Any, stale_s: float,
+                 on_change: Callable[[bool, float], None] | None = None) -> None:
+        self._inner = inner
+        self._client = client
+        self._clock = clock
+        self._stale_s = stale_s
+        self._on_change = on_change
+        self.holding = False
+        self.holds = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    def reset(self, t_s: float, pose: Any, wheel_rates: Any) -> None:
+        self.holding = False
+        self._inner.reset(t_s, pose, wheel_rates)
+
+    def update(self, t_s: float, dt_s: float, pose: Any, wheel_rates: Any, ref: Any
+               ) -> tuple[float, float]:
+        st = self._client.state
+        age = self._clock.now() - st.t_s if st is not None else math.inf
+        if age > self._stale_s:
+            if not self.holding:
+                self.holding = True
+                self.holds += 1
+                if self._on_change is not None:
+                    self._on_change(True, age)
+            return (0.0, 0.0)
+        if self.holding:
+            self.holding = False
+            if self._on_change is not None:
+                self._on_change(False, age)
+            self._inner.reset(t_s, pose, wheel_rates)
+        return self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
 
 
 # -------------------------------------------------------------------- the daemon
@@ -392,9 +439,16 @@ class Daemon:
                               **extra)
 
     def _anchor(self, client: Any, first: bool) -> Frame:
-        """World→odometry transform: the reference's initial pose onto the robot's pose at
-        the first connection; kept across reconnects unless odometry jumped (re-anchored on
-        the last known pose, as ARIA does, arcos-protocol.md §4.4)."""
+        """World→odometry transform.
+
+        First connection: the reference's initial pose onto the robot's pose. Reconnects:
+        the robot's odometry normally carries on (ARCOS keeps it until SETO or a reset), so
+        the frame is kept, shifted by whole 15-bit wraps when the new client's first reading
+        landed in another wrap period (``arcos.units.OdometryUnwrapper`` starts afresh). If
+        the odometry was reset (the new pose is the origin, the old one was not), the
+        reference is re-anchored on the last known pose, as ARIA does (arcos-protocol.md
+        §4.4).
+        """
         st = client.state
         pose = (st.x_m, st.y_m, st.th_rad)
         if first or self._frame is None:
@@ -402,15 +456,26 @@ class Daemon:
             if world is None:
                 return Frame()
             return Frame.anchoring(world, pose)
-        last = self._last_pose
-        if last is None or math.hypot(pose[0] - last[0], pose[1] - last[1]) < 0.5:
-            return self._frame
-        # odometry was reset by the robot: keep the world pose where the robot was
         old = self._frame
+        last = self._last_pose
+        if last is None:
+            return old
+        dist_conv = getattr(getattr(client, "params", None), "dist_conv_mm", None)
+        if isinstance(dist_conv, (int, float)) and dist_conv > 0:
+            wrap = 32768 * dist_conv * 1e-3
+            kx = round((last[0] - pose[0]) / wrap)
+            ky = round((last[1] - pose[1]) / wrap)
+            if kx or ky:
+                old = Frame(old.dx - kx * wrap, old.dy - ky * wrap, old.dth)
+                last = (last[0] - kx * wrap, last[1] - ky * wrap, last[2])
+        at_origin = math.hypot(pose[0], pose[1]) < 0.01 and abs(pose[2]) < 0.01
+        if not (at_origin and math.hypot(last[0], last[1]) > 0.3):
+            return old
+        # odometry was reset by the robot: keep the world pose where the robot was
         c, s = math.cos(-old.dth), math.sin(-old.dth)
         wx, wy = last[0] - old.dx, last[1] - old.dy
         world_last = (c * wx - s * wy, s * wx + c * wy, last[2] - old.dth)
-        self._warn("odometry_reset", "robot odometry jumped across the reconnect; "
+        self._warn("odometry_reset", "robot odometry was reset across the reconnect; "
                    "re-anchored the reference on the last known pose",
                    before=list(last), after=list(pose))
         return Frame.anchoring(world_last, pose)
@@ -447,6 +512,14 @@ class Daemon:
         if self.progress is not None and t >= self._progress_next:
             self._progress_next = t + 0.5
             self._say(self._progress_line(t))
+
+    def _on_stale(self, holding: bool, age: float) -> None:
+        if holding:
+            self._warn("stale_state", f"newest SIP is {age:.2f} s old (link.stale_stop_s = "
+                       f"{self.cfg.link.stale_stop_s}): commanding zero until SIPs return",
+                       age_s=round(age, 6))
+        else:
+            self._warn("fresh_state", "SIPs are back: controller reset from fresh state")
 
     def _check_rejections(self) -> None:
         rej = _rejections(self.client)
@@ -587,7 +660,8 @@ class Daemon:
                 duration = cfg.run.duration_s - self._ref_offset
                 if duration <= 1e-9:
                     return Outcome(EXIT_OK, "duration", "duration reached")
-            controller = self.make_controller(client)
+            controller = StaleGuard(self.make_controller(client), client, self.clock,
+                                    cfg.link.stale_stop_s, self._on_stale)
             source = self.make_velocity_source(client)
             loop = ControlLoop(self.clock, client, controller, ref, source,
                                period_s=cfg.run.period_s, on_record=self._on_record,

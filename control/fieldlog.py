@@ -364,10 +364,7 @@ def validate_record(rec: Mapping[str, Any]) -> list[str]:
             problems.append(f"{event}.{key}: missing")
             continue
         v = rec[key]
-        if isinstance(v, bool) and bool not in types_:
-            problems.append(f"{event}.{key}: expected {'/'.join(t.__name__ for t in types_)}, "
-                            f"found {v!r}")
-        elif not isinstance(v, types_):
+        if isinstance(v, bool) and bool not in types_ or not isinstance(v, types_):
             problems.append(f"{event}.{key}: expected {'/'.join(t.__name__ for t in types_)}, "
                             f"found {v!r}")
     if event in ("rx", "tx") and isinstance(rec.get("hex"), str):
@@ -420,7 +417,7 @@ class TrackStats:
     ticks with ``t >= settle_s`` and a finite ``e_track``; ``None`` when there are none.
     """
 
-    __slots__ = ("settle_s", "ticks", "_n", "_sum_sq", "_max", "overruns")
+    __slots__ = ("_max", "_n", "_sum_sq", "overruns", "settle_s", "ticks")
 
     def __init__(self, settle_s: float) -> None:
         self.settle_s = settle_s

@@ -37,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def truth_path_for(log_path: str | pathlib.Path) -> pathlib.Path:
     """Where the embedded simulator's ground truth sits beside a field log."""
     p = pathlib.Path(log_path)
-    stem = p.name[:-len(".jsonl")] if p.name.endswith(".jsonl") else p.name
+    stem = p.name.removesuffix(".jsonl")
     return p.with_name(stem + ".truth.jsonl")
 
 
@@ -278,7 +278,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         out = pathlib.Path(args.out)
     else:
-        stem = log.name[:-len(".jsonl")] if log.name.endswith(".jsonl") else log.name
+        stem = log.name.removesuffix(".jsonl")
         out = log.with_name(stem + "_report")
     try:
         import matplotlib  # noqa: F401

@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import pathlib
 import select
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
@@ -39,7 +40,7 @@ from typing import Any
 import structlog
 
 from control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
-from control.daemon import (EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks)
+from control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
 from control.fieldlog import FieldLog, FieldLogError
 
 HELP = "run the control daemon: track a reference on a robot (or the embedded simulator)"
@@ -287,7 +288,11 @@ class ChildSim:
     """A child ``powerbot sim`` on a pty; stopped (SIGTERM, then SIGKILL) on close."""
 
     def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None) -> None:
-        cmd = [sys.executable, "-m", "control.cli", "sim", "--seed", str(cfg.sim.seed)]
+        # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
+        self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
+        link = os.path.join(self._dir, "robot")
+        cmd = [sys.executable, "-m", "control.cli", "sim", "--seed", str(cfg.sim.seed),
+               "--link", link]
         if truth is not None:
             cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]
         for f in faults:
@@ -320,7 +325,7 @@ class ChildSim:
                 except ValueError:
                     continue
                 if isinstance(msg, dict):
-                    for key in ("pty", "link", "path", "url", "port"):
+                    for key in ("link", "pty"):
                         v = msg.get(key)
                         if isinstance(v, str) and v:
                             return v
@@ -339,6 +344,7 @@ class ChildSim:
                 self.proc.wait(5.0)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 # ------------------------------------------------------------------ run
@@ -459,4 +465,4 @@ def run(args: argparse.Namespace) -> int:
             child.close()
 
 
-__all__ = ["HELP", "configure", "run", "EXIT_CONNECT"]
+__all__ = ["EXIT_CONNECT", "HELP", "configure", "run"]

@@ -13,6 +13,7 @@ link:
   connect_timeout_s: 10.0    # give up one connect attempt (SYNC..CONFIG) after this long
   link_timeout_s: 2.0        # no SIP for this long = link lost (then reconnect)
   keepalive_s: 0.5           # send PULSE/repeat a command at least this often (< 2 s watchdog)
+  stale_stop_s: 0.5          # newest SIP older than this: command zero (brake) until SIPs return
 
 reconnect:
   max_failures: 5            # consecutive failed reconnect attempts before exiting non-zero

@@ -7,8 +7,14 @@ import pathlib
 import pytest
 import yaml
 
-from control.config import (DEFAULT_CONFIG_PATH, Config, ConfigError, apply_overrides,
-                            config_from_mapping, load_config)
+from control.config import (
+    DEFAULT_CONFIG_PATH,
+    Config,
+    ConfigError,
+    apply_overrides,
+    config_from_mapping,
+    load_config,
+)
 
 
 def test_packaged_default_loads_and_equals_dataclass_defaults():

@@ -11,8 +11,15 @@ import time
 
 import pytest
 
-from control.fieldlog import (LOG_SCHEMA_VERSION, FieldLog, FieldLogError, TrackStats,
-                              read_log, validate_log, validate_record)
+from control.fieldlog import (
+    LOG_SCHEMA_VERSION,
+    FieldLog,
+    FieldLogError,
+    TrackStats,
+    read_log,
+    validate_log,
+    validate_record,
+)
 
 TICK = dict(t=0.1, x=0.0, y=0.0, th=0.0, px=0.43, py=0.0, px_ref=0.5, py_ref=0.0, th_ref=0.0,
             e_track=0.07, v_cmd=0.1, w_cmd=0.0, wr_meas=0.0, wl_meas=0.0, wr_est=0.0,

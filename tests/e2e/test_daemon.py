@@ -70,7 +70,7 @@ def test_realtime_run_over_a_pty_with_the_child_simulator(tmp_path):
     assert p.returncode == 0, p.stderr
     c = _check_log(tmp_path / "rt.jsonl", exit_kind="duration")
     s = c.summary
-    assert c.session["url"].startswith("/dev/pts/")
+    assert c.session["url"].endswith("/robot")  # the child sim's symlink to its pty
     assert 120 <= s["ticks"] <= 127 and s["window_ticks"] >= 20
     assert s["rmse_track"] < RMS_BOUND_M, s
     assert s["overruns"] <= 2

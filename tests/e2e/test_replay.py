@@ -8,8 +8,14 @@ import pytest
 from arcos.codec import Decoder
 from arcos.commands import encode_command
 from arcos.constants import Command, PacketType
-from arcos.packets import (Identity, Sip, decode_packet, encode_identity, encode_sip,
-                           encode_sync_reply)
+from arcos.packets import (
+    Identity,
+    Sip,
+    decode_packet,
+    encode_identity,
+    encode_sip,
+    encode_sync_reply,
+)
 from control.fieldlog import FieldLog, read_log
 from control.replay import RecordedRobot, ReplayError, recording_from_log
 

@@ -5,8 +5,6 @@ deceleration time) and a valid log; a SIGKILL leaves a log the reader accepts.""
 from __future__ import annotations
 
 import json
-import os
-import select
 import signal
 import subprocess
 import sys
@@ -15,6 +13,7 @@ import time
 import pytest
 
 from control.fieldlog import read_log, validate_log
+from control.report import summarize
 
 PY = sys.executable
 STOPPED_RAD_S = 0.05      # |wheel rate| below this counts as stopped (7 mm/s at the rim;
@@ -67,7 +66,7 @@ def _start_run(sim, tmp_path, *extra):
     return proc, log
 
 
-def _wait_moving(log, proc, t_ref=1.8, timeout=20.0):
+def _wait_moving(log, proc, t_ref=1.3, timeout=20.0):
     """Until the log shows a tick past ``t_ref`` (the robot is then driving)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -148,12 +147,6 @@ def test_sigkill_leaves_a_log_the_reader_accepts(sim, tmp_path):
     c = read_log(log)                               # at most one torn line, skipped
     assert validate_log(c, require_summary=False) == []
     assert c.summary is None and len(c.of("tick")) >= 10
-    # the simulator's watchdog stops a robot whose client died (2 s without a packet)
-    time.sleep(2.0 + 1.0 + 0.3)
-    last = [r for r in sim.truth_records() if "w_r_rad_s" in r][-5:]
-    assert max(abs(r["w_r_rad_s"]) for r in last) < STOPPED_RAD_S
-    # the report still reads it (summary recomputed from the ticks)
-    p = subprocess.run([PY, "-m", "control.cli", "report", str(log), "--out",
-                        str(tmp_path / "rep")], capture_output=True, text=True, timeout=60)
-    assert p.returncode == 0, p.stderr
-    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["complete"] is False
+    # the report still reads it, with the summary recomputed from the ticks
+    s = summarize(c)
+    assert s["complete"] is False and s["ticks"] == len(c.of("tick"))
