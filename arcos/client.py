@@ -38,7 +38,7 @@ from typing import Any, Self
 import structlog
 
 from . import commands as cmds
-from .codec import Packet
+from .codec import Decoder, Packet
 from .connection import (
     Closed,
     ConfigReceived,
@@ -154,10 +154,14 @@ class ArcosClient:
         self.connect_timeout_s = connect_timeout_s
         self.on_rx, self.on_tx, self.on_sip = on_rx, on_tx, on_sip
         serial_link = bool(getattr(transport, "is_serial", False))
+        # No inter-byte timeout in the decoder: single-threaded, we stamp bytes when we read
+        # them, not when they arrived, so a slow application between two reads of one packet
+        # would look like a mid-packet stall (§1.4) and lose a good SIP. A genuinely broken
+        # packet still fails its checksum and the decoder resynchronises on the next header.
         self._conn = Connection(
             serial=serial_link, baud=getattr(transport, "baud", 9600) if serial_link else None,
             link_timeout_s=link_timeout_s, keepalive_s=keepalive_s, params=params,
-            switch_baud=switch_baud,
+            switch_baud=switch_baud, decoder=Decoder(inter_byte_timeout_s=math.inf),
         )
         self._unwrapper = OdometryUnwrapper()
         self._state: RobotState | None = None

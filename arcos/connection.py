@@ -321,7 +321,6 @@ class Connection:
         self._tries = 0
         self._misses = 0
         self._attempt_t = 0.0
-        self._heard_reply = False
         # open / config / baud
         self._open_t = 0.0
         self._config_t = 0.0
@@ -510,7 +509,6 @@ class Connection:
 
     def _on_sync_reply(self, out: list[Event], pkt: Packet, now: float) -> None:
         step = self._step
-        self._heard_reply = True
         if pkt.type == step:
             if step < 2:
                 self._step = step + 1

@@ -364,3 +364,26 @@ def test_a_late_poll_reads_the_backlog_before_judging_the_link():
             c.close()
     finally:
         os.close(slave)
+
+
+def test_a_packet_split_across_reads_survives_a_slow_application():
+    # bytes are stamped when read: 150 ms of application work between the two halves of one
+    # SIP must not look like a mid-packet stall
+    from arcos.packets import Sip, encode_sip
+
+    master, path, slave = _pty()
+    try:
+        with PeerRunner(ScriptedPeer(PeerScript(sip_period_s=1000.0)), fd=master):
+            c = ArcosClient.open(path)
+            c.connect(timeout_s=3)
+        sip = encode_sip(Sip(xpos=5, battery_dv=120))
+        os.write(master, sip[:10])
+        assert c.poll(0.05) == []
+        time.sleep(0.15)
+        os.write(master, sip[10:])
+        states = c.poll(0.5)
+        assert len(states) == 1 and states[0].battery_v == pytest.approx(12.0)
+        assert c.stats.rx_rejected["truncated"] == 0
+        c.close()
+    finally:
+        os.close(slave)
