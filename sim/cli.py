@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from ._wire import Conversions
     from .serve import PtyEndpoint, ScaledClock, Server, ServeError, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
-    from .world import World, WorldError, parse_wall, sonar_layout
+    from .world import World, WorldError, parse_wall, sonar_units
 
     try:
         cfg = FirmwareConfig(name=args.name, robot_class=args.robot_class,
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     params = _load_params(cfg.subclass)
     plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
                        dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
-    world = World(sonar=sonar_layout(cfg.subclass)).with_walls(walls)
+    world = World(sonar=sonar_units(params, cfg.subclass)).with_walls(walls)
     truth: TruthLog | None = TruthLog.open(args.truth_log, args.truth_period) \
         if args.truth_log else None
     firmware = Firmware(plant, cfg, params=params, world=world,

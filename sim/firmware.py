@@ -66,7 +66,7 @@ from arcos.commands import ClientCommand, decode_command, split_2bytes
 from arcos.constants import Command, PacketType
 
 from . import _wire
-from .world import World, sonar_layout
+from .world import World, sonar_units
 
 __all__ = ["Firmware", "FirmwareConfig", "FirmwareError", "SessionState", "HOSTBAUD_RATES"]
 
@@ -216,7 +216,7 @@ class Firmware:
         self.params = params
         self.conv = _wire.Conversions.from_params(params)
         self.plant = _wire.PlantPort(plant)
-        self.world = world if world is not None else World(sonar=sonar_layout(cfg.subclass))
+        self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass))
         self.on_tick = on_tick
         self.stats = FirmwareStats()
         self.decoder = Decoder()

@@ -23,6 +23,8 @@ __all__ = [
     "POWERBOT_SONAR",
     "P3DX_SONAR",
     "parse_wall",
+    "sonar_layout",
+    "sonar_units",
     "WorldError",
 ]
 
@@ -93,6 +95,20 @@ P3DX_SONAR: tuple[SonarUnit, ...] = _units([
 def sonar_layout(subclass: str) -> tuple[SonarUnit, ...]:
     """The transducer layout for a robot subclass (PowerBot ring unless it is a P3-DX)."""
     return P3DX_SONAR if subclass.lower().startswith("p3") else POWERBOT_SONAR
+
+
+def sonar_units(params: object | None, subclass: str) -> tuple[SonarUnit, ...]:
+    """Transducers from robot parameters (``arcos.params.RobotParams.sonar_units``, the
+    numbers ARIA knows, so it never warns about an unknown sonar number, spec §5.2), else the
+    built-in layout for ``subclass``. Units at the origin facing -180 deg are placeholders."""
+    units = getattr(params, "sonar_units", None) if params is not None else None
+    if not units:
+        return sonar_layout(subclass)
+    out = []
+    for u in units:
+        ph = u.x_m == 0 and u.y_m == 0 and abs(abs(u.th_rad) - math.pi) < 1e-6
+        out.append(SonarUnit(int(u.number), float(u.x_m), float(u.y_m), float(u.th_rad), ph))
+    return tuple(out)
 
 
 def parse_wall(spec: str) -> Wall:

@@ -13,10 +13,13 @@ import pytest
 from arcos import commands as C
 from arcos.codec import encode_packet
 from arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
+from arcos.params import load_robot_params
 from sim.firmware import FirmwareConfig, SessionState
 from sim.world import Wall, World
 
 from ._harness import Harness
+
+POWERBOT = load_robot_params("powerbot")
 
 
 def test_handshake_identity_defaults():
@@ -275,7 +278,9 @@ def test_sonar_toggle_and_flags():
     h = Harness()
     h.open()
     s = h.sips(0.2)[-1]
-    assert len(s.sonar) == 32 and s.flags & 0x1E == 0x1E
+    # every transducer ARIA's powerbot.p declares (0..30, spec §7), no unknown numbers
+    assert [n for n, _ in s.sonar] == [u.number for u in POWERBOT.sonar_units]
+    assert s.flags & 0x1E == 0x1E
     h.send(C.sonar(False))
     s = h.sips(0.2)[-1]
     assert s.sonar == () and s.flags & 0x1E == 0
@@ -305,7 +310,7 @@ def test_sonar_per_sip_rotates_through_all_transducers():
     for s in h.sips(0.4):
         assert len(s.sonar) == 8
         seen |= {n for n, _ in s.sonar}
-    assert seen == set(range(32))
+    assert seen == {u.number for u in POWERBOT.sonar_units}
 
 
 def test_encoder_packets_one_shot_and_continuous():
