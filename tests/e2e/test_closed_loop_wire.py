@@ -174,3 +174,58 @@ def test_tracks_over_the_wire(controller, ref, limits):
     assert abs(records[-2].wr_meas) > 0.5 and records[-2].wr_est == records[-2].wr_meas
     # stopped on exit: the firmware's truth shows the wheels at rest after the decel ramp
     assert abs(truth["v_m_s"]) < 5e-3 and abs(truth["w_rad_s"]) < 5e-3
+
+
+def _wire_setup(faults=()):
+    ref = seed000_line(duration_s=30.0)
+    start = ref.initial_pose.axle(PARAMS.com_offset_m)
+    clock = VirtualClock()
+    robot = LockstepRobot(clock, physics=PARAMS, initial_pose=start, seed=1, faults=faults)
+    client = ArcosClient(robot.transport(), clock=clock)
+    client.connect(timeout_s=10.0)
+    client.enable_motors(True)
+    client.poll(0.3)
+    st = client.state
+    frame = Frame.between(start, (st.x_m, st.y_m, st.th_rad))
+    controller = LinearizingController(PARAMS)
+    source = make_velocity_source("sip", wheel_radius_m=PARAMS.wheel_radius_m,
+                                  half_track_m=PARAMS.half_track_m)
+    sent: list[bytes] = []
+    client.on_tx = lambda data, t: sent.append(data)
+    loop = ControlLoop(clock, client, controller, FramedRef(ref, frame), source)
+    return clock, robot, client, loop, sent
+
+
+def test_should_stop_over_the_wire_stops_the_robot():
+    from arcos.commands import encode_command
+    from arcos.constants import Command
+
+    clock, robot, client, loop, sent = _wire_setup()
+    t_stop = clock.now() + 6.0
+    summary = loop.run(should_stop=lambda: clock.now() >= t_stop)
+    assert summary.reason == "should_stop" and 55 <= summary.ticks <= 61
+    moving = robot.truth()["v_m_s"]
+    assert moving > 0.1  # it was driving when asked to stop
+    # the last bytes the loop wrote are the stop: VEL 0 + RVEL 0
+    assert sent[-1] == encode_command(Command.VEL, 0) + encode_command(Command.RVEL, 0)
+    t_end = clock.now()
+    while clock.now() < t_end + 2.0:
+        client.poll(0.1)
+    truth = robot.truth()
+    assert abs(truth["v_m_s"]) < 5e-3 and abs(truth["w_rad_s"]) < 5e-3
+    client.close()
+
+
+def test_link_lost_over_the_wire_ends_the_loop_with_the_summary():
+    from arcos.errors import LinkLost
+
+    clock, robot, _client, loop, _sent = _wire_setup(faults=["hangup@5"])
+    with pytest.raises(LinkLost):
+        loop.run()
+    s = loop.summary
+    assert s is not None and s.reason == "link_lost" and "LinkLost" in s.error
+    assert 40 <= s.ticks <= 50
+    # the firmware lost its client: its watchdog/connection loss stops the wheels
+    clock.sleep(3.0)
+    truth = robot.truth()
+    assert abs(truth["v_m_s"]) < 5e-3 and abs(truth["w_rad_s"]) < 5e-3
