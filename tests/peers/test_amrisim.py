@@ -1,0 +1,92 @@
+"""Our ``ArcosClient`` connects to AMRISim (MobileSim's successor), drives it and closes.
+
+Peer test: it needs a local AMRISim build, named by ``POWERBOT_AMRISIM`` (the directory
+holding the ``AMRISim`` binary and its ``PioneerRobotModels.world.inc``). AMRISim wants an X
+display even with ``--no-gui``, so ``xvfb-run`` must be on PATH. Without either the test
+skips; CI never needs it. Nothing of AMRISim is part of this repository.
+
+    POWERBOT_AMRISIM=/path/to/AMRISim .venv/bin/python -m pytest tests/peers -q
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import shutil
+import socket
+import subprocess
+import time
+
+import pytest
+
+from arcos.client import ArcosClient
+
+AMRISIM = os.environ.get("POWERBOT_AMRISIM")
+pytestmark = [
+    pytest.mark.peer,
+    pytest.mark.skipif(
+        not AMRISIM or not pathlib.Path(AMRISIM, "AMRISim").exists()
+        or shutil.which("xvfb-run") is None,
+        reason="set POWERBOT_AMRISIM to an AMRISim build directory (and install xvfb) to run",
+    ),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def amrisim(tmp_path):
+    port = _free_port()
+    log = tmp_path / "amrisim.log"
+    proc = subprocess.Popen(
+        ["xvfb-run", "-a", str(pathlib.Path(AMRISIM, "AMRISim")), "--no-gui", "--nomap",
+         "-r", "powerbot:pb1", "-p", str(port), "--log-file", str(log)],
+        env=dict(os.environ, AMRISIM=AMRISIM), stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, start_new_session=True,
+    )
+    # wait for its "ready" log line; a test connection would occupy its one session
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        if log.exists() and "ready for a client to connect" in log.read_text(errors="replace"):
+            break
+        time.sleep(0.2)
+    else:
+        os.killpg(proc.pid, 15)
+        pytest.fail(f"AMRISim never got ready: {log.read_text() if log.exists() else ''}")
+    yield f"tcp://127.0.0.1:{port}", log
+    os.killpg(proc.pid, 15)
+    proc.wait(timeout=10)
+
+
+def test_client_drives_amrisim(amrisim):
+    url, log = amrisim
+    with ArcosClient.open(url) as client:
+        client.connect(timeout_s=10)
+        assert client.identity.name == "AMRISim"
+        assert client.identity.subclass == "powerbot"
+        assert client.config is not None and client.config.serial == "SIM"
+        client.enable_motors(True)
+        start = client.poll(0.5)[-1]
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            client.set_velocity(0.3, 0.0)
+            client.poll(0.1)
+        client.stop()
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            client.poll(0.1)
+        end = client.state
+        assert client.stats.to_dict()  # counters are there for the summary
+    travelled = math.hypot(end.x_m - start.x_m, end.y_m - start.y_m)
+    # 3 s at 0.3 m/s after AMRISim's 0.3 m/s^2 ramp: between 0.5 and 0.95 m
+    assert 0.5 < travelled < 0.95, travelled
+    assert abs(end.v_m_s) < 0.02
+    text = log.read_text()
+    assert "Starting new session" in text
+    assert "Got CLOSE command" in text  # our close() ended the session the ARCOS way
+    assert "watchdog" not in text.lower()  # keep-alive kept AMRISim's watchdog quiet
