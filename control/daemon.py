@@ -389,8 +389,6 @@ class Daemon:
         if settle:
             try:
                 self._bring_to_rest(client)
-            except KeyboardInterrupt:  # yet another signal: give up waiting, still close
-                self._fault("signal", "interrupted while braking: disabling the motors now")
             except Exception as exc:  # noqa: BLE001 - the link may be gone; close anyway
                 log.info("stop_wait_failed", error=repr(exc))
         try:
@@ -399,22 +397,33 @@ class Daemon:
             log.info("close_failed", error=repr(exc))
 
     def _bring_to_rest(self, client: Any) -> None:
+        """Command a stop and wait until the SIPs show the robot standing still, at most
+        ``run.stop_timeout_s``. Further interrupts do not cut this short (a second SIGINT
+        must still stop the robot); the timeout bounds it."""
         if not getattr(client, "is_connected", True):
             return
-        client.stop()
         t0 = self.clock.now()
         deadline = t0 + self.cfg.run.stop_timeout_s
+        stop_sent = False
         while True:
-            st = client.state
-            if st is not None and st.t_s > t0 and abs(st.v_m_s) < _REST_V_M_S and \
-                    abs(st.w_rad_s) < _REST_W_RAD_S:
-                return
-            if self.clock.now() >= deadline:
-                self._warn("stop_timeout", f"robot still moving {self.cfg.run.stop_timeout_s}"
-                           " s after the stop command; disabling the motors anyway",
-                           v=getattr(st, "v_m_s", None), w=getattr(st, "w_rad_s", None))
-                return
-            client.poll(min(0.1, max(0.0, deadline - self.clock.now())))
+            try:
+                if not stop_sent:
+                    client.stop()
+                    stop_sent = True
+                st = client.state
+                if st is not None and st.t_s > t0 and abs(st.v_m_s) < _REST_V_M_S and \
+                        abs(st.w_rad_s) < _REST_W_RAD_S:
+                    return
+                if self.clock.now() >= deadline:
+                    self._warn("stop_timeout", "robot still moving "
+                               f"{self.cfg.run.stop_timeout_s} s after the stop command; "
+                               "disabling the motors anyway",
+                               v=getattr(st, "v_m_s", None), w=getattr(st, "w_rad_s", None))
+                    return
+                client.poll(min(0.1, max(0.0, deadline - self.clock.now())))
+            except KeyboardInterrupt:
+                self._warn("signal", "interrupted while braking: still braking (at most "
+                           f"run.stop_timeout_s = {self.cfg.run.stop_timeout_s} s)")
 
     def _account_rejections(self, client: Any) -> None:
         rej = _rejections(client)

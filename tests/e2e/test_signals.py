@@ -125,11 +125,13 @@ def test_signal_mid_run_stops_the_robot_and_exits_0(sim, tmp_path, sig):
     assert hexes[-1].startswith("fafb06023b01")    # CLOSE(1) last
 
 
-def test_second_sigint_still_stops_the_robot(sim, tmp_path):
+@pytest.mark.parametrize("gap_s", [0.0, 0.3])  # second one in the loop / while braking
+def test_second_sigint_still_stops_the_robot(sim, tmp_path, gap_s):
     proc, log = _start_run(sim, tmp_path)
     _wait_moving(log, proc)
     t_sig = time.monotonic()
     proc.send_signal(signal.SIGINT)
+    time.sleep(gap_s)
     proc.send_signal(signal.SIGINT)
     rc = proc.wait(15)
     assert rc in (0, 130), proc.stderr.read()
