@@ -1,8 +1,9 @@
 """Real ARIA (AriaCoda) against ``powerbot sim``, over TCP and over a pty (spec §10 last item).
 
 Skipped unless an ARIA build with its example programs is found: ``$ARIA``, ``../aria`` next
-to the repository, or ``/usr/local/Aria``. ``simpleConnect`` runs by default (about 4 s per
-link); the 30 s ``simpleMotionCommands`` drive only with ``POWERBOT_PEER_SLOW=1``.
+to the repository, or ``/usr/local/Aria``. ``simpleConnect`` over a pty runs by default
+(about 5 s: the serial path, including the HOSTBAUD switch); the TCP variant and the 30 s
+``simpleMotionCommands`` drive only with ``POWERBOT_PEER_SLOW=1``.
 """
 
 from __future__ import annotations
@@ -64,8 +65,10 @@ def _check_connected(out: str) -> None:
         "serial port")[-1]
 
 
-@pytest.mark.parametrize("kind", ["tcp", "pty"])
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
 def test_aria_simple_connect(kind, tmp_path):
+    if kind == "tcp" and os.environ.get("POWERBOT_PEER_SLOW") != "1":
+        pytest.skip("TCP variant with POWERBOT_PEER_SLOW=1 (suite time budget)")
     if kind == "tcp":
         proc, ready = _sim("--tcp", "127.0.0.1:0")
         port = ready["tcp"].rsplit(":", 1)[1]

@@ -106,6 +106,9 @@ def test_drive_estop_and_watchdog():
 
 
 def test_reconnects_after_close_and_after_vanishing(sim):
+    if isinstance(sim.endpoint, TcpEndpoint):
+        pytest.skip("TCP sessions one after another: test_sim_cli, test_tcp_reset_fault, "
+                    "test_aria_peer; kept short for the suite budget")
     fw = sim.firmware
     for _ in range(2):             # polite: CLOSE, then a new session
         with sim.client() as c:
