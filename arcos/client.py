@@ -246,15 +246,21 @@ class ArcosClient:
         if self.is_connected:
             return
         now = self._clock.now()
-        self._dispatch(self._conn.start(now, give_up_after_s=timeout_s), [])
-        while self._conn.state not in (State.CONNECTED, State.FAILED):
-            now = self._clock.now()
-            dl = self._conn.next_deadline()
-            wait = 0.05 if dl is None else max(0.0, dl - now)
-            data = self._read(wait)
-            now = self._clock.now()
-            evs = self._conn.receive_data(data, now) if data else self._conn.tick(now)
-            self._dispatch(evs, [])
+        try:
+            self._dispatch(self._conn.start(now, give_up_after_s=timeout_s), [])
+            while self._conn.state not in (State.CONNECTED, State.FAILED):
+                now = self._clock.now()
+                dl = self._conn.next_deadline()
+                wait = 0.05 if dl is None else max(0.0, dl - now)
+                data = self._read(wait)
+                now = self._clock.now()
+                evs = self._conn.receive_data(data, now) if data else self._conn.tick(now)
+                self._dispatch(evs, [])
+        except LinkLost as exc:  # a write failed: the peer went away mid-handshake
+            tried, heard = self._conn.describe_attempts()
+            raise ConnectError(self.url, tried, heard,
+                               message=f"link to {self.url} lost during the handshake "
+                                       f"({exc})") from exc
         if self._failed is not None:
             f = self._failed
             raise ConnectError(self.url, f.tried, f.heard,

@@ -302,12 +302,13 @@ class PeerTransport:
 
         s = self.peer.script
         end = self.clock.now() + max(0.0, timeout_s)
-        if s.hangup_at_s is not None and s.hangup_at_s <= end:
-            self.clock.t = max(self.clock.t, s.hangup_at_s)
-            self.peer.hung_up = True
-        if self.peer.hung_up:
-            raise LinkLost("peer transport: EOF")
         due = self.peer.next_due()
+        hangup = s.hangup_at_s
+        if self.peer.hung_up or (hangup is not None and hangup <= end
+                                 and (due is None or hangup <= due)):
+            self.clock.t = max(self.clock.t, hangup if hangup is not None else self.clock.t)
+            self.peer.hung_up = True
+            raise LinkLost("peer transport: EOF")
         if due is None or due > end:
             self.clock.t = end
             return b""
@@ -367,7 +368,10 @@ class PeerRunner:
     def _loop(self) -> None:
         peer = self.peer
         s = peer.script
-        while not self._stop.is_set():
+        quiet_after_stop = 0
+        while quiet_after_stop < 3:  # after stop: drain until 3 quiet polls (client's CLOSE)
+            if self._stop.is_set():
+                quiet_after_stop += 1
             now = self._now()
             if (s.hangup_at_s is not None and now >= s.hangup_at_s) or peer.hung_up:
                 self._hangup()
@@ -381,19 +385,22 @@ class PeerRunner:
                     data = self._sock.recv(4096) if self._sock is not None else os.read(
                         self._fd, 4096)  # type: ignore[arg-type]
                 except (BlockingIOError, InterruptedError):
-                    data = b"?"
                     continue
                 except OSError:
                     return
                 if not data:
                     return  # client hung up
+                quiet_after_stop = 0
                 peer.receive(data, self._now())
             out = peer.output(self._now())
             if out:
-                if self._sock is not None:
-                    self._sock.sendall(out)
-                else:
-                    os.write(self._fd, out)  # type: ignore[arg-type]
+                try:
+                    if self._sock is not None:
+                        self._sock.sendall(out)
+                    else:
+                        os.write(self._fd, out)  # type: ignore[arg-type]
+                except OSError:
+                    return  # the client went away
 
     def _hangup(self) -> None:
         if self._sock is not None:

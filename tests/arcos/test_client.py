@@ -387,3 +387,12 @@ def test_a_packet_split_across_reads_survives_a_slow_application():
         c.close()
     finally:
         os.close(slave)
+
+
+def test_peer_hanging_up_during_the_handshake_is_a_connect_error():
+    c, peer, tr, clock = _client(PeerScript(hangup_at_s=1000.2, drop_replies={1: 99}),
+                                 connect=False)
+    with pytest.raises(ConnectError, match="SYNC1") as ei:
+        c.connect()
+    assert "EOF" in str(ei.value) or "hung up" in str(ei.value)
+    c.close()
