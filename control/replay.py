@@ -335,9 +335,13 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     src = make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
                                half_track_m=p.half_track_m)
     states = states_from_log(contents)
+    ticks = contents.of("tick")
+    if ticks:  # online, the source saw the SIPs from the first tick's on (reset at loop start)
+        age = ticks[0].get("state_age")
+        t_first = float(ticks[0]["t"]) - (float(age) if isinstance(age, (int, float)) else 0.0)
+        states = [st for st in states if st.t_s >= t_first - 1e-6]
     if not states:
         raise ReplayError("expected logged SIPs (rx records of type SIP_*), found none")
-    ticks = contents.of("tick")
     tick_t = [float(r["t"]) for r in ticks]
     session = contents.session or {}
     truth = None

@@ -85,3 +85,110 @@ def test_log_without_handshake_is_refused(tmp_path):
     FieldLog(p2).close()
     with pytest.raises(ReplayError, match="rx packet records"):
         recording_from_log(read_log(p2))
+
+
+# ------------------------------------------------------------------ end to end
+
+import json  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+PY = sys.executable
+
+
+def _powerbot(*args, cwd, timeout=60):
+    return subprocess.run([PY, "-m", "control.cli", "--log-level", "error", *map(str, args)],
+                          cwd=cwd, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A real field log: 8 s of the seed 000 line in lockstep (truth log beside it)."""
+    d = tmp_path_factory.mktemp("rec")
+    p = _powerbot("run", "--lockstep", "--trajectory", "seed000-line", "--duration", "8",
+                  "--log", "rec.jsonl", cwd=d)
+    assert p.returncode == 0, p.stderr
+    return d / "rec.jsonl"
+
+
+def _serve(recorded, *where):
+    proc = subprocess.Popen([PY, "-m", "control.cli", "replay", str(recorded), "--as-robot",
+                             *where], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    ready = json.loads(proc.stdout.readline())
+    return proc, ready
+
+
+def _probe(url, cwd):
+    p = _powerbot("probe", url, "--seconds", "1.5", "--json", cwd=cwd)
+    assert p.returncode == 0, p.stderr
+    lines = [json.loads(x) for x in p.stdout.splitlines()]
+    return {k: [x for x in lines if x["type"] == k] for k in ("identity", "config", "sip")}
+
+
+def _logged_poses(recorded):
+    from control.replay import states_from_log
+
+    return [(round(s.x_m, 4), round(s.y_m, 4)) for s in states_from_log(read_log(recorded))]
+
+
+def test_replay_as_robot_on_a_pty_serves_probe_twice(recorded, tmp_path):
+    link = tmp_path / "robot"
+    proc, ready = _serve(recorded, "--link", str(link))
+    try:
+        assert ready["link"] == str(link) and ready["pty"].startswith("/dev/pts/")
+        logged = _logged_poses(recorded)
+        for _session in range(2):                   # CLOSE returns it to the sync wait
+            got = _probe(str(link), tmp_path)
+            assert got["identity"][0]["name"] == "PowerBotSim"
+            assert got["identity"][0]["subclass"] == "powerbot"
+            assert got["config"][0]["present"] is True
+            sips = got["sip"]
+            assert 10 <= len(sips) <= 17             # 1.5 s of a 10 Hz recording
+            poses = [(round(s["x_m"], 4), round(s["y_m"], 4)) for s in sips]
+            # the recorded SIPs, in order (probe prints those after its handshake)
+            start = logged.index(poses[-1]) - len(poses) + 1
+            assert 0 <= start <= 5 and poses == logged[start:start + len(poses)]
+            dts = [b["t_s"] - a["t_s"] for a, b in zip(sips, sips[1:])]
+            assert all(0.05 < dt < 0.2 for dt in dts)  # with their original timing
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    assert not link.exists()
+
+
+def test_replay_as_robot_on_tcp(recorded, tmp_path):
+    proc, ready = _serve(recorded, "--tcp", "127.0.0.1:0", "--sessions", "1")
+    try:
+        assert ready["port"] > 0 and ready["port"] != 8101
+        got = _probe(f"tcp://127.0.0.1:{ready['port']}", tmp_path)
+        assert got["identity"] and len(got["sip"]) >= 10
+        assert proc.wait(10) == 0                    # --sessions 1: done after one client
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_estimate_reruns_sources_offline(recorded, tmp_path):
+    def est(kind):
+        p = _powerbot("replay", recorded, "--estimate", kind, "--json", cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
+        return json.loads(p.stdout)
+
+    enn = est("enn")                                 # the source the run used
+    assert enn["logged_kind"] == "enn" and enn["compared"] >= 50
+    assert max(enn["rms_vs_logged_estimate_rad_s"].values()) < 1e-6  # reproduced exactly
+    assert enn["truth_log"] is not None and min(enn["rms_vs_truth_rad_s"].values()) > 0
+    sip = est("sip")
+    assert max(sip["rms_vs_measured_rad_s"].values()) < 1e-9
+    assert max(sip["rms_vs_truth_rad_s"].values()) < 0.1   # the SIP speeds are near truth
+    fd = est("finite-difference")
+    assert max(fd["rms_vs_logged_estimate_rad_s"].values()) > 1e-3  # a different source
+
+
+def test_replay_refuses_a_log_without_packets(tmp_path):
+    p = tmp_path / "empty.jsonl"
+    FieldLog(p).close()
+    r = _powerbot("replay", p, "--as-robot", cwd=tmp_path)
+    assert r.returncode == 2 and "rx packet records" in r.stderr
