@@ -137,7 +137,11 @@ class FieldLog:
         self.path = pathlib.Path(path)
         self.packets = packets
         self._wall = wall_clock
-        existing = [p for p in self._existing_parts()]
+        existing = list(self._existing_parts())
+        odd = [p for p in existing if not p.is_file() or p.is_symlink()]
+        if odd:  # never unlink a device, a directory or a link (--force /dev/null ...)
+            raise FieldLogError(f"{odd[0]}: expected a regular file for the field log, found "
+                                "a device, directory or symlink; choose another --log")
         if existing and not force:
             raise FieldLogError(
                 f"{self.path}: expected a new log file, found an existing one "

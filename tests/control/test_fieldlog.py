@@ -67,6 +67,19 @@ def test_refuses_to_overwrite_without_force(tmp_path):
     assert read_log(p).records[-1]["event"] == "header"
 
 
+def test_force_never_removes_something_that_is_not_a_regular_file(tmp_path):
+    target = tmp_path / "precious"
+    target.write_text("keep")
+    link = tmp_path / "a.jsonl"
+    link.symlink_to(target)
+    with pytest.raises(FieldLogError, match="regular file"):
+        FieldLog(link, force=True)
+    (tmp_path / "d.jsonl").mkdir()
+    with pytest.raises(FieldLogError, match="regular file"):
+        FieldLog(tmp_path / "d.jsonl", force=True)
+    assert target.read_text() == "keep" and link.is_symlink()
+
+
 def test_nonfinite_and_numpy_values_are_json_safe(tmp_path):
     import numpy as np
 
