@@ -105,7 +105,7 @@ def config_packet(cfg: FirmwareConfig, s: _Session, conv: Conversions) -> bytes:
 
 def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float, left: float,
         right: float, w: float, battery_v: float, stall_left: bool, stall_right: bool,
-        flags: int, sonar: list[tuple[int, float]]) -> bytes:
+        flags: int, sonar: list[tuple[int, float]], bumpers: int = 0) -> bytes:
     """One standard SIP (§5.2) from SI values; counters are wrapped by the encoder."""
     left_raw = _clip16(left * 1000.0 / conv.vel_conv)
     right_raw = _clip16(right * 1000.0 / conv.vel_conv)
@@ -114,7 +114,7 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     th_counts = _clip16(math.remainder(th, 2 * math.pi) / conv.angle_conv_rad)
     pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))
                   for n, r in sonar)
-    stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0)
+    stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0) | (bumpers & 0xFEFE)
     batt = max(0.0, battery_v)
     fields: dict[str, Any] = dict(
         type=typ, xpos=int(round(x * 1000.0 / conv.dist_conv_mm)) & 0x7FFF,

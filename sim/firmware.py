@@ -66,7 +66,7 @@ from arcos.commands import ClientCommand, decode_command, split_2bytes
 from arcos.constants import Command, PacketType
 
 from . import _wire
-from .world import World, sonar_units
+from .world import Bumpers, World, sonar_units
 
 __all__ = ["Firmware", "FirmwareConfig", "FirmwareError", "SessionState", "HOSTBAUD_RATES"]
 
@@ -216,7 +216,8 @@ class Firmware:
         self.params = params
         self.conv = _wire.Conversions.from_params(params)
         self.plant = _wire.PlantPort(plant)
-        self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass))
+        self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass),
+                                                           bumpers=Bumpers.from_params(params))
         self.on_tick = on_tick
         self.stats = FirmwareStats()
         self.decoder = Decoder()
@@ -670,9 +671,11 @@ class Firmware:
             flags |= 0x20
         stall_l = sense.stall_left or self._stall["left"]
         stall_r = sense.stall_right or self._stall["right"]
+        bumpers = self.world.bumper_bits(*self.plant.true_pose()) if self.world.walls else 0
         pkt = _wire.sip(self.config, self.conv, x=x, y=y, th=th, left=sense.left_m_s,
                         right=sense.right_m_s, w=sense.w_rad_s, battery_v=self.battery_v,
-                        stall_left=stall_l, stall_right=stall_r, flags=flags, sonar=sonar)
+                        stall_left=stall_l, stall_right=stall_r, bumpers=bumpers, flags=flags,
+                        sonar=sonar)
         self._out.append(pkt)
         self.stats.sips += 1
         if s.encoder_mode:

@@ -8,6 +8,10 @@ Sonar geometry comes from the robot's parameter file layout (`SonarUnit n x y he
 §7); the PowerBot layout is the default. A transducer reads the distance along its axis to the
 nearest wall within a narrow cone (three rays, ±``half_cone_rad``), capped at ``max_range_m``.
 Placeholder transducers (heading −180° at the origin, spec §7) read ``max_range_m``.
+
+Bumpers: a ring segment reports contact when a wall is within ``Bumpers.contact_m`` of it.
+Walls have no physics: the robot is not stopped by them (the firmware's bump-stall and a
+collision model are not implemented), so the bits only flag the moment of contact.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "Wall",
+    "Bumpers",
     "SonarUnit",
     "World",
     "POWERBOT_SONAR",
@@ -142,16 +147,65 @@ def _ray_segment(ox: float, oy: float, dx: float, dy: float, w: Wall) -> float:
 
 
 @dataclass(frozen=True, slots=True)
+class Bumpers:
+    """Bumper rings: segments spread across the front/rear edge of the footprint (m, axle
+    frame). Segment i of a ring is reported as bit i+1 of its SIP byte (spec §5.2)."""
+
+    front_x_m: float = 0.369
+    rear_x_m: float = -0.542
+    width_m: float = 0.68
+    front_segments: int = 7
+    rear_segments: int = 5
+    contact_m: float = 0.02
+
+    @classmethod
+    def from_params(cls, params: object | None) -> Bumpers:
+        d = cls()
+        if params is None:
+            return d
+        g = lambda name, dflt: getattr(params, name, None) or dflt  # noqa: E731
+        nf = g("num_front_bumpers", d.front_segments) if getattr(
+            params, "front_bumpers", True) else 0
+        nr = g("num_rear_bumpers", d.rear_segments) if getattr(params, "rear_bumpers", True) \
+            else 0
+        return cls(g("robot_length_front_m", d.front_x_m), -g("robot_length_rear_m", -d.rear_x_m),
+                   g("robot_width_m", d.width_m), int(nf), int(nr), d.contact_m)
+
+
+@dataclass(frozen=True, slots=True)
 class World:
-    """Walls plus sonar range model. Empty by default."""
+    """Walls plus sonar range model and bumper contact. Empty by default."""
 
     walls: tuple[Wall, ...] = ()
     max_range_m: float = 5.0
     half_cone_rad: float = math.radians(7.5)
     sonar: tuple[SonarUnit, ...] = field(default=POWERBOT_SONAR)
+    bumpers: Bumpers = field(default_factory=Bumpers)
 
     def with_walls(self, walls: Iterable[Wall]) -> World:
-        return World(tuple(walls), self.max_range_m, self.half_cone_rad, self.sonar)
+        return World(tuple(walls), self.max_range_m, self.half_cone_rad, self.sonar,
+                     self.bumpers)
+
+    def bumper_bits(self, x_m: float, y_m: float, th_rad: float) -> int:
+        """STALL&BUMPERS bits for walls touching the bumper rings at the TRUE axle pose:
+        front segment i -> bit 9+i (high byte bit i+1), rear segment i -> bit 1+i.
+        Front segment 0 is at the robot's left (+y), rear segment 0 at its right (-y): each
+        ring is numbered from its own left as seen facing outwards (an assumption; the
+        manuals do not say)."""
+        if not self.walls:
+            return 0
+        b = self.bumpers
+        c, s = math.cos(th_rad), math.sin(th_rad)
+        bits = 0
+        for ring_x, n, shift, sign in ((b.front_x_m, b.front_segments, 9, 1.0),
+                                       (b.rear_x_m, b.rear_segments, 1, -1.0)):
+            for i in range(n):
+                ly = sign * (b.width_m / 2 - b.width_m * (i + 0.5) / n)
+                px = x_m + c * ring_x - s * ly
+                py = y_m + s * ring_x + c * ly
+                if self.distance_to_nearest_wall_m(px, py) <= b.contact_m:
+                    bits |= 1 << (shift + i)
+        return bits
 
     def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
         """Every transducer's range (m) for the robot's TRUE axle pose."""

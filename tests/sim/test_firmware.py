@@ -395,3 +395,21 @@ def test_sip_without_tail_option():
     h.open()
     s = h.sips(0.2)[-1]
     assert s.grip_state is None and s.battery_x10 is None and s.rotvel_ddeg_s is None
+
+
+def test_bumpers_report_wall_contact_by_segment():
+    # a wall across the path 1.0 m ahead of the axle; the front ring is 0.369 m ahead
+    world = World(walls=(Wall(1.0, -2.0, 1.0, 2.0),))
+    h = Harness(world=world)
+    h.open()
+    assert h.sips(0.2)[-1].stall_bumpers == 0
+    h.send(C.move(0.64))
+    s = h.sips(6.0)[-1]
+    front = (s.stall_bumpers >> 9) & 0x7F
+    assert front == 0x7F                    # all 7 front segments touch a straight wall
+    assert s.stall_bumpers & 0x00FE == 0    # rear ring clear
+    assert h.fw.world.bumper_bits(0.0, 0.0, math.radians(30)) == 0
+    # turned 20 deg to the left, only the right-hand (high-numbered) segments touch
+    bits = h.fw.world.bumper_bits(1.0 - 0.369 - 0.07, 0.0, math.radians(20))
+    segs = [i for i in range(7) if bits >> (9 + i) & 1]
+    assert segs and min(segs) > 3
