@@ -92,3 +92,26 @@ def test_bad_fault_spec_exits_2():
                        cwd=ROOT, capture_output=True, text=True, timeout=20)
     assert r.returncode == 2
     assert "expected one of" in r.stderr and r.stdout == ""
+
+
+def test_speed_factor_and_initial_pose(tmp_path):
+    truth = tmp_path / "truth.jsonl"
+    proc, ready = _start("--tcp", "127.0.0.1:0", "--speed", "4", "--pose", "1.0,2.0,90",
+                         "--truth-log", str(truth), "--truth-period", "0.5")
+    try:
+        assert ready["speed"] == 4.0
+        port = ready["tcp"].rsplit(":", 1)[1]
+        with ArcosClient.open(f"tcp://127.0.0.1:{port}") as c:
+            c.connect(timeout_s=5.0)
+            wall = []
+            end = time.monotonic() + 0.8
+            while time.monotonic() < end:
+                wall += [time.monotonic() for _ in c.poll(0.05)]
+    finally:
+        assert _stop(proc) == 0
+    gaps = [b - a for a, b in zip(wall, wall[1:])]
+    assert len(wall) >= 20
+    assert sorted(gaps)[len(gaps) // 2] == pytest.approx(0.025, abs=0.01)   # 100 ms / 4
+    first = json.loads(truth.read_text().splitlines()[0])
+    assert (first["x_a_m"], first["y_a_m"]) == pytest.approx((1.0, 2.0), abs=1e-9)
+    assert first["phi_rad"] == pytest.approx(1.5707963, abs=1e-6)
