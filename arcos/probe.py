@@ -54,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
         with client:  # connects; closes on every exit path, SIGTERM included
             _emit_header(client, args.json, out)
             return _stream(client, args.seconds, args.json, out, err)
+    except BrokenPipeError:  # `powerbot probe URL | head`: the reader left; we closed cleanly
+        _silence_stdout()
+        return EXIT_OK
     except ConnectError as exc:
         print(f"powerbot probe: {exc}", file=err)
         return EXIT_NO_ROBOT
@@ -66,6 +69,16 @@ def run(args: argparse.Namespace) -> int:
     except ArcosError as exc:
         print(f"powerbot probe: {exc}", file=err)
         return EXIT_NO_ROBOT
+
+
+def _silence_stdout() -> None:
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # not a real file (e.g. captured in tests)
+        pass
 
 
 def _emit_header(client: ArcosClient, as_json: bool, out: TextIO) -> None:

@@ -166,3 +166,17 @@ def test_probe_reads_powerbot_sim_over_a_pty(sim_pty, capsys):
     assert 7 <= len(sips) <= 13
     assert all(abs(d["v_m_s"]) < 1e-6 for d in sips)  # probe never moves the robot
     assert lines[-1]["type"] == "summary" and lines[-1]["rx_rejected"] == {}
+
+
+def test_probe_piped_into_head_exits_cleanly(pty_pair):
+    master, path = pty_pair
+    with PeerRunner(ScriptedPeer(), fd=master) as runner:
+        cmd = (f"{sys.executable} -m control.cli probe {path} --seconds 3 --json | head -2")
+        proc = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=60,
+                              check=False)
+    assert [json.loads(line)["type"] for line in proc.stdout.splitlines()] == ["identity",
+                                                                                "params"]
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
+    assert runner.error is None
+    peer = runner.peer
+    assert [(c, v) for _, c, v in peer.commands()][-4:] == [(11, 0), (21, 0), (4, 0), (2, 1)]
