@@ -113,3 +113,17 @@ def test_config_is_frozen():
     cfg = Config()
     with pytest.raises(AttributeError):
         cfg.run.period_s = 0.2  # type: ignore[misc]
+
+
+def test_systemd_unit_runs_the_daemon_with_a_file_log():
+    import configparser
+
+    from control.daemon import EXIT_CONFIG
+
+    unit = DEFAULT_CONFIG_PATH.parent / "systemd" / "powerbot.service"
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.read_string(unit.read_text())
+    svc = cp["Service"]
+    assert " run " in svc["ExecStart"] and "--log /var/log/powerbot/" in svc["ExecStart"]
+    assert svc["LogsDirectory"] == "powerbot" and svc["KillSignal"] == "SIGTERM"
+    assert svc["RestartPreventExitStatus"] == str(EXIT_CONFIG)  # never retry a bad config
