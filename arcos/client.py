@@ -448,8 +448,14 @@ class ArcosClient:
         if current is not signal.SIG_DFL:
             return  # someone (e.g. the daemon) handles it already; leave theirs alone
         self._prev_sigterm = current
-        signal.signal(signal.SIGTERM, _raise_system_exit)
+        signal.signal(signal.SIGTERM, self._on_sigterm)
         self._sigterm_installed = True
+
+    def _on_sigterm(self, signum: int, frame: FrameType | None) -> None:
+        if self._closed:  # already shutting down: let close() finish the stop sequence
+            log.warning("arcos SIGTERM during shutdown; finishing the stop first")
+            return
+        raise SystemExit(128 + signum)
 
     def _restore_sigterm(self) -> None:
         if self._sigterm_installed:
@@ -598,6 +604,3 @@ def _finite(command: str, value: float) -> float:
         raise ValueError(f"{command}: expected a finite number, found {value!r}")
     return v
 
-
-def _raise_system_exit(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(128 + signum)
