@@ -150,3 +150,37 @@ def test_no_robot_answering_is_a_clear_error(tmp_path):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_progress_line_only_on_a_tty(tmp_path):
+    master, slave = os.openpty()
+    try:
+        p = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "run",
+                              "--lockstep", "--trajectory", "seed000-line", "--duration", "5",
+                              "--log", "p.jsonl"], cwd=tmp_path, stderr=slave,
+                             stdout=subprocess.DEVNULL)
+        os.close(slave)
+        slave = None
+        out = b""
+        while True:
+            r, _, _ = select.select([master], [], [], 10)
+            try:
+                chunk = os.read(master, 65536) if r else b""
+            except OSError:  # EIO: the child closed the pty
+                chunk = b""
+            if not chunk:
+                break
+            out += chunk
+        assert p.wait(30) == 0
+    finally:
+        os.close(master)
+        if slave is not None:
+            os.close(slave)
+    text = out.decode()
+    updates = text.split("\r\x1b[K")[1:]
+    assert len(updates) >= 8
+    assert "/5.0 s" in updates[-1] and "e_track" in updates[-1] and "link up" in updates[-1]
+    # not a TTY: only the final line
+    q = powerbot("run", "--lockstep", "--trajectory", "seed000-line", "--duration", "2",
+                 "--log", "q.jsonl", cwd=tmp_path)
+    assert "\r" not in q.stderr and q.stderr.count("\n") == 1
