@@ -424,15 +424,16 @@ class WaypointReference(Reference):
         n_cells = max(1, math.ceil(self._length / ds_m))
         s_grid = np.linspace(0.0, self._length, n_cells + 1)
         ds = s_grid[1] - s_grid[0]
-        # a cell counts as arc if any part of it is (ends and middle checked), so the
+        # a cell counts as arc if any part of it overlaps an arc piece (exact interval test:
+        # an arc shorter than a cell must still cap that cell's speed), so the
         # lateral-acceleration share of the limit applies to every cell that turns
         curv = np.zeros(n_cells)
-        for i in range(n_cells):
-            for s_probe in (s_grid[i] + 1e-12, 0.5 * (s_grid[i] + s_grid[i + 1]),
-                            s_grid[i + 1] - 1e-12):
-                piece = self._piece_at(float(s_probe))
-                if piece[0] == "arc":
-                    curv[i] = max(curv[i], 1.0 / piece[3][1])
+        for kind, s0, length, data in self._pieces:
+            if kind != "arc":
+                continue
+            first = min(max(int(math.floor(s0 / ds)), 0), n_cells - 1)
+            last = min(max(int(math.ceil((s0 + length) / ds)) - 1, first), n_cells - 1)
+            curv[first:last + 1] = np.maximum(curv[first:last + 1], 1.0 / data[1])
         on_arc = curv > 0
         a_t = np.where(on_arc, self.a_max_m_s2 / math.sqrt(2.0), self.a_max_m_s2)
         v_cell = np.full(n_cells, self.v_max_m_s)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from control.references import (
@@ -139,6 +139,8 @@ def test_waypoints_rejects_bad_input(pts, msg):
 
 @settings(max_examples=25, deadline=None)
 @given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=2, max_size=6))
+# found by hypothesis: a 1 mm blend arc fell between the speed profile's probe points
+@example(pts=[(0.0, 0.0), (0.0, 0.001953125), (1.0, 0.0)])
 def test_waypoints_property_limits(pts):
     # skip degenerate inputs (the constructor rejects them, tested above)
     try:
