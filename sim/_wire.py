@@ -26,7 +26,7 @@ from arcos.packets import (
 if TYPE_CHECKING:  # pragma: no cover
     from .firmware import FirmwareConfig, _Session
 
-__all__ = ["Conversions", "PlantPort", "Sensed", "identity", "config_packet", "sip", "encoder"]
+__all__ = ["Conversions", "PlantPort", "Sensed", "config_packet", "encoder", "identity", "sip"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,7 +68,7 @@ class Sensed:
 
 
 def _clip16(v: float) -> int:
-    return max(-32767, min(32767, int(round(v))))
+    return max(-32767, min(32767, round(v)))
 
 
 def identity(cfg: FirmwareConfig) -> bytes:
@@ -117,8 +117,8 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0) | (bumpers & 0xFEFE)
     batt = max(0.0, battery_v)
     fields: dict[str, Any] = dict(
-        type=typ, xpos=int(round(x * 1000.0 / conv.dist_conv_mm)) & 0x7FFF,
-        ypos=int(round(y * 1000.0 / conv.dist_conv_mm)) & 0x7FFF, th_counts=th_counts,
+        type=typ, xpos=round(x * 1000.0 / conv.dist_conv_mm) & 0x7FFF,
+        ypos=round(y * 1000.0 / conv.dist_conv_mm) & 0x7FFF, th_counts=th_counts,
         left_vel=left_raw, right_vel=right_raw, battery_dv=min(255, round(batt * 10)),
         stall_bumpers=stall, control=th_counts, flags=flags, compass=0, sonar=pairs)
     if cfg.sip_tail:
@@ -142,7 +142,7 @@ class PlantPort:
     zero-velocity setpoint when a plant lacks them (e.g. a kinematic test double).
     """
 
-    __slots__ = ("plant", "_has_enable", "_has_estop")
+    __slots__ = ("_has_enable", "_has_estop", "plant")
 
     def __init__(self, plant: Any) -> None:
         self.plant = plant

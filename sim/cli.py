@@ -83,11 +83,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ._wire import Conversions
     from .faults import FaultError, FaultInjector
     from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params
     from .lockstep import make_plant
-    from ._wire import Conversions
-    from .serve import PtyEndpoint, ScaledClock, Server, ServeError, TcpEndpoint, parse_hostport
+    from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
     from .world import World, WorldError, parse_wall, sonar_units
 

@@ -32,7 +32,7 @@ from typing import Protocol
 
 import structlog
 
-__all__ = ["FaultError", "FaultSpec", "parse_fault", "FaultInjector", "FaultTarget", "KINDS"]
+__all__ = ["KINDS", "FaultError", "FaultInjector", "FaultSpec", "FaultTarget", "parse_fault"]
 
 log = structlog.get_logger(__name__)
 

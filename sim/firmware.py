@@ -63,12 +63,12 @@ import structlog
 
 from arcos.codec import Decoder, Packet, encode_packet
 from arcos.commands import ClientCommand, decode_command, split_2bytes
-from arcos.constants import Command, PacketType
+from arcos.constants import Command
 
 from . import _wire
 from .world import Bumpers, World, sonar_units
 
-__all__ = ["Firmware", "FirmwareConfig", "FirmwareError", "SessionState", "HOSTBAUD_RATES"]
+__all__ = ["HOSTBAUD_RATES", "Firmware", "FirmwareConfig", "FirmwareError", "SessionState"]
 
 log = structlog.get_logger(__name__)
 

@@ -30,13 +30,13 @@ import structlog
 
 from arcos.errors import LinkLost
 
-from .faults import FaultInjector, FaultSpec
 from ._wire import Conversions
+from .faults import FaultInjector, FaultSpec
 from .firmware import Firmware, FirmwareConfig, _load_params
 from .truthlog import truth_snapshot
 from .world import World
 
-__all__ = ["VirtualClock", "LockstepRobot", "LockstepTransport", "make_plant"]
+__all__ = ["LockstepRobot", "LockstepTransport", "VirtualClock", "make_plant"]
 
 log = structlog.get_logger(__name__)
 

@@ -40,7 +40,7 @@ import structlog
 from .faults import FaultInjector
 from .firmware import Firmware
 
-__all__ = ["ServeError", "ScaledClock", "PtyEndpoint", "TcpEndpoint", "Server", "parse_hostport"]
+__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "Server", "TcpEndpoint", "parse_hostport"]
 
 log = structlog.get_logger(__name__)
 
@@ -170,9 +170,13 @@ class PtyEndpoint:
 
     def hangup(self) -> None:
         """Fault: the cable is pulled. Close this pty and make a new one (link follows)."""
-        old = self.path
-        self._close_fds()
-        self._open()
+        old, old_fds = self.path, (self.slave, self.master)
+        self._open()               # the new device first, so it never reuses the old number
+        for fd in old_fds:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
         log.warning("pty_hangup", old=old, new=self.path, link=self.link)
 
     def _close_fds(self) -> None:

@@ -13,7 +13,7 @@ import json
 import math
 from typing import IO, Any
 
-__all__ = ["truth_snapshot", "TruthLog", "SCHEMA"]
+__all__ = ["SCHEMA", "TruthLog", "truth_snapshot"]
 
 SCHEMA = "powerbot.truth/1"
 
@@ -59,7 +59,7 @@ class TruthLog:
 
     @classmethod
     def open(cls, path: str, period_s: float = 0.01) -> TruthLog:
-        return cls(open(path, "w", encoding="utf-8"), period_s)  # noqa: SIM115
+        return cls(open(path, "w", encoding="utf-8"), period_s)
 
     def write(self, snap: dict[str, Any]) -> None:
         if self.lines == 0:

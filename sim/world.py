@@ -21,16 +21,16 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 __all__ = [
-    "Wall",
+    "P3DX_SONAR",
+    "POWERBOT_SONAR",
     "Bumpers",
     "SonarUnit",
+    "Wall",
     "World",
-    "POWERBOT_SONAR",
-    "P3DX_SONAR",
+    "WorldError",
     "parse_wall",
     "sonar_layout",
     "sonar_units",
-    "WorldError",
 ]
 
 
@@ -163,7 +163,10 @@ class Bumpers:
         d = cls()
         if params is None:
             return d
-        g = lambda name, dflt: getattr(params, name, None) or dflt  # noqa: E731
+        def g(name: str, dflt: float) -> float:
+            v = getattr(params, name, None)
+            return v if v else dflt
+
         nf = g("num_front_bumpers", d.front_segments) if getattr(
             params, "front_bumpers", True) else 0
         nr = g("num_rear_bumpers", d.rear_segments) if getattr(params, "rear_bumpers", True) \
@@ -221,8 +224,7 @@ class World:
                     dx, dy = math.cos(a), math.sin(a)
                     for w in self.walls:
                         d = _ray_segment(ox, oy, dx, dy, w)
-                        if d < r:
-                            r = d
+                        r = min(r, d)
             out.append((unit.number, r))
         return out
 

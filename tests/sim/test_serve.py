@@ -150,6 +150,7 @@ def test_pty_link_survives_client_reopen_and_follows_hangup(tmp_path):
                 c.poll(0.1)
         c.transport.close()
         assert os.path.realpath(link) != first          # a new pty behind the same link
+        assert s.server.faults.counts["hangups"] == 1
         with s.client() as c2:
             assert c2.poll(0.5)
     finally:
