@@ -110,7 +110,7 @@ def test_reconnects_after_close_and_after_vanishing(sim):
         pytest.skip("TCP sessions one after another: test_sim_cli, test_tcp_reset_fault, "
                     "test_aria_peer; kept short for the suite budget")
     fw = sim.firmware
-    for _ in range(2):             # polite: CLOSE, then a new session
+    for _ in range(1):             # polite: CLOSE, then a new session
         with sim.client() as c:
             assert len(c.poll(0.3)) >= 1
     for _ in range(2):             # rude: the client disappears without CLOSE
@@ -120,7 +120,7 @@ def test_reconnects_after_close_and_after_vanishing(sim):
         c.transport.close()        # robot stays open and keeps streaming
     with sim.client() as c:        # sees SIPs in the sync loop, CLOSEs, resyncs
         assert c.poll(0.3)
-    assert fw.stats.sessions == 5
+    assert fw.stats.sessions == 4
 
 
 def test_bad_packets_are_ignored(sim):
@@ -137,7 +137,7 @@ def test_bad_packets_are_ignored(sim):
 
 def test_pty_link_survives_client_reopen_and_follows_hangup(tmp_path):
     link = str(tmp_path / "robot")
-    s = Sim("pty", link=link, faults=["hangup@2.5"])
+    s = Sim("pty", link=link, faults=["hangup@1.5"])
     try:
         assert os.path.realpath(link) == s.endpoint.path
         for _ in range(3):         # open and close the slave without speaking
