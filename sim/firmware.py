@@ -46,6 +46,7 @@ Deliberate choices (each one a place where the sources leave room, spec §9.6/§
   limits return to their defaults (§3, "FLASH defaults").
 * **HOSTBAUD** is a request to the I/O layer (:meth:`Firmware.take_baud_request`), taken
   after the reply bytes already due were written (§4.2 step 6: ARIA switches 10 ms later).
+  CLOSE requests the default 9600 again (a new client starts at 9600, §4.5).
 
 Exceptions: :class:`FirmwareError` (a ``ValueError``) for an unusable configuration only;
 wire input never raises.
@@ -233,6 +234,7 @@ class Firmware:
         self._battery_override: float | None = None
         self._blackout = False
         self._baud_request: int | None = None
+        self._host_baud = HOSTBAUD_RATES[0]
         self._sonar_cursor = 0
         self._origin = (0.0, 0.0, 0.0)
         self._applied: tuple[Any, ...] | None = None
@@ -424,6 +426,9 @@ class Firmware:
         log.info("session_open", session=self.stats.sessions, t_s=round(self._t, 4))
 
     def _close(self) -> None:
+        if self._host_baud != HOSTBAUD_RATES[0]:   # back to the FLASH default host baud
+            self._host_baud = HOSTBAUD_RATES[0]
+            self._baud_request = self._host_baud
         self._state = SessionState.WAIT_SYNC
         self._session = self._fresh_session()
         self._apply_limits(force=True)
@@ -559,7 +564,7 @@ class Firmware:
             if rate is None:
                 self._ignore("bad_hostbaud", pkt)
             else:
-                self._baud_request = rate
+                self._baud_request = self._host_baud = rate
                 log.info("hostbaud", baud=rate, t_s=round(self._t, 4))
             return
         self._ignore("unknown_command", pkt)

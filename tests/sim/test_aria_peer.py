@@ -111,3 +111,31 @@ def test_aria_simple_motion_commands_pose_matches_truth(tmp_path):
     assert x_mm == pytest.approx(end["x_a_m"] * 1000, abs=15)
     assert y_mm == pytest.approx(end["y_a_m"] * 1000, abs=15)
     assert th_deg == pytest.approx(math.degrees(end["phi_rad"]), abs=0.5)
+
+
+@pytest.mark.skipif(os.environ.get("POWERBOT_PEER_SLOW") != "1",
+                    reason="12 s; set POWERBOT_PEER_SLOW=1")
+def test_aria_killed_mid_drive_then_new_aria_connects(tmp_path):
+    """ARIA dies (SIGKILL, no CLOSE) while driving; the robot stays open and streaming; a new
+    ARIA sees SIPs in its sync loop, sends CLOSE(1) and connects (spec §4.2 step 2, §4.4)."""
+    import time
+
+    assert ARIA is not None
+    link = str(tmp_path / "robot")
+    proc, _ = _sim("--link", link)
+    env = dict(os.environ, ARIA=str(ARIA),
+               LD_LIBRARY_PATH=f"{ARIA / 'lib'}:{os.environ.get('LD_LIBRARY_PATH', '')}")
+    try:
+        first = subprocess.Popen([str(ARIA / "examples" / "simpleMotionCommands"), "-rp", link],
+                                 cwd=ARIA / "examples", env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        time.sleep(6.0)                  # connected, driving forward at 250 mm/s
+        first.kill()
+        first.wait(5)
+        r = _aria("simpleConnect", "-rp", link, timeout=30)
+    finally:
+        log = _finish(proc)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    _check_connected(out)
+    assert log.count("session_open") == 2 and log.count("session_closed") == 2

@@ -347,6 +347,8 @@ def test_hostbaud_is_a_request_for_the_io_layer():
     h.send(C.hostbaud(38400))
     assert h.fw.take_baud_request() == 38400
     assert h.fw.take_baud_request() is None
+    h.send(C.close(1))
+    assert h.fw.take_baud_request() == 9600     # CLOSE: back to the default host baud
 
 
 def test_seto_resets_reported_odometry():
