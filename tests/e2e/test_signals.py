@@ -94,7 +94,9 @@ def _assert_stopped_after(sim, t_signal_mono, decel_s):
     """Truth: the wheels are still turning at the signal and stopped within decel time."""
     time.sleep(decel_s + HANDLING_S + 0.5)  # let the simulator run past the stop
     truth = sim.truth_records()
-    t_sig = t_signal_mono - sim.t0
+    # the simulator's clock starts before it prints its ready line and serves from then on:
+    # its first truth record's time is (about) its clock when we read that line
+    t_sig = t_signal_mono - sim.t0 + truth[0]["t_s"]
     before = [r for r in truth if "w_r_rad_s" in r and t_sig - 0.3 <= r["t_s"] <= t_sig]
     assert before and max(abs(r["w_r_rad_s"]) for r in before) > 0.5  # it was driving
     t_stop = t_sig + HANDLING_S + decel_s
