@@ -62,6 +62,11 @@ def _dumps(event_dict: dict[str, Any]) -> str:
         return json.dumps(_clean(event_dict), separators=(",", ":"), allow_nan=False)
 
 
+def _serialize(event_dict: dict[str, Any], **_kw: Any) -> str:
+    """``JSONRenderer`` serializer: compact, NaN-free (see :func:`_dumps`)."""
+    return _dumps(event_dict)
+
+
 def part_path(path: pathlib.Path, part: int) -> pathlib.Path:
     """Part 0 is ``path`` itself; part n > 0 is ``path.n``."""
     return path if part == 0 else path.with_name(f"{path.name}.{part}")
@@ -154,7 +159,8 @@ class FieldLog:
         except OSError as exc:
             raise FieldLogError(f"{self.path}: cannot create the field log: {exc}") from exc
         self._log = structlog.wrap_logger(
-            self._sink, processors=[self._stamp, self._render],
+            self._sink, processors=[self._stamp,
+                                    structlog.processors.JSONRenderer(serializer=_serialize)],
             wrapper_class=structlog.BoundLogger, cache_logger_on_first_use=False)
         self._sink.msg(self._header_line(0))
         self.closed = False
@@ -171,10 +177,6 @@ class FieldLog:
         out = {"ts": round(self._wall(), 6), "event": event}
         out.update(event_dict)
         return out
-
-    @staticmethod
-    def _render(_logger: Any, _name: str, event_dict: dict[str, Any]) -> str:
-        return _dumps(event_dict)
 
     def _header_line(self, part: int) -> str:
         return _dumps({"ts": round(self._wall(), 6), "event": "header", "schema": LOG_SCHEMA,

@@ -184,3 +184,16 @@ def test_progress_line_only_on_a_tty(tmp_path):
     q = powerbot("run", "--lockstep", "--trajectory", "seed000-line", "--duration", "2",
                  "--log", "q.jsonl", cwd=tmp_path)
     assert "\r" not in q.stderr and q.stderr.count("\n") == 1
+
+
+def test_bad_packets_are_counted_and_warned(tmp_path):
+    p = powerbot("run", "--lockstep", "--trajectory", "seed000-line", "--duration", "12",
+                 "--sim-fault", "corrupt:0.05", "--log", "c.jsonl", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    c = read_log(tmp_path / "c.jsonl")
+    assert validate_log(c) == []
+    rej = c.summary["rx_rejected"]
+    assert rej.get("bad_checksum", 0) > 0
+    warned = sum(sum(r["rejected"].values()) for r in c.of("warning")
+                 if r["kind"] == "bad_packet")
+    assert 0 < warned <= sum(rej.values())
