@@ -226,9 +226,9 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     v_meas = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_meas"), _col(ticks, "wl_meas"))]
     v_est = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_est"), _col(ticks, "wl_est"))]
     fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, v_est, "C1", lw=0.8, alpha=0.7, label="estimated (velocity source)")
+    ax.plot(t, v_meas, "C0", lw=1.4, label="measured (SIP wheel speeds)")
     ax.plot(t, _col(ticks, "v_cmd"), "k--", lw=1, label="commanded v")
-    ax.plot(t, v_meas, "C0", label="measured (SIP wheel speeds)")
-    ax.plot(t, v_est, "C1", lw=1, label="estimated (velocity source)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("forward velocity (m/s)")
     ax.grid(True, alpha=0.3)
@@ -242,8 +242,8 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
         if truth_path is not None else None
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for ax, side, name, idx in ((axes[0], "r", "right", 1), (axes[1], "l", "left", 2)):
-        ax.plot(t, _col(ticks, f"w{side}_meas"), "C0", label="measured (SIP)")
-        ax.plot(t, _col(ticks, f"w{side}_est"), "C1--", label="estimated")
+        ax.plot(t, _col(ticks, f"w{side}_est"), "C1", lw=0.8, alpha=0.7, label="estimated")
+        ax.plot(t, _col(ticks, f"w{side}_meas"), "C0", lw=1.4, label="measured (SIP)")
         if truth is not None:
             ax.plot(truth[0], truth[idx], "k:", lw=0.8, label="simulator truth")
         ax.set_ylabel(f"{name} wheel (rad/s)")
