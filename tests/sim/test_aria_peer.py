@@ -1,6 +1,7 @@
 """Real ARIA (AriaCoda) against ``powerbot sim``, over TCP and over a pty (spec §10 last item).
 
-Skipped unless an ARIA build with its example programs is found: ``$ARIA``, ``../aria`` next
+Skipped unless an ARIA build with its example programs is found: ``$POWERBOT_ARIA``,
+``$ARIA``, ``../aria`` next
 to the repository, or ``/usr/local/Aria``. ``simpleConnect`` over a pty runs by default
 (about 5 s: the serial path, including the HOSTBAUD switch); the TCP variant and the 30 s
 ``simpleMotionCommands`` drive only with ``POWERBOT_PEER_SLOW=1``.
@@ -23,7 +24,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _find_aria() -> pathlib.Path | None:
-    cands = [os.environ.get("ARIA"), str(ROOT.parent / "aria"), "/usr/local/Aria"]
+    cands = [os.environ.get("POWERBOT_ARIA"), os.environ.get("ARIA"), str(ROOT.parent / "aria"),
+             "/usr/local/Aria"]
     for c in cands:
         if c and (pathlib.Path(c) / "examples" / "simpleConnect").is_file() and (
                 pathlib.Path(c) / "params" / "powerbot.p").is_file():
