@@ -67,9 +67,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--physics", default="default",
                    help="physics preset or etc/sim YAML (default, seed-literal, PATH)")
     p.add_argument("--pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X_M,Y_M,TH_DEG",
-                   help="initial true axle pose (metres, metres, degrees)")
+                   help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
+                        "negative x)")
     p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
-                   help="add a wall segment for the sonar (metres; repeatable)")
+                   help="add a wall segment for the sonar and bumpers (metres; repeatable; "
+                        "write --wall=-1,... when the first number is negative)")
     p.add_argument("--seed", type=int, default=0, help="seed for plant noise and faults")
     f = parser.add_argument_group("faults and logs")
     f.add_argument("--fault", action="append", default=[], metavar="SPEC",

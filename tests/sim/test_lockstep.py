@@ -140,3 +140,17 @@ def test_truth_hook_sees_every_tick():
     assert len(seen) == 100
     assert seen[-1]["t_s"] == pytest.approx(1.0)
     assert {"x_a_m", "w_r_rad_s", "tau_r_nm", "motors_enabled"} <= set(seen[-1])
+
+
+def test_latency_delays_every_robot_packet():
+    seen = []
+    clock = VirtualClock()
+    robot = LockstepRobot(clock, latency_s=0.03)
+    client = ArcosClient(robot.transport(), clock=clock,
+                         on_rx=lambda p, t: seen.append((round(t, 6), p.type)))
+    client.connect(timeout_s=5.0)
+    for _ in range(10):
+        client.poll(0.1)
+    sips = [t for t, typ in seen if typ == 0x32]
+    assert sips and all(abs((t - 0.03) / 0.1 - round((t - 0.03) / 0.1)) < 1e-6 for t in sips)
+    client.close()

@@ -69,7 +69,7 @@ def test_tcp_ephemeral_port_ready_line_client_and_sigterm(tmp_path):
 def test_pty_with_link_and_sigint(tmp_path):
     link = tmp_path / "robot"
     proc, ready = _start("--link", str(link), "--pose", "1.0,2.0,90", "--sip-cycle", "0.05",
-                         "--fault", "battery-low:11@0")
+                         "--fault", "battery-low:11@0", "--wall=-5,4,5,4")
     try:
         assert ready["event"] == "ready" and ready["link"] == str(link)
         assert os.path.realpath(link) == ready["pty"]
@@ -81,6 +81,13 @@ def test_pty_with_link_and_sigint(tmp_path):
                 states += c.poll(0.1)
             assert len(states) >= 9            # 50 ms SIP cycle
             assert states[-1].battery_v == pytest.approx(11.0, abs=0.1)
+            # facing +y at y=2 with a wall at y=4: the straight-ahead front sonar (#6, 0.332 m
+            # ahead of the axle, 5 deg) sees it ~1.67 m away; the rear ring sees nothing
+            sonar = {}
+            for s in states:
+                sonar.update(s.sonar_m)
+            assert sonar[6] == pytest.approx(2.0 - 0.332, abs=0.05)
+            assert sonar[19] == pytest.approx(5.0, abs=0.01)
     finally:
         rc = _stop(proc, signal.SIGINT)
     assert rc == 0
