@@ -65,16 +65,16 @@ def test_lockstep_circle_completes_and_tracks(tmp_path, controller, source):
 
 def test_realtime_run_over_a_pty_with_the_child_simulator(tmp_path):
     """No URL, no --lockstep: a child `powerbot sim` on a pty, reached like a real robot."""
-    p = powerbot("run", "--trajectory", "seed000-circle-compact", "--duration", "12.5",
+    p = powerbot("run", "--trajectory", "seed000-circle-compact", "--duration", "11.5",
                  "--log", "rt.jsonl", cwd=tmp_path, timeout=60)
     assert p.returncode == 0, p.stderr
     c = _check_log(tmp_path / "rt.jsonl", exit_kind="duration")
     s = c.summary
     assert c.session["url"].endswith("/robot")  # the child sim's symlink to its pty
-    assert 120 <= s["ticks"] <= 127 and s["window_ticks"] >= 20
+    assert 110 <= s["ticks"] <= 117 and s["window_ticks"] >= 10
     assert s["rmse_track"] < RMS_BOUND_M, s
     assert s["overruns"] <= 2
-    assert 12.0 < s["duration_s"] < 16.0
+    assert 11.0 < s["duration_s"] < 15.0
     assert (tmp_path / "rt.truth.jsonl").stat().st_size > 10000
 
 

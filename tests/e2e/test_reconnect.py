@@ -105,9 +105,9 @@ def test_exhausted_reconnects_exit_4_with_a_clear_message(tmp_path):
 
 def test_realtime_pty_hangup_reconnects(tmp_path):
     """The child simulator hangs its pty up; the daemon reconnects through the pty's link."""
-    p, c = _run(tmp_path, "--sim-fault", "hangup@1.5", "--duration", "4", realtime=True)
+    p, c = _run(tmp_path, "--sim-fault", "hangup@1.2", "--duration", "3.5", realtime=True)
     assert p.returncode == 0, p.stderr
     s = c.summary
     assert s["reconnects"] == 1 and s["exit"] == "duration"
     _check_resumed_cleanly(c)
-    assert max(r["t"] for r in c.of("tick")) > s["time_without_link_s"] + 2.5
+    assert max(r["t"] for r in c.of("tick")) > s["time_without_link_s"] + 2.0

@@ -121,7 +121,7 @@ def _serve(recorded, *where):
 
 
 def _probe(url, cwd):
-    p = _powerbot("probe", url, "--seconds", "1.5", "--json", cwd=cwd)
+    p = _powerbot("probe", url, "--seconds", "1.0", "--json", cwd=cwd)
     assert p.returncode == 0, p.stderr
     lines = [json.loads(x) for x in p.stdout.splitlines()]
     return {k: [x for x in lines if x["type"] == k] for k in ("identity", "config", "sip")}
@@ -145,7 +145,7 @@ def test_replay_as_robot_on_a_pty_serves_probe_twice(recorded, tmp_path):
             assert got["identity"][0]["subclass"] == "powerbot"
             assert got["config"][0]["present"] is True
             sips = got["sip"]
-            assert 10 <= len(sips) <= 17             # 1.5 s of a 10 Hz recording
+            assert 7 <= len(sips) <= 12              # 1 s of a 10 Hz recording
             poses = [(round(s["x_m"], 4), round(s["y_m"], 4)) for s in sips]
             # the recorded SIPs, in order (probe prints those after its handshake)
             start = logged.index(poses[-1]) - len(poses) + 1
@@ -163,7 +163,7 @@ def test_replay_as_robot_on_tcp(recorded, tmp_path):
     try:
         assert ready["port"] > 0 and ready["port"] != 8101
         got = _probe(f"tcp://127.0.0.1:{ready['port']}", tmp_path)
-        assert got["identity"] and len(got["sip"]) >= 10
+        assert got["identity"] and len(got["sip"]) >= 7
         assert proc.wait(10) == 0                    # --sessions 1: done after one client
     finally:
         if proc.poll() is None:

@@ -92,7 +92,8 @@ def _decel_time(log_contents, v):
 
 def _assert_stopped_after(sim, t_signal_mono, decel_s):
     """Truth: the wheels are still turning at the signal and stopped within decel time."""
-    time.sleep(decel_s + HANDLING_S + 0.5)  # let the simulator run past the stop
+    # let the simulator run past the stop (the daemon itself exits once the robot is at rest)
+    time.sleep(max(0.0, t_signal_mono + HANDLING_S + decel_s + 0.4 - time.monotonic()))
     truth = sim.truth_records()
     # the simulator's clock starts before it prints its ready line and serves from then on:
     # its first truth record's time is (about) its clock when we read that line
