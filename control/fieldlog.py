@@ -420,7 +420,8 @@ class TrackStats:
     """Running tracking statistics for the ``summary`` record.
 
     The convergence window (docs/log-format.md): ``rmse_track`` and ``max_track`` use the
-    ticks with ``t >= settle_s`` and a finite ``e_track``; ``None`` when there are none.
+    ticks with reference time ``t_ref >= settle_s`` and a finite ``e_track``; ``None`` when
+    there are none.
     """
 
     __slots__ = ("_max", "_n", "_sum_sq", "overruns", "settle_s", "ticks")
@@ -433,10 +434,9 @@ class TrackStats:
         self._sum_sq = 0.0
         self._max = 0.0
 
-    def add(self, t: float, e_track: float | None, late: Any = None) -> None:
+    def add(self, t: float, e_track: float | None) -> None:
+        """One tick at reference time ``t`` (s) with tracking error ``e_track`` (m)."""
         self.ticks += 1
-        if late is True:
-            self.overruns += 1
         if t >= self.settle_s and e_track is not None and math.isfinite(e_track):
             self._n += 1
             self._sum_sq += e_track * e_track

@@ -183,9 +183,9 @@ def test_sigkill_leaves_a_valid_prefix(tmp_path):
 
 def test_track_stats_window():
     s = TrackStats(settle_s=1.0)
-    for t, e, late in [(0.5, 9.0, False), (1.0, 0.3, False), (1.5, 0.4, True), (2.0, None, False)]:
-        s.add(t, e, late)
-    assert s.ticks == 4 and s.overruns == 1 and s.window_ticks == 2
+    for t, e in [(0.5, 9.0), (1.0, 0.3), (1.5, 0.4), (2.0, None), (2.5, float("nan"))]:
+        s.add(t, e)
+    assert s.ticks == 5 and s.window_ticks == 2
     assert s.max_track == pytest.approx(0.4)
     assert s.rmse_track == pytest.approx(((0.09 + 0.16) / 2) ** 0.5)
     assert TrackStats(5.0).rmse_track is None
