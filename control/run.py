@@ -384,7 +384,13 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:  # a controller/estimator refusing its parameters
         print(f"powerbot run: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    # 2. the field log (refuses to overwrite)
+    # 2. the field log and the truth log beside it (neither is ever silently overwritten)
+    embedded = cfg.link.url is None
+    truth_path = truth_log_path(cfg.log.path) if embedded and cfg.sim.truth_log else None
+    if truth_path is not None and truth_path.exists() and not cfg.log.force:
+        print(f"powerbot run: {truth_path}: expected a new truth log, found an existing one; "
+              "pass --force to replace it or choose another --log", file=sys.stderr)
+        return EXIT_CONFIG
     try:
         flog = FieldLog(cfg.log.path, force=cfg.log.force, rotate_bytes=cfg.log.rotate_bytes,
                         packets=cfg.log.packets)
@@ -398,13 +404,6 @@ def run(args: argparse.Namespace) -> int:
     truth: Any = None
     extra: dict[str, Any] = {}
     try:
-        embedded = cfg.link.url is None
-        truth_path = truth_log_path(cfg.log.path) if embedded and cfg.sim.truth_log else None
-        if truth_path is not None and truth_path.exists() and not cfg.log.force:
-            flog.close()
-            print(f"powerbot run: {truth_path}: expected a new truth log, found an existing "
-                  "one; pass --force to replace it", file=sys.stderr)
-            return EXIT_CONFIG
         if embedded and cfg.sim.lockstep:
             if truth_path is not None:
                 from sim.truthlog import TruthLog

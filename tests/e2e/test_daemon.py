@@ -197,3 +197,11 @@ def test_bad_packets_are_counted_and_warned(tmp_path):
     warned = sum(sum(r["rejected"].values()) for r in c.of("warning")
                  if r["kind"] == "bad_packet")
     assert 0 < warned <= sum(rej.values())
+
+
+def test_existing_truth_log_is_refused_too(tmp_path):
+    (tmp_path / "t.truth.jsonl").write_text("old truth\n")
+    p = powerbot("run", "--lockstep", "--log", "t.jsonl", cwd=tmp_path)
+    assert p.returncode == 2 and "truth log" in p.stderr
+    assert not (tmp_path / "t.jsonl").exists()
+    assert (tmp_path / "t.truth.jsonl").read_text() == "old truth\n"
