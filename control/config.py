@@ -225,6 +225,9 @@ def _cross_checks(cfg: Config, src: str) -> None:
         raise ConfigError(src, "reconnect.backoff_max_s",
                           f">= reconnect.backoff_initial_s ({rc.backoff_initial_s})",
                           rc.backoff_max_s)
+    if cfg.link.url is not None and cfg.sim.lockstep:
+        raise ConfigError(src, "sim.lockstep", "false when link.url is set (lockstep runs the "
+                          "embedded simulator only)", cfg.sim.lockstep)
     if cfg.link.stale_stop_s >= cfg.link.link_timeout_s:
         raise ConfigError(src, "link.stale_stop_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",

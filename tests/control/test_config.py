@@ -69,6 +69,8 @@ def _write(tmp_path: pathlib.Path, text: str) -> pathlib.Path:
     ("link: 3\n", "link", "mapping"),
     ("schema_version: 2\n", "schema_version", "[1, 1]"),
     ("reconnect:\n  backoff_initial_s: 5\n  backoff_max_s: 1\n", "reconnect.backoff_max_s", ">="),
+    ("link:\n  url: /dev/ttyS0\nsim:\n  lockstep: true\n", "sim.lockstep", "embedded"),
+    ("link:\n  stale_stop_s: 3.0\n", "link.stale_stop_s", "< link.link_timeout_s"),
 ])
 def test_bad_values_name_file_and_key(tmp_path, text, key, fragment):
     p = _write(tmp_path, text)
