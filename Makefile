@@ -14,7 +14,7 @@ $(BIN)/.installed: pyproject.toml
 venv: $(BIN)/.installed
 
 demo: venv
-	$(BIN)/powerbot run --lockstep --trajectory seed000-circle --controller linearizing --velocity-source enn --duration 60 --log out/demo.jsonl
+	$(BIN)/powerbot run --lockstep --trajectory seed000-circle-compact --controller linearizing --velocity-source enn --duration 60 --log out/demo.jsonl --force
 	$(BIN)/powerbot report out/demo.jsonl --out out/report
 
 test: venv

@@ -86,6 +86,26 @@ class RunConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class LimitsConfig:
+    """Command limits for the run; ``None`` = the robot's current CONFIG/params limit.
+
+    A value above the robot's absolute limit (CONFIG "Top" values, params ``MaxVelocity``)
+    is lowered to it, with a warning; the loop sends the effective limits to the firmware
+    (SETV/SETRV/SETA/SETRA) when it starts.
+    """
+
+    v_max_m_s: float | None = field(default=None, metadata=_rng(0.0, 10.0, lo_open=True))
+    w_max_rad_s: float | None = field(default=None, metadata=_rng(0.0, 20.0, lo_open=True))
+    accel_m_s2: float | None = field(default=None, metadata=_rng(0.0, 20.0, lo_open=True))
+    decel_m_s2: float | None = field(default=None, metadata=_rng(0.0, 20.0, lo_open=True))
+    rot_accel_rad_s2: float | None = field(default=None, metadata=_rng(0.0, 50.0, lo_open=True))
+    rot_decel_rad_s2: float | None = field(default=None, metadata=_rng(0.0, 50.0, lo_open=True))
+
+    def any_set(self) -> bool:
+        return any(getattr(self, f.name) is not None for f in dataclasses.fields(self))
+
+
+@dataclass(frozen=True, slots=True)
 class LinearizingGains:
     kp: float = field(default=3.0, metadata=_rng(0.0, 100.0, lo_open=True))
     kv: float = field(default=7.0, metadata=_rng(0.0, 100.0, lo_open=True))
@@ -136,6 +156,7 @@ class Config:
     reconnect: ReconnectConfig = field(default_factory=ReconnectConfig)
     run: RunConfig = field(default_factory=RunConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     log: LogConfig = field(default_factory=LogConfig)
 

@@ -37,6 +37,7 @@ from control.config import Config
 from control.fieldlog import FieldLog, TrackStats
 from control.loop import ControlLoop, LoopError
 from control.records import TickRecord
+from control.safety import limits_for
 
 log = structlog.get_logger(__name__)
 
@@ -356,6 +357,22 @@ class Daemon:
         else:
             log.error(message, kind=kind, **kw)
 
+    def _check_reference_speed(self, ref: Any, limits: Any) -> None:
+        """Warn (once) when the reference is faster than the speed limit allows to catch up:
+        the robot would trail it for the whole run, every command clamped."""
+        if getattr(self, "_speed_warned", False) or limits is None:
+            return
+        horizon = min(float(getattr(ref, "duration_s", 60.0) or 60.0), 600.0)
+        peak = max((abs(ref.sample(0.1 * k).v_m_s) for k in range(int(horizon * 10) + 1)),
+                   default=0.0)
+        if peak >= 0.95 * limits.v_max:
+            self._speed_warned = True
+            self._warn("reference_too_fast",
+                       f"reference speed {peak:.2f} m/s is at or above the speed limit "
+                       f"{limits.v_max:.2f} m/s: the robot cannot catch up and will trail it "
+                       f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
+                       peak_m_s=round(peak, 4), v_max_m_s=limits.v_max)
+
     def _say(self, text: str) -> None:
         if self.progress is not None:
             self.progress(text)
@@ -674,9 +691,11 @@ class Daemon:
             source = self.make_velocity_source(client)
             loop = ControlLoop(self.clock, client, controller, ref, source,
                                period_s=cfg.run.period_s, on_record=self._on_record,
+                               limits=limits_for(cfg.limits, client),
                                convergence_s=cfg.run.settle_s,
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)
+            self._check_reference_speed(ref, loop.limits)
             self._sess_offset = None
             self._last_tick = None
             first = False

@@ -68,6 +68,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="config file (default: the packaged etc/powerbot.yaml)")
     parser.add_argument("--lockstep", action="store_true", default=None,
                         help="embedded simulator in-process on a virtual clock")
+    parser.add_argument("--v-max", type=float, metavar="M/S",
+                        help="speed limit (default: the robot's current CONFIG limit; never "
+                             "above its absolute limit)")
+    parser.add_argument("--w-max", type=float, metavar="RAD/S",
+                        help="turn-rate limit (default: the robot's current CONFIG limit)")
     parser.add_argument("--max-failures", type=int, metavar="N",
                         help="reconnect attempts before giving up (reconnect.max_failures)")
     parser.add_argument("--link-timeout", type=float, metavar="S",
@@ -89,6 +94,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "log.force": args.force,
         "sim.lockstep": args.lockstep,
         "reconnect.max_failures": args.max_failures,
+        "limits.v_max_m_s": args.v_max,
+        "limits.w_max_rad_s": args.w_max,
         "link.link_timeout_s": args.link_timeout,
     }
 
@@ -124,9 +131,17 @@ def physical_params(cfg: Config) -> Any:
 
 def controller_factory(cfg: Config) -> Callable[[Any], Any]:
     """``make(client) -> controller``; built once now so bad gains fail before connecting."""
-    from control.safety import Limits
+    from control.safety import Limits, limits_for
 
     params = physical_params(cfg)
+
+    def robot_limits(client: Any) -> Any:
+        """Same limits as the loop's (control.safety.limits_for), so an integrating
+        controller never winds up against a clamp it doesn't know about."""
+        if client is None:
+            return limits_for(cfg.limits, None)
+        return limits_for(cfg.limits, client) or Limits.from_robot(
+            getattr(client, "params", None), getattr(client, "config", None))
     if cfg.run.controller == "linearizing":
         from control.linearizing import LinearizingController, LinearizingGains
 
@@ -134,18 +149,14 @@ def controller_factory(cfg: Config) -> Callable[[Any], Any]:
         gains = LinearizingGains(g.kp, g.kv)
 
         def make(client: Any) -> Any:
-            limits = Limits.from_robot(getattr(client, "params", None),
-                                       getattr(client, "config", None)) if client else None
-            return LinearizingController(params, gains, limits=limits)
+            return LinearizingController(params, gains, limits=robot_limits(client))
     else:
         from control.kanayama import KanayamaController, KanayamaGains
 
         kgains = KanayamaGains.from_config(cfg.controller.kanayama)
 
         def make(client: Any) -> Any:
-            limits = Limits.from_robot(getattr(client, "params", None),
-                                       getattr(client, "config", None)) if client else None
-            return KanayamaController(kgains, limits=limits,
+            return KanayamaController(kgains, limits=robot_limits(client),
                                       wheel_radius_m=params.wheel_radius_m,
                                       half_track_m=params.half_track_m)
     make(None)  # validate now

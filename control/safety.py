@@ -271,6 +271,32 @@ class SafetyGate:
         for kind in kinds:
             self.counts[kind] += 1
         if kinds:
-            log.warning("clamp", kinds=list(kinds), v_req=v_req, w_req=w_req, v=v, w=w)
+            # info, not warning: each clamp is still logged (and every tick record lists its
+            # clamps), but a saturated run must not flood the console
+            log.info("clamp", kinds=list(kinds), v_req=v_req, w_req=w_req, v=v, w=w)
         self._prev_v, self._prev_w = v, w
         return GateResult(v, w, tuple(kinds))
+
+
+#: LimitsConfig field -> Limits field
+_CONFIG_FIELDS = {"v_max_m_s": "v_max", "w_max_rad_s": "w_max", "accel_m_s2": "accel",
+                  "decel_m_s2": "decel", "rot_accel_rad_s2": "rot_accel",
+                  "rot_decel_rad_s2": "rot_decel"}
+
+
+def limits_for(limits_cfg: Any, client: Any) -> Limits | None:
+    """The run's limits on a connected ``client``: the robot's current limits
+    (:meth:`Limits.from_robot`) with every field that ``limits_cfg`` (a ``LimitsConfig``)
+    sets replaced. ``None`` when nothing is set (then the loop and controllers keep the
+    robot's current limits and send nothing). The loop caps the result at
+    :meth:`Limits.absolute`.
+    """
+    if limits_cfg is None or not limits_cfg.any_set():
+        return None
+    params = getattr(client, "params", None) if client is not None else None
+    config = getattr(client, "config", None) if client is not None else None
+    base = Limits.from_robot(params, config)
+    chosen = {lim: getattr(limits_cfg, key) for key, lim in _CONFIG_FIELDS.items()
+              if getattr(limits_cfg, key) is not None}
+    wanted = replace(base, **chosen)
+    return wanted.capped_to(Limits.absolute(params, config)) if client is not None else wanted

@@ -40,6 +40,15 @@ controller:
     ky: 30.0                 # 1/m^2
     kth: 6.0                 # 1/m
 
+limits:                      # command limits; null = the robot's current CONFIG/params limit.
+                             # Values above its absolute (CONFIG "Top") limits are lowered to
+                             # them; the loop sends the result as SETV/SETRV/SETA/SETRA.
+  v_max_m_s: null            # |v| (m/s)
+  w_max_rad_s: null          # |w| (rad/s)
+  accel_m_s2: null           # speed-up rate (m/s^2)
+  decel_m_s2: null           # slow-down rate (m/s^2)
+  rot_accel_rad_s2: null     # turn-rate speed-up (rad/s^2)
+  rot_decel_rad_s2: null     # turn-rate slow-down (rad/s^2)
 sim:                         # the embedded simulated PowerBot (only when link.url is null)
   lockstep: false            # true: in-process on a virtual clock, as fast as the CPU allows
   truth_log: true            # write the simulator's ground truth beside the field log

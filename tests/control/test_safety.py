@@ -23,7 +23,8 @@ def test_speed_bounds_clamp_count_and_log():
     assert res.clamps == ("v_max", "w_max") and not res.fault
     assert gate.counts["v_max"] == 1 and gate.counts["w_max"] == 1 and gate.total == 2
     assert [e["event"] for e in logs] == ["clamp"]
-    assert logs[0]["log_level"] == "warning" and logs[0]["kinds"] == ["v_max", "w_max"]
+    # info: each clamp is logged, yet a saturated run must not flood a warning-level console
+    assert logs[0]["log_level"] == "info" and logs[0]["kinds"] == ["v_max", "w_max"]
     assert logs[0]["v_req"] == 3.0 and logs[0]["v"] == 1.0
 
 
@@ -139,3 +140,41 @@ def test_absolute_limits_from_a_real_config_packet():
     assert top.w_max == pytest.approx(math.radians(360))
     assert top.rot_accel == pytest.approx(math.radians(300))
     assert Limits(v_max=5.0).capped_to(top).v_max == 2.0
+
+
+# ---- limits from the run's config (control.safety.limits_for)
+
+class _Robot:
+    """Just the attributes limits_for reads: params and CONFIG as the client exposes them."""
+
+    def __init__(self):
+        from arcos.packets import ConfigPacket
+        from arcos.params import load_robot_params
+
+        self.params = load_robot_params("powerbot")
+        self.config = ConfigPacket(trans_vel_top=2000, rot_vel_top=360, trans_accel_top=1000,
+                                   rot_accel_top=300, trans_vel_max=1000, rot_vel_max=100,
+                                   trans_accel=300, trans_decel=300, rot_accel=100,
+                                   rot_decel=100)
+
+
+def test_limits_for_unset_config_keeps_robot_limits():
+    from control.config import LimitsConfig
+    from control.safety import limits_for
+
+    assert limits_for(LimitsConfig(), _Robot()) is None
+
+
+def test_limits_for_overrides_and_caps_at_absolute():
+    import math
+
+    from control.config import LimitsConfig
+    from control.safety import Limits, limits_for
+
+    robot = _Robot()
+    lim = limits_for(LimitsConfig(v_max_m_s=1.5, w_max_rad_s=50.0 / 57.3), robot)
+    current = Limits.from_robot(robot.params, robot.config)
+    assert lim.v_max == 1.5 and math.isclose(lim.w_max, 50.0 / 57.3)
+    assert lim.accel == current.accel  # unset fields stay the robot's current ones
+    # above the absolute (Top 2000 mm/s) is lowered to it
+    assert limits_for(LimitsConfig(v_max_m_s=5.0), robot).v_max == 2.0

@@ -205,3 +205,28 @@ def test_existing_truth_log_is_refused_too(tmp_path):
     assert p.returncode == 2 and "truth log" in p.stderr
     assert not (tmp_path / "t.jsonl").exists()
     assert (tmp_path / "t.truth.jsonl").read_text() == "old truth\n"
+
+
+def test_seed_circle_needs_a_higher_speed_limit_and_says_so(tmp_path):
+    """Seed 000's R = 31 m circle runs at 1 m/s, exactly the simulated PowerBot's current
+    CONFIG speed limit: the daemon warns that it cannot catch up. With --v-max 1.5 (within the
+    robot's absolute 2 m/s) the limit is sent to the firmware and the circle is tracked."""
+    slow = powerbot("run", "--lockstep", "--trajectory", "seed000-circle", "--duration", "30",
+                    "--log", "slow.jsonl", cwd=tmp_path)
+    assert slow.returncode == 0, slow.stderr
+    warned = [r for r in read_log(tmp_path / "slow.jsonl").of("warning")
+              if r.get("kind") == "reference_too_fast"]
+    assert len(warned) == 1 and warned[0]["v_max_m_s"] == pytest.approx(1.0)
+    assert read_log(tmp_path / "slow.jsonl").summary["rmse_track"] > 0.5  # trails it
+
+    fast = powerbot("run", "--lockstep", "--trajectory", "seed000-circle", "--duration", "40",
+                    "--v-max", "1.5", "--log", "fast.jsonl", cwd=tmp_path)
+    assert fast.returncode == 0, fast.stderr
+    c = read_log(tmp_path / "fast.jsonl")
+    assert validate_log(c) == []
+    assert not [r for r in c.of("warning") if r.get("kind") == "reference_too_fast"]
+    assert c.session["config"]["limits"]["v_max_m_s"] == 1.5
+    # SETV 1500 mm/s went to the firmware
+    assert any(r["type"].startswith("SETV") and r["hex"].startswith("fafb06063bdc05e240")
+               for r in c.of("tx"))
+    assert c.summary["rmse_track"] < 0.05, c.summary
