@@ -128,6 +128,9 @@ class ArcosClient:
         switch_baud: allow the HOSTBAUD switch on serial links (§4.2 step 6).
         url: a name for messages (default: the transport's ``url`` or its repr).
         connect_timeout_s: handshake limit used when ``with`` connects the client.
+        stop_timeout_s: on ``close()``, how long to wait for a moving robot to come to rest
+            after the stop command before ENABLE 0 (motors disabled while moving would let
+            it coast instead of braking).
     """
 
     def __init__(
@@ -144,6 +147,7 @@ class ArcosClient:
         switch_baud: bool = True,
         url: str | None = None,
         connect_timeout_s: float = 10.0,
+        stop_timeout_s: float = 5.0,
     ) -> None:
         if isinstance(transport, str):
             url = url or transport
@@ -152,6 +156,7 @@ class ArcosClient:
         self.url = url or getattr(transport, "url", None) or repr(transport)
         self._clock = clock if clock is not None else MonotonicClock()
         self.connect_timeout_s = connect_timeout_s
+        self.stop_timeout_s = stop_timeout_s
         self.on_rx, self.on_tx, self.on_sip = on_rx, on_tx, on_sip
         serial_link = bool(getattr(transport, "is_serial", False))
         # No inter-byte timeout in the decoder: single-threaded, we stamp bytes when we read
@@ -172,6 +177,7 @@ class ArcosClient:
         self._lost: str | None = None
         self._failed: HandshakeFailed | None = None
         self._closed = False
+        self._braking = False
         self._prev_sigterm: Any = None
         self._sigterm_installed = False
 
@@ -393,8 +399,15 @@ class ArcosClient:
     def close(self) -> None:
         """Stop, ENABLE 0, CLOSE(1), then release the transport. Idempotent; never raises for
         a link that is already gone."""
-        if self._closed:
+        if self._closed or self._braking:
             return
+        self._braking = True
+        try:
+            self._brake_to_rest()
+        except (LinkLost, TransportError, OSError) as exc:
+            log.info("arcos brake on a dead link", url=self.url, error=str(exc))
+        finally:
+            self._braking = False
         self._closed = True
         try:
             evs = self._conn.close(self._clock.now())
@@ -419,6 +432,28 @@ class ArcosClient:
             except Exception as exc:  # noqa: BLE001 - closing is best effort
                 log.info("arcos transport close failed", error=repr(exc))
         log.info("arcos closed", url=self.url, stats=self.stats.to_dict())
+
+    #: below these the robot counts as standing still (SIP velocity resolution is 1 mm/s)
+    _REST_V_M_S = 0.005
+    _REST_W_RAD_S = 0.01
+
+    def _brake_to_rest(self) -> None:
+        """Before ENABLE 0: command a stop and wait (up to ``stop_timeout_s``) for the SIPs
+        to show the robot at rest, so it brakes under control instead of coasting."""
+        st = self._state
+        if not self.is_connected or st is None:
+            return
+        if abs(st.v_m_s) < self._REST_V_M_S and abs(st.w_rad_s) < self._REST_W_RAD_S:
+            return
+        self.stop()
+        t_end = self._clock.now() + self.stop_timeout_s
+        while self._clock.now() < t_end:
+            for st in self.poll(min(0.1, max(0.0, t_end - self._clock.now()))):
+                if abs(st.v_m_s) < self._REST_V_M_S and abs(st.w_rad_s) < self._REST_W_RAD_S:
+                    return
+        log.warning("arcos robot still moving after stop; disabling motors anyway",
+                    timeout_s=self.stop_timeout_s, v_m_s=self._state.v_m_s if self._state
+                    else None)
 
     def __enter__(self) -> Self:
         self._install_sigterm()
@@ -452,7 +487,7 @@ class ArcosClient:
         self._sigterm_installed = True
 
     def _on_sigterm(self, signum: int, frame: FrameType | None) -> None:
-        if self._closed:  # already shutting down: let close() finish the stop sequence
+        if self._closed or self._braking:  # shutting down: let close() finish the stop
             log.warning("arcos SIGTERM during shutdown; finishing the stop first")
             return
         raise SystemExit(128 + signum)

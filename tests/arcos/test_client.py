@@ -415,3 +415,26 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
                 c.poll(0.05)
     assert _cmds_after(tr, n)[-4:] == SHUTDOWN
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_close_while_moving_brakes_to_rest_before_disabling_motors():
+    """ENABLE 0 on a moving robot lets it coast; close() first stops and waits for rest."""
+    from sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock(start=0.0)
+    robot = LockstepRobot(clock)
+    sent: list[tuple[float, bytes]] = []
+    c = ArcosClient(robot.transport(), clock=clock, on_tx=lambda data, t: sent.append((t, data)))
+    c.connect(timeout_s=5)
+    c.enable_motors(True)
+    c.set_velocity(0.8, 0.0)
+    for _ in c.stream(4.0):
+        pass
+    assert c.state.v_m_s > 0.7
+    c.close()
+    truth = robot.truth()
+    assert abs(truth["w_r_rad_s"]) < 0.05 and abs(truth["w_l_rad_s"]) < 0.05
+    t_disable = next(t for t, data in sent if data == cmds.enable(False))
+    t_stop = next(t for t, data in sent if t > 3.9 and cmds.vel(0.0) in data)
+    # 0.8 m/s at the default 0.6 m/s^2 decel: about 1.3 s of braking before ENABLE 0
+    assert t_disable - t_stop > 1.0
