@@ -5,6 +5,8 @@
 - ``observer`` imports numpy and the standard library only.
 - ``sim`` imports only ``arcos``'s pure modules (never client/transport/probe) and never
   ``control`` or ``observer``; ``sim.model`` imports no project package at all.
+- ``control`` imports ``sim.model`` (the controller's internal model); only ``control.run``
+  (the embedded robot) may import the rest of ``sim`` (lockstep, faults, truth log).
 - nothing imports ``control`` except ``control`` itself.
 """
 
@@ -22,6 +24,8 @@ ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
 }
+#: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
+CONTROL_EMBEDS_SIM = {"control.run"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
 IO_MODULES = {"serial", "socket", "select", "selectors", "pty", "tty", "termios",
               "subprocess", "threading", "asyncio"}
@@ -92,6 +96,10 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
             if modname == "sim.model" and root not in STDLIB and root != "numpy":
                 bad.append(f"{modname} imports {imp} (sim.model is pure)")
             continue
+        if top == "control" and target == "sim" and not imp.startswith("sim.model") and (
+                imp != "sim") and modname not in CONTROL_EMBEDS_SIM:
+            bad.append(f"{modname} imports {imp} (control uses sim.model only; the embedded "
+                       f"robot is reached from {sorted(CONTROL_EMBEDS_SIM)})")
         if target == "control" and top != "control":
             bad.append(f"{modname} imports {imp} (nothing imports control)")
         if top == "arcos" and target != "arcos":
@@ -126,6 +134,10 @@ def test_checker_catches_violations(tmp_path):
     assert any("nothing imports control" in v for v in _violations("sim.firmware", f))
     assert any("not a pure arcos module" in v for v in _violations("sim.firmware", f))
     assert any("pure arcos module" in v for v in _violations("arcos.codec", f))
+    h = tmp_path / "z.py"
+    h.write_text("from sim.lockstep import VirtualClock\nfrom sim.model import preset\n")
+    assert [v for v in _violations("control.loop", h) if "sim.lockstep" in v]
+    assert _violations("control.run", h) == []
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)
