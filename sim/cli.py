@@ -109,8 +109,12 @@ def run(args: argparse.Namespace) -> int:
     plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
                        dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
     world = World(sonar=sonar_units(params, cfg.subclass)).with_walls(walls)
-    truth: TruthLog | None = TruthLog.open(args.truth_log, args.truth_period) \
-        if args.truth_log else None
+    try:
+        truth: TruthLog | None = TruthLog.open(args.truth_log, args.truth_period) \
+            if args.truth_log else None
+    except OSError as exc:
+        print(f"powerbot sim: --truth-log {args.truth_log}: {exc}", file=sys.stderr)
+        return 2
     firmware = Firmware(plant, cfg, params=params, world=world,
                         on_tick=truth.on_tick if truth else None, start=clock.now())
     try:
