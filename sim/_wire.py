@@ -185,9 +185,13 @@ class PlantPort:
     def true_pose(self) -> tuple[float, float, float]:
         return self.plant.true_pose()
 
+    #: measured rim speed below which a wheel counts as stopped (m/s). Generous on purpose:
+    #: a wheel holding position dithers by an encoder count, which the measured speed shows.
+    REST_M_S = 0.02
+
     def at_rest(self) -> bool:
         s = self.sense()
-        return abs(s.left_m_s) < 1e-3 and abs(s.right_m_s) < 1e-3
+        return abs(s.left_m_s) < self.REST_M_S and abs(s.right_m_s) < self.REST_M_S
 
     def sense(self) -> Sensed:
         return self.plant.sense()
