@@ -65,6 +65,7 @@ import structlog
 from arcos.codec import Decoder, Packet, encode_packet
 from arcos.commands import ClientCommand, decode_command, split_2bytes
 from arcos.constants import Command
+from arcos.params import load_robot_params
 
 from . import _wire
 from .world import Bumpers, World, sonar_units
@@ -181,12 +182,8 @@ class FirmwareStats:
     watchdog_trips: int = 0
 
 
-def _load_params(subclass: str) -> Any | None:
-    try:
-        from arcos.params import load_robot_params
-    except ImportError:  # pragma: no cover - arcos.params not built yet: built-in factors
-        log.warning("robot_params_unavailable", subclass=subclass)
-        return None
+def _load_params(subclass: str) -> Any:
+    """The ``arcos.params.RobotParams`` ARIA would load for ``subclass`` (spec §4.2 step 4)."""
     return load_robot_params(subclass)
 
 
