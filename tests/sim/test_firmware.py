@@ -415,3 +415,34 @@ def test_bumpers_report_wall_contact_by_segment():
     bits = h.fw.world.bumper_bits(1.0 - 0.369 - 0.07, 0.0, math.radians(20))
     segs = [i for i in range(7) if bits >> (9 + i) & 1]
     assert segs and min(segs) > 3
+
+
+def test_fuzz_never_crashes_and_recovers():
+    """Seeded fuzz (spec §10): random bytes and random well-framed commands of every number
+    with random arguments, in every state; afterwards a CLOSE and a clean handshake work."""
+    import random
+
+    rng = random.Random(1234)
+    h = Harness()
+    for i in range(3000):
+        r = rng.random()
+        if r < 0.3:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40)))
+        elif r < 0.9:
+            n = rng.randrange(256)
+            kind = rng.choice((None, 0x3B, 0x1B, 0x2B, 0x00))
+            arg = b"" if kind is None else bytes((kind,)) + bytes(
+                rng.randrange(256) for _ in range(rng.randrange(0, 6)))
+            data = encode_packet(bytes((n,)) + arg)
+        else:
+            data = rng.choice((C.sync0(), C.sync1(), C.sync2(), C.open_(1), C.enable(True)))
+        h.send(data)
+        if i % 50 == 0:
+            h.run(0.05)
+    h.run(1.0)
+    h.send(C.close(1))
+    h.run(0.3)
+    h.dec = type(h.dec)()
+    h.handshake()
+    h.send(C.open_(1))
+    assert len(h.sips(0.5)) >= 4

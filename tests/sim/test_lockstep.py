@@ -154,3 +154,24 @@ def test_latency_delays_every_robot_packet():
     sips = [t for t, typ in seen if typ == 0x32]
     assert sips and all(abs((t - 0.03) / 0.1 - round((t - 0.03) / 0.1)) < 1e-6 for t in sips)
     client.close()
+
+
+def test_fast_drive_wraps_xpos_but_the_client_pose_stays_continuous():
+    """Spec §10: at 2 m/s the 15-bit XPOS wraps every ~19 m; per-SIP motion stays far below
+    4096 counts and the client's unwrapped pose follows the truth."""
+    clock, robot, client, _ = _connected(config=FirmwareConfig(trans_vel_max_m_s=2.0,
+                                                              trans_accel_m_s2=1.0))
+    client.set_velocity_limits(2.0)
+    client.enable_motors(True)
+    client.set_velocity(2.0, 0.0)
+    xs, raw = [], []
+    while clock.now() < 30.0:
+        for s in client.poll(0.1):
+            xs.append(s.x_m)
+            raw.append(s.sip.xpos)
+    assert max(raw) > 30000 and min(raw) < 2000              # the counter wrapped
+    steps = [b - a for a, b in zip(xs, xs[1:])]
+    assert max(steps) < 0.25 and min(steps) > -1e-3          # continuous, monotonic
+    assert xs[-1] > 50.0
+    assert xs[-1] == pytest.approx(robot.truth()["x_a_m"], abs=0.25)   # <= one SIP of travel
+    client.close()
