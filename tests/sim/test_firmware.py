@@ -15,6 +15,7 @@ from arcos.codec import encode_packet
 from arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
 from arcos.params import load_robot_params
 from sim.firmware import FirmwareConfig, SessionState
+from sim.lockstep import make_plant
 from sim.world import Wall, World
 
 from ._harness import Harness
@@ -446,3 +447,20 @@ def test_fuzz_never_crashes_and_recovers():
     h.handshake()
     h.send(C.open_(1))
     assert len(h.sips(0.5)) >= 4
+
+
+@pytest.mark.parametrize("subclass,counts_per_m", [("powerbot", 1000 / 0.5813),
+                                                   ("powerbot-sh", 1000.0),
+                                                   ("p3dx", 1000 / 0.485)])
+def test_subclass_selects_conversion_factors(subclass, counts_per_m):
+    """Spec §10: a 1 m move shows ~1720 counts as "powerbot", 1000 as "powerbot-sh"."""
+    params = load_robot_params(subclass)
+    plant = make_plant(dist_conv_mm=params.dist_conv_mm)
+    h = Harness(FirmwareConfig(subclass=subclass, watchdog_s=1e6), plant=plant)
+    h.handshake()
+    h.send(C.open_(1))
+    h.send(C.enable(True))
+    h.send(C.move(1.0))
+    s = h.sips(8.0)[-1]
+    assert s.xpos == pytest.approx(counts_per_m, abs=10)
+    assert {n for n, _ in s.sonar} == {u.number for u in params.sonar_units}
