@@ -464,3 +464,11 @@ def test_subclass_selects_conversion_factors(subclass, counts_per_m):
     s = h.sips(8.0)[-1]
     assert s.xpos == pytest.approx(counts_per_m, abs=10)
     assert {n for n, _ in s.sonar} == {u.number for u in params.sonar_units}
+
+
+def test_optional_0x33_while_moving():
+    h = Harness(FirmwareConfig(sip_moving_type=True, watchdog_s=1e6))
+    h.open()
+    assert h.sips(0.3)[-1].type == 0x32
+    h.send(C.vel(0.4))
+    assert h.sips(2.0)[-1].type == 0x33
