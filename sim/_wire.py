@@ -109,7 +109,7 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     """One standard SIP (§5.2) from SI values; counters are wrapped by the encoder."""
     left_raw = _clip16(left * 1000.0 / conv.vel_conv)
     right_raw = _clip16(right * 1000.0 / conv.vel_conv)
-    moving = left_raw != 0 or right_raw != 0
+    moving = max(abs(left), abs(right)) >= PlantPort.REST_M_S   # encoder dither is not motion
     typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
     th_counts = _clip16(math.remainder(th, 2 * math.pi) / conv.angle_conv_rad)
     pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))

@@ -21,7 +21,7 @@ Deliberate choices (each one a place where the sources leave room, spec §9.6/§
 * **SIP type** 0x32 always by default, as MobileSim (§5.1: ARIA parses 0x32 and 0x33 alike).
   Reason: ARIA's reconnect path (§4.2 step 2) sends CLOSE only on a 0x32 reply to SYNC0; a
   robot still moving when a client comes back would answer 0x33 and never be closed.
-  ``FirmwareConfig(sip_moving_type=True)`` sends 0x33 while a wheel speed is non-zero.
+  ``FirmwareConfig(sip_moving_type=True)`` sends 0x33 while a wheel turns (>= 20 mm/s).
 * **Unsynced packets.** Before the handshake completes every packet numbered 0 or 1 is a
   SYNC0/SYNC1 (echoed; the robot adopts the client's number, as MobileSim does), a *bare*
   packet 2 is SYNC2 (identity reply); ``CLOSE(1)`` (packet 2 *with* an argument, which ARIA
