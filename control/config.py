@@ -24,6 +24,8 @@ from typing import Any
 
 import yaml
 
+from control.errors import ControlError
+
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
 VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
@@ -31,7 +33,7 @@ VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
 DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "etc" / "powerbot.yaml"
 
 
-class ConfigError(ValueError):
+class ConfigError(ControlError, ValueError):
     """A config value is unknown, of the wrong type, or out of range.
 
     Attributes:

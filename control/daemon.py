@@ -34,6 +34,7 @@ import structlog
 from arcos.constants import Command, PacketType, command_names
 from arcos.errors import ConnectError, LinkLost, TransportError
 from control.config import Config
+from control.errors import ControlError
 from control.fieldlog import FieldLog, TrackStats
 from control.loop import ControlLoop, LoopError
 from control.records import TickRecord
@@ -58,7 +59,7 @@ _REST_V_M_S = 0.005
 _REST_W_RAD_S = 0.01
 
 
-class DaemonError(RuntimeError):
+class DaemonError(ControlError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
 

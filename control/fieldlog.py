@@ -26,13 +26,15 @@ from typing import Any
 
 import structlog
 
+from control.errors import ControlError
+
 LOG_SCHEMA = "powerbot.fieldlog"
 LOG_SCHEMA_VERSION = 1
 
 _console = structlog.get_logger("powerbot.fieldlog")
 
 
-class FieldLogError(Exception):
+class FieldLogError(ControlError):
     """A field log cannot be written (exists, unwritable) or read (bad line, bad header)."""
 
 

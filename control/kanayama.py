@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import structlog
 
+from control.errors import ControlError
 from control.references import RefSample
 from control.safety import Limits, SafetyGate
 
@@ -48,7 +49,7 @@ log = structlog.get_logger(__name__)
 Pose = tuple[float, float, float]
 
 
-class ControllerError(ValueError):
+class ControllerError(ControlError, ValueError):
     """A controller was built or driven outside its conditions (what was expected, what
     was found). Shared by the Kanayama and linearizing controllers."""
 

@@ -50,6 +50,7 @@ import structlog
 
 from arcos.errors import LinkLost
 from control.clock import Clock
+from control.errors import ControlError
 from control.records import LoopSummary, TickRecord, TimingStats
 from control.safety import CLAMP_KINDS, Limits, SafetyGate
 
@@ -60,7 +61,7 @@ log = structlog.get_logger(__name__)
 DEFAULT_SIP_CYCLE_S = 0.1  # ARCOS default SipCycle, 100 ms (arcos-protocol.md §8)
 
 
-class LoopError(RuntimeError):
+class LoopError(ControlError, RuntimeError):
     """The loop could not run: bad arguments, or no state from the robot to start from."""
 
 

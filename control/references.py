@@ -31,6 +31,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from control.errors import ControlError
+
 __all__ = [
     "DEFAULT_COM_OFFSET_M",
     "PRESET_NAMES",
@@ -58,7 +60,7 @@ DEFAULT_COM_OFFSET_M = 0.0717
 _EPS_SPEED = 1e-9
 
 
-class ReferenceConfigError(ValueError):
+class ReferenceConfigError(ControlError, ValueError):
     """A reference could not be built from its description.
 
     Carries the source (file path or ``"<mapping>"``), the offending key, what was expected

@@ -34,6 +34,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any
 
+from control.errors import ControlError
 from control.fieldlog import FieldLogError, LogContents, read_log
 
 HELP = "replay a field log: serve it as a recorded robot, or re-run a velocity estimator on it"
@@ -44,7 +45,7 @@ _CMD_SYNC0, _CMD_SYNC1, _CMD_SYNC2 = 0, 1, 2
 _CMD_OPEN, _CMD_CLOSE, _CMD_CONFIG = 1, 2, 18
 
 
-class ReplayError(Exception):
+class ReplayError(ControlError):
     """The log cannot be replayed (no packets recorded, no handshake, ...)."""
 
 

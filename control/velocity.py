@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol
 
+from control.errors import ControlError
+
 __all__ = [
     "VELOCITY_KINDS",
     "EstimatorVelocitySource",
@@ -30,7 +32,7 @@ __all__ = [
 VELOCITY_KINDS = ("enn", "kalman", "finite-difference", "sip")
 
 
-class VelocitySourceError(ValueError):
+class VelocitySourceError(ControlError, ValueError):
     """An unknown velocity-source kind or bad construction argument."""
 
 

@@ -32,6 +32,8 @@ from typing import Protocol
 
 import structlog
 
+from sim.model import SimError
+
 __all__ = ["KINDS", "FaultError", "FaultInjector", "FaultSpec", "FaultTarget", "parse_fault"]
 
 log = structlog.get_logger(__name__)
@@ -52,7 +54,7 @@ _LINK = ("drop", "corrupt", "delay")
 _PROB = ("drop", "corrupt")
 
 
-class FaultError(ValueError):
+class FaultError(SimError, ValueError):
     """A fault spec that cannot be parsed; names what was expected and what was found."""
 
 

@@ -66,6 +66,7 @@ from arcos.codec import Decoder, Packet, encode_packet
 from arcos.commands import ClientCommand, decode_command, split_2bytes
 from arcos.constants import Command
 from arcos.params import load_robot_params
+from sim.model import SimError
 
 from . import _wire
 from .world import Bumpers, World, sonar_units
@@ -82,7 +83,7 @@ _MOTION = frozenset({Command.VEL, Command.RVEL, Command.VEL2, Command.HEAD, Comm
 _ESTOP_NUMBERS = frozenset({55, 57})
 
 
-class FirmwareError(ValueError):
+class FirmwareError(SimError, ValueError):
     """An unusable firmware configuration (names the field, expected and found)."""
 
 

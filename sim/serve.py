@@ -37,6 +37,8 @@ from typing import Any
 
 import structlog
 
+from sim.model import SimError
+
 from .faults import FaultInjector
 from .firmware import Firmware
 
@@ -48,7 +50,7 @@ _BAUD_CONST = {9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400
                57600: termios.B57600, 115200: termios.B115200}
 
 
-class ServeError(OSError):
+class ServeError(SimError, OSError):
     """The simulator could not set up or use its pty or socket."""
 
 

@@ -20,6 +20,8 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+from sim.model import SimError
+
 __all__ = [
     "P3DX_SONAR",
     "POWERBOT_SONAR",
@@ -34,7 +36,7 @@ __all__ = [
 ]
 
 
-class WorldError(ValueError):
+class WorldError(SimError, ValueError):
     """A world description that cannot be used (bad wall spec, ...)."""
 
 

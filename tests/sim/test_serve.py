@@ -108,7 +108,7 @@ def test_drive_estop_and_watchdog():
 def test_reconnects_after_close_and_after_vanishing(sim):
     if isinstance(sim.endpoint, TcpEndpoint):
         pytest.skip("TCP sessions one after another: test_sim_cli, test_tcp_reset_fault, "
-                    "test_aria_peer; kept short for the suite budget")
+                    "tests/peers/test_aria.py; kept short for the suite budget")
     fw = sim.firmware
     for _ in range(1):             # polite: CLOSE, then a new session
         with sim.client() as c:
