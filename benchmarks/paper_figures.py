@@ -57,6 +57,8 @@ EST_TOL_RAD_S = 0.05
 #: parameter cases: label -> factor on every parameter of the "all" group
 CASES: dict[str, float] = {"exact": 1.0, "+10 %": 1.1}
 _CASE_STYLE = {"exact": ("C0", "exact parameters"), "+10 %": ("C3", "+10 % on r, b, d, m, I")}
+#: line width per case: exact drawn wide underneath, so the +10 % curve on top leaves it visible
+_CASE_LW = {"exact": 2.6, "+10 %": 1.1}
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +171,7 @@ def summarize_run(scenario: str, case: str, run: PaperRun) -> dict[str, Any]:
         "error_model_final_m": float(e_model[-1]),
         "heading_initial_deg": float(hdg[0]), "heading_final_deg": float(hdg[-1]),
         "heading_min_deg": float(hdg.min()), "heading_max_deg": float(hdg.max()),
+        "v_min_m_s": float(run.v[1:].min()) if len(t) > 1 else math.nan,  # t > 0
         "v_min_after_1s_m_s": float(run.v[after1].min()) if after1.any() else math.nan,
         "v_final_m_s": float(run.v[-1]),
         "v_est_final_m_s": float(v_est[-1]),
@@ -218,13 +221,13 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
         {"t_from_s": T_FROM_S, "est_tol_rad_s": EST_TOL_RAD_S, "figures": list(FIGURES),
          "runs": [{k: clean(v) for k, v in r.items()} for r in rows]}, indent=2) + "\n")
     lines = ["# Seed 000's simulation figures, reproduced", "",
-             "Paper mode (`control.paper.run_paper`): true plant, linearizing controller "
-             "(K_p 3, K_v 7), wheel rates from the ENN observer (α 0.8, β 0.3, n_h 5, seed 0) "
-             "fed the axle pose every 10 ms. `+10 %`: r, b, d, m, I_G, I_w of the controller "
-             "and the observer 10 % high. Error = |P − P_ref| of the true look-ahead point; "
-             "P_model = the point the controller tracks (its own ℓ). "
+             ("Paper mode (`control.paper.run_paper`): true plant, linearizing controller "
+              "(K_p 3, K_v 7), wheel rates from the ENN observer (α 0.8, β 0.3, n_h 5, seed 0) "
+              "fed the axle pose every 10 ms. `+10 %`: r, b, d, m, I_G, I_w of the controller "
+              "and the observer 10 % high. Error = |P − P_ref| of the true look-ahead point; "
+              "P_model = the point the controller tracks (its own ℓ). "
              f"Late statistics over t ≥ {T_FROM_S:g} s. An estimate \"reaches\" a value "
-             f"once it stays within {EST_TOL_RAD_S} rad/s of it on both wheels.", ""]
+              f"once it stays within {EST_TOL_RAD_S} rad/s of it on both wheels."), ""]
     for scen in SCENARIOS:
         sub = [r for r in rows if r["scenario"] == scen]
         if not sub:
@@ -233,7 +236,8 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
                   "| quantity | " + " | ".join(r["case"] for r in sub) + " |",
                   "|---|" + "---|" * len(sub)]
 
-        def row(label: str, fmt: Any, key: str) -> None:
+        def row(label: str, fmt: Any, key: str, sub: list[dict[str, Any]] = sub,
+                lines: list[str] = lines) -> None:
             vals = [fmt(r[key]) if key in r else "—" for r in sub]
             lines.append(f"| {label} | " + " | ".join(vals) + " |")
 
@@ -261,6 +265,7 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
                 lambda v: f"{v:.4f}°/s", "heading_rate_deg_s")
             row("heading: max deviation from that line", lambda v: f"{v:.3f}°",
                 "heading_linear_dev_max_deg")
+        row("min forward velocity, t > 0", lambda v: f"{v:.4f} m/s", "v_min_m_s")
         row("min forward velocity, t ≥ 1 s", lambda v: f"{v:.4f} m/s", "v_min_after_1s_m_s")
         lines.append("| final forward velocity, true / estimated | " + " | ".join(
             f"{r['v_final_m_s']:.4f} / {r['v_est_final_m_s']:.4f} m/s" for r in sub) + " |")
@@ -297,12 +302,12 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
 
     for scen, by_case in runs.items():
         sc = SCENARIOS[scen]
-        what = ("seed 000 line: G from (0, 0, 90°), 45° line, U 0.3 m/s" if scen == "line"
-                else "seed 000 circle: G from (5, 30.6, 225°), R 31 m, U 1 m/s")
+        what = ("line: G from (0, 0, 90°), 45° line, U 0.3 m/s" if scen == "line"
+                else "circle: G from (5, 30.6, 225°), R 31 m, U 1 m/s")
         n = sc.fig_path
 
-        def title(off: int, text: str) -> str:
-            return f"cf. seed fig. {n + off}: {text} · {what} · ENN velocities"
+        def title(off: int, text: str, n: int = n, what: str = what) -> str:
+            return f"cf. seed 000 fig. {n + off}: {text}\n{what}; ENN velocities"
 
         any_run = next(iter(by_case.values()))
 
@@ -311,7 +316,7 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
         ax.plot(any_run.p_ref[:, 0], any_run.p_ref[:, 1], "k--", lw=1.2, label="reference")
         for case, run in by_case.items():
             col, lab = _CASE_STYLE[case]
-            ax.plot(run.p[:, 0], run.p[:, 1], col, lw=1.3, label=f"P, {lab}")
+            ax.plot(run.p[:, 0], run.p[:, 1], col, lw=_CASE_LW[case], label=f"P, {lab}")
         ex = by_case.get("exact", any_run)
         ax.plot(ex.pose_axle[:, 0], ex.pose_axle[:, 1], "C2:", lw=1.0, label="axle A, exact")
         ax.plot([ex.p[0, 0]], [ex.p[0, 1]], "ko", ms=4)
@@ -319,18 +324,23 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="lower right" if scen == "line" else "upper right", fontsize=8)
+        if scen == "line":
+            ax.legend(loc="lower right", fontsize=8)
+        else:
+            ax.legend(loc="center", bbox_to_anchor=(0.62, 0.62), fontsize=8)
         ins = ax.inset_axes([0.05, 0.55, 0.4, 0.4] if scen == "line"
-                            else [0.08, 0.08, 0.4, 0.4])
-        zoom = any_run.window(0.0, 6.0)
+                            else [0.55, 0.07, 0.42, 0.38])
+        zoom_s = 6.0 if scen == "line" else 3.0
+        zoom = any_run.window(0.0, zoom_s)
         ins.plot(any_run.p_ref[zoom, 0], any_run.p_ref[zoom, 1], "k--", lw=1.0)
         for case, run in by_case.items():
-            ins.plot(run.p[zoom, 0], run.p[zoom, 1], _CASE_STYLE[case][0], lw=1.0)
+            ins.plot(run.p[zoom, 0], run.p[zoom, 1], _CASE_STYLE[case][0],
+                     lw=0.8 * _CASE_LW[case])
         ins.plot(ex.pose_axle[zoom, 0], ex.pose_axle[zoom, 1], "C2:", lw=0.9)
         ins.set_aspect("equal", adjustable="datalim")
         ins.tick_params(labelsize=6)
         ins.grid(True, alpha=0.3)
-        ins.set_title("first 6 s", fontsize=7)
+        ins.set_title(f"first {zoom_s:g} s", fontsize=7)
         save(fig, scen, "path", title(0, "path against reference"))
 
         # distance error (figs 8, 9): linear and log
@@ -339,7 +349,8 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
             col, lab = _CASE_STYLE[case]
             e_model = np.hypot(run.error_model[:, 0], run.error_model[:, 1])
             for ax, f in ((axes[0], 100.0), (axes[1], 1.0)):
-                ax.plot(run.t, f * run.error_norm, col, lw=1.3, label=f"|P − P_ref|, {lab}")
+                ax.plot(run.t, f * run.error_norm, col, lw=_CASE_LW[case],
+                        label=f"|P − P_ref|, {lab}")
                 if CASES[case] != 1.0:
                     ax.plot(run.t, f * e_model, col, ls="--", lw=1.0,
                             label=f"|P_model − P_ref|, {lab}")
@@ -363,7 +374,7 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
                     "k--", lw=1.0, label="steady heading (polar angle + 90° − γ)")
         for case, run in by_case.items():
             col, lab = _CASE_STYLE[case]
-            ax.plot(run.t, np.degrees(run.heading), col, lw=1.3, label=f"φ, {lab}")
+            ax.plot(run.t, np.degrees(run.heading), col, lw=_CASE_LW[case], label=f"φ, {lab}")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("heading φ (deg)")
         ax.grid(True, alpha=0.3)
@@ -378,7 +389,7 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
             col, lab = _CASE_STYLE[case]
             r_model = PLANT.perturbed(CASES[case], "all").wheel_radius_m
             v_est = r_model * (run.wheel_rates_est[:, 0] + run.wheel_rates_est[:, 1]) / 2
-            ax.plot(run.t, run.v, col, lw=1.4, label=f"v true, {lab}")
+            ax.plot(run.t, run.v, col, lw=_CASE_LW[case], label=f"v true, {lab}")
             ax.plot(run.t, v_est, col, ls="--", lw=0.9, label=f"v estimated, {lab}")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("forward velocity v (m/s)")
@@ -390,19 +401,19 @@ def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 
         for kind, j, off in (("right-wheel", 0, 8), ("left-wheel", 1, 10)):
             side = "right" if j == 0 else "left"
             fig, ax = plt.subplots(figsize=(6.4, 3.6))
-            ins = ax.inset_axes([0.55, 0.12, 0.4, 0.42])
+            ins = ax.inset_axes([0.58, 0.1, 0.38, 0.42])
             for case, run in by_case.items():
                 col, lab = _CASE_STYLE[case]
                 zoom = run.window(0.0, 2.0)
                 for a, m in ((ax, slice(None)), (ins, zoom)):
-                    a.plot(run.t[m], run.wheel_rates[m, j], col, lw=1.6, alpha=0.5,
-                           label=f"measured (true), {lab}")
+                    a.plot(run.t[m], run.wheel_rates[m, j], col, lw=_CASE_LW[case],
+                           alpha=0.6, label=f"measured (true), {lab}")
                     a.plot(run.t[m], run.wheel_rates_est[m, j], col, ls="--", lw=0.9,
                            label=f"ENN estimate, {lab}")
             ax.set_xlabel("t (s)")
             ax.set_ylabel(f"{side} wheel ω (rad/s)")
             ax.grid(True, alpha=0.3)
-            ax.legend(loc="upper left", fontsize=7)
+            ax.legend(loc="lower left", bbox_to_anchor=(0.08, 0.04), fontsize=7)
             ins.tick_params(labelsize=6)
             ins.grid(True, alpha=0.3)
             ins.set_title("first 2 s", fontsize=7)
