@@ -90,8 +90,8 @@ def figure_name(scenario: str, kind: str) -> str:
 FIGURES: tuple[str, ...] = tuple(sorted(figure_name(s, k) for s in SCENARIOS for k, _ in _KINDS))
 
 #: the figures copied to the docs by ``--img-dir`` (name there: ``paper-<scenario>-<kind>``)
-DOC_FIGURES: tuple[tuple[str, str], ...] = (("line", "heading"), ("line", "error"),
-                                            ("circle", "path"), ("line", "right-wheel"))
+DOC_FIGURES: tuple[tuple[str, str], ...] = (("line", "error"), ("line", "heading"),
+                                            ("circle", "heading"), ("line", "right-wheel"))
 
 
 def make_reference(scenario: str, duration_s: float) -> Reference:
@@ -171,6 +171,7 @@ def summarize_run(scenario: str, case: str, run: PaperRun) -> dict[str, Any]:
         "error_model_final_m": float(e_model[-1]),
         "heading_initial_deg": float(hdg[0]), "heading_final_deg": float(hdg[-1]),
         "heading_min_deg": float(hdg.min()), "heading_max_deg": float(hdg.max()),
+        "heading_min_t_s": float(t[int(np.argmin(hdg))]),
         "v_min_m_s": float(run.v[1:].min()) if len(t) > 1 else math.nan,  # t > 0
         "v_min_after_1s_m_s": float(run.v[after1].min()) if after1.any() else math.nan,
         "v_final_m_s": float(run.v[-1]),
@@ -186,6 +187,7 @@ def summarize_run(scenario: str, case: str, run: PaperRun) -> dict[str, Any]:
     }
     if scenario == "line":
         out["heading_within_2deg_s"] = _stays_below(t, np.abs(hdg - 45.0), 2.0)
+        out["heading_within_1deg_s"] = _stays_below(t, np.abs(hdg - 45.0), 1.0)
     else:
         steady = np.degrees(_steady_circle_heading(run, PLANT.lookahead_m))
         out["heading_offset_final_deg"] = float(hdg[-1] - steady[-1])
@@ -226,7 +228,7 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
               "fed the axle pose every 10 ms. `+10 %`: r, b, d, m, I_G, I_w of the controller "
               "and the observer 10 % high. Error = |P − P_ref| of the true look-ahead point; "
               "P_model = the point the controller tracks (its own ℓ). "
-             f"Late statistics over t ≥ {T_FROM_S:g} s. An estimate \"reaches\" a value "
+              f"Late statistics over t ≥ {T_FROM_S:g} s. An estimate \"reaches\" a value "
               f"once it stays within {EST_TOL_RAD_S} rad/s of it on both wheels."), ""]
     for scen in SCENARIOS:
         sub = [r for r in rows if r["scenario"] == scen]
@@ -254,10 +256,12 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
         lines.append("| heading initial → final | " + " | ".join(
             f"{r['heading_initial_deg']:.1f}° → {r['heading_final_deg']:.2f}°" for r in sub)
             + " |")
-        lines.append("| heading min / max | " + " | ".join(
-            f"{r['heading_min_deg']:.2f}° / {r['heading_max_deg']:.2f}°" for r in sub) + " |")
+        lines.append("| heading min (at t) / max | " + " | ".join(
+            f"{r['heading_min_deg']:.2f}° ({r['heading_min_t_s']:.2f} s) / "
+            f"{r['heading_max_deg']:.2f}°" for r in sub) + " |")
         if scen == "line":
             row("heading within ±2° of 45° after", _ms, "heading_within_2deg_s")
+            row("heading within ±1° of 45° after", _ms, "heading_within_1deg_s")
         else:
             row("heading − steady (polar + 90° − γ), final",
                 lambda v: f"{v:+.3f}°", "heading_offset_final_deg")
