@@ -181,6 +181,8 @@ def summarize_run(scenario: str, case: str, run: PaperRun) -> dict[str, Any]:
         "est_scale_expected": scale,
         "est_ratio_right_final": float(est[-1, 0] / true[-1, 0]) if true[-1, 0] else math.nan,
         "est_ratio_left_final": float(est[-1, 1] / true[-1, 1]) if true[-1, 1] else math.nan,
+        "wheel_right_min_rad_s": float(true[:, 0].min()),
+        "wheel_left_min_rad_s": float(true[:, 1].min()),
         "wheel_right_final_rad_s": float(true[-1, 0]),
         "wheel_left_final_rad_s": float(true[-1, 1]),
         "saturations": int(run.saturations),
@@ -273,6 +275,10 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
         row("min forward velocity, t ≥ 1 s", lambda v: f"{v:.4f} m/s", "v_min_after_1s_m_s")
         lines.append("| final forward velocity, true / estimated | " + " | ".join(
             f"{r['v_final_m_s']:.4f} / {r['v_est_final_m_s']:.4f} m/s" for r in sub) + " |")
+        lines.append("| true ω right / left: min, final | " + " | ".join(
+            f"{r['wheel_right_min_rad_s']:.3f} / {r['wheel_left_min_rad_s']:.3f}, "
+            f"{r['wheel_right_final_rad_s']:.4f} / {r['wheel_left_final_rad_s']:.4f} rad/s"
+            for r in sub) + " |")
         row("estimate reaches the true ω after", _ms, "est_reaches_true_s")
         row("estimate reaches (r_true/r_model)·ω after", _ms, "est_reaches_scaled_s")
         lines.append("| final ω̂/ω right, left (r_true/r_model) | " + " | ".join(
