@@ -44,8 +44,9 @@ from control.references import Reference, seed000_circle, seed000_line
 from observer import EnnObserver
 from sim.model import PhysicalParams
 
-__all__ = ["CASES", "FIGURES", "SCENARIOS", "Scenario", "compute", "main", "make_reference",
-           "plot", "run_case", "summarize", "write_summary"]
+__all__ = ["CASES", "DOC_FIGURES", "FIGURES", "SCENARIOS", "Scenario", "compute", "figure_name",
+           "main", "make_reference", "plot", "render", "run_case", "summarize", "summarize_run",
+           "write_summary"]
 
 DEFAULT_OUT = pathlib.Path("out") / "paper-figures"
 PLANT = PhysicalParams()
