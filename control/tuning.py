@@ -235,9 +235,9 @@ def simulate_trial(gains: KanayamaGains, setup: TrialSetup | None = None, seed: 
     cruise = v_r / r                                    # wheel rate, rad/s (2 pi)
     max_rate = s.max_wheel_pulses_s * rad_per_pulse
     dt = s.physics_dt_s
-    sub = int(round(s.control_period_s / dt))
+    sub = round(s.control_period_s / dt)
     t_ctl = s.control_period_s
-    n_ticks = int(math.floor(s.duration_s / t_ctl + 1e-9)) + 1
+    n_ticks = math.floor(s.duration_s / t_ctl + 1e-9) + 1
     # run-to-run variation, in a fixed order of draws
     place = rng.standard_normal(3) * np.array(
         [s.placement_sigma_m, s.placement_sigma_m, s.placement_sigma_rad])
@@ -285,7 +285,7 @@ def simulate_trial(gains: KanayamaGains, setup: TrialSetup | None = None, seed: 
             angle[1] += wl_true * dt
             rates[0] = cmd[0] + (rates[0] - cmd[0]) * lag
             rates[1] = cmd[1] + (rates[1] - cmd[1]) * lag
-    wn = int(round(s.window_s / t_ctl))
+    wn = round(s.window_s / t_ctl)
     pulses = (out_counts[wn:] - out_counts[:-wn]) / s.window_s
     return Trial(t, out_pose, out_pred, out_err, out_v, out_w, v_r, w_r, out_counts,
                  t[wn:], pulses, s.speed_pulses_s)
@@ -296,7 +296,7 @@ def simulate_trial(gains: KanayamaGains, setup: TrialSetup | None = None, seed: 
 def _expm(a: np.ndarray) -> np.ndarray:
     """Matrix exponential (scaling and squaring of a Taylor series; small matrices)."""
     norm = float(np.linalg.norm(a, 1))
-    sq = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0 else 0
+    sq = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0 else 0
     a2 = a / 2.0 ** sq
     out = np.eye(len(a))
     term = np.eye(len(a))
@@ -412,14 +412,31 @@ class SettingResult:
         return float(getattr(self, name))
 
 
+def _cut(tr: Trial, from_s: float) -> Trial:
+    """The trial with its samples before ``from_s`` dropped."""
+    if from_s <= 0.0:
+        return tr
+    k = tr.t >= from_s - 1e-9
+    kw = tr.t_window >= from_s - 1e-9
+    return replace(tr, t=tr.t[k], pose=tr.pose[k], pose_pred=tr.pose_pred[k],
+                   error=tr.error[k], v=tr.v[k], w=tr.w[k], counts=tr.counts[k],
+                   t_window=tr.t_window[kw], pulses_s=tr.pulses_s[kw])
+
+
 def run_setting(point: GridPoint, setup: TrialSetup | None = None, *, runs: int = 3,
-                seed: int = 0, settle_s: float = 3.0) -> SettingResult:
-    """Run ``runs`` trials of one setting (seeds ``seed``, ``seed`` + 1, ...) and their RMSEs."""
+                seed: int = 0, settle_s: float = 3.0, from_s: float = 0.0) -> SettingResult:
+    """Run ``runs`` trials of one setting (seeds ``seed``, ``seed`` + 1, ...) and their RMSEs.
+
+    ``from_s``: only samples at t >= from_s enter the RMSEs (0: the whole run, start from
+    rest included, as in the seed's experiment)."""
     if runs < 1:
         raise TuningError(f"run_setting: expected runs >= 1, found {runs}")
     s = setup if setup is not None else TrialSetup()
-    trials = [simulate_trial(point.gains, s, seed + i) for i in range(runs)]
-    n_end = max(1, int(round(settle_s / s.control_period_s)))
+    if not (0.0 <= from_s < s.duration_s - s.window_s):
+        raise TuningError(f"run_setting: expected 0 <= from_s < {s.duration_s - s.window_s:.2f}"
+                          f" s (a full speed window before the end), found {from_s!r}")
+    trials = [_cut(simulate_trial(point.gains, s, seed + i), from_s) for i in range(runs)]
+    n_end = max(1, round(settle_s / s.control_period_s))
     y_end = max(float(np.max(np.abs(tr.error[-n_end:, 1]))) for tr in trials)
     th_end = max(float(np.max(np.abs(tr.error[-n_end:, 2]))) for tr in trials)
     res = SettingResult(
@@ -466,8 +483,8 @@ class SweepResult:
 
     def table(self) -> str:
         """Markdown table, one row per setting."""
-        rows = ["| K_θ (cm⁻¹) | K_y (cm⁻²) | K_x (s⁻¹) | e_ω RMSE (rad/s) | e_u RMSE (cm/s) "
-                "| wheel R | wheel L | wheel both (pulses/s) | stable |",
+        rows = [("| K_θ (cm⁻¹) | K_y (cm⁻²) | K_x (s⁻¹) | e_ω RMSE (rad/s) | e_u RMSE (cm/s) "
+                "| wheel R | wheel L | wheel both (pulses/s) | stable |"),
                 "|---|---|---|---|---|---|---|---|---|"]
         for r in self.results:
             p = r.point
@@ -502,17 +519,17 @@ def _same(a: GridPoint, b: GridPoint) -> bool:
 
 
 def sweep(points: Iterable[GridPoint], setup: TrialSetup | None = None, *, runs: int = 3,
-          seed: int = 0) -> SweepResult:
+          seed: int = 0, from_s: float = 0.0) -> SweepResult:
     """Every point, ``runs`` seeded trials each (the same seeds for every point)."""
     s = setup if setup is not None else TrialSetup()
-    results = tuple(run_setting(p, s, runs=runs, seed=seed) for p in points)
+    results = tuple(run_setting(p, s, runs=runs, seed=seed, from_s=from_s) for p in points)
     return SweepResult(results, s, seed)
 
 
 # ------------------------------------------------------------------ the seed's procedure
 
 def _frange(lo: float, hi: float, step: float) -> tuple[float, ...]:
-    n = int(round((hi - lo) / step))
+    n = round((hi - lo) / step)
     return tuple(round(lo + i * step, 10) for i in range(n + 1))
 
 
@@ -553,23 +570,25 @@ class Seed001Sweep:
 def run_seed001_sweep(setup: TrialSetup | None = None, *, runs: int = 3, seed: int = 0,
                       k_x_stage1: float = 0.30, n_candidates: int = 4,
                       thetas: Sequence[float] | None = None, kys: Sequence[float] | None = None,
-                      kxs: Sequence[float] | None = None) -> Seed001Sweep:
+                      kxs: Sequence[float] | None = None, from_s: float = 0.0
+                      ) -> Seed001Sweep:
     """The seed's two stages (model.md §4.5): 80 settings x ``runs``, then 11 x ``runs``.
 
     Stage 1 holds K_x at ``k_x_stage1`` (the seed does not say its value; the middle of its
     later range by default). Stage 2 sweeps K_x at the (K_theta, K_y) chosen in stage 1
     (least wheel-rotation RMSE among the ``n_candidates`` best by e_w RMSE, as the seed does).
-    Smaller grids may be passed for tests.
+    Smaller grids may be passed for tests; ``from_s`` as in :func:`run_setting`.
     """
     g_th, g_ky, g_kx = seed001_grid()
     th = tuple(thetas) if thetas is not None else g_th
     ky = tuple(kys) if kys is not None else g_ky
     kx = tuple(kxs) if kxs is not None else g_kx
     s = setup if setup is not None else TrialSetup()
-    surf = sweep([GridPoint(a, c, k_x_stage1) for a in th for c in ky], s, runs=runs, seed=seed)
+    surf = sweep([GridPoint(a, c, k_x_stage1) for a in th for c in ky], s, runs=runs, seed=seed,
+                 from_s=from_s)
     cands = tuple(surf.ranked("omega")[:max(1, n_candidates)])
     chosen = min(cands, key=lambda r: r.wheel)
     line = sweep([GridPoint(chosen.point.k_theta_per_cm, chosen.point.k_y_per_cm2, k)
-                  for k in kx], s, runs=runs, seed=seed)
+                  for k in kx], s, runs=runs, seed=seed, from_s=from_s)
     return Seed001Sweep(surf, line, th, ky, kx, k_x_stage1, cands, chosen, surf.argmin("wheel"),
                         line.argmin("wheel"), line.argmin("u"))
