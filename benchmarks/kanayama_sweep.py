@@ -11,6 +11,13 @@ seed's 0.06 / 0.003 / 0.27 and model.md §7.5's ranges), then the markdown table
 wheel-rotation and e_w RMSE surfaces, the K_x line, the linearised stability map, the
 spread of the argmin over other seed triplets and its sensitivity to the modelling choices.
 ``--write`` puts the tables between the ``<!-- results:begin/end -->`` markers of the file.
+
+``--wire`` adds a coarse version over the full ARCOS path: ``ArcosClient`` against the
+lockstep simulated PowerBot (``sim.lockstep``: firmware wheel loops with acceleration limits,
+encoder quantisation, 100 ms SIPs), ``control.loop.ControlLoop`` with
+``KanayamaController`` at the SIP cycle and the SIP's wheel speeds. Same line (5 m at
+0.31416 m/s, from rest, seeded placement error); the wheel-rotation error is the SIP's
+measured wheel rate minus v_r / r. A different robot, so a different optimum.
 """
 
 from __future__ import annotations
@@ -168,16 +175,111 @@ def build(quick: bool = False) -> tuple[str, list[str]]:
     return "\n".join(out), figs
 
 
+WIRE_THETAS = (0.02, 0.04, 0.06, 0.08, 0.10)
+WIRE_KYS = (0.001, 0.003, 0.005, 0.008)
+
+
+def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, float, float]:
+    """One lockstep ARCOS run of the seed-001 line on the simulated PowerBot.
+
+    Returns (tick records, wheel radius, v_r)."""
+    import numpy as np
+
+    from arcos.client import ArcosClient
+    from control.kanayama import KanayamaController
+    from control.loop import ControlLoop
+    from control.references import LineReference
+    from control.safety import Limits
+    from control.velocity import make_velocity_source
+    from sim.lockstep import LockstepRobot, VirtualClock
+    from sim.model import preset
+
+    params = preset("default")
+    rng = np.random.default_rng(seed)
+    place = rng.standard_normal(3) * np.array(
+        [setup.placement_sigma_m, setup.placement_sigma_m, setup.placement_sigma_rad])
+    start = (float(place[0]), float(place[1]), float(place[2]))
+    v_r = setup.speed_m_s
+    clock = VirtualClock()
+    robot = LockstepRobot(clock, physics=params, initial_pose=start, seed=seed)
+    client = ArcosClient(robot.transport(), clock=clock)
+    client.connect(timeout_s=10.0)
+    client.enable_motors(True)
+    client.poll(0.3)
+    st = client.state
+    # the world line (origin, +x) in the client's odometry frame
+    dth = st.th_rad - start[2]
+    c, sn = math.cos(dth), math.sin(dth)
+    ox = st.x_m - (c * start[0] - sn * start[1])
+    oy = st.y_m - (sn * start[0] + c * start[1])
+    ref = LineReference((ox, oy), dth, v_r, setup.duration_s)
+    limits = Limits.absolute(client.params, client.config)
+    ctl = KanayamaController(point.gains, limits=limits, wheel_radius_m=params.wheel_radius_m,
+                             half_track_m=params.half_track_m)
+    src = make_velocity_source("sip", wheel_radius_m=params.wheel_radius_m,
+                               half_track_m=params.half_track_m)
+    records: list = []
+    loop = ControlLoop(clock, client, ctl, ref, src, limits=limits, on_record=records.append)
+    loop.run()
+    client.close()
+    return records, params.wheel_radius_m, v_r
+
+
+def build_wire(setup: TrialSetup, runs: int = 3) -> str:
+    """Coarse (K_theta, K_y) sweep over the ARCOS path; markdown."""
+    import numpy as np
+
+    from control.kanayama import rmse
+
+    rows: dict[tuple[float, float], tuple[float, float, float]] = {}
+    t0 = time.perf_counter()
+    for th in WIRE_THETAS:
+        for ky in WIRE_KYS:
+            point = GridPoint(th, ky, 0.30)
+            ew, ewheel, ey = [], [], []
+            for i in range(runs):
+                recs, r, v_r = _wire_run(point, i, setup)
+                w_ref = v_r / r
+                ew.append([rec.w_req for rec in recs])
+                ewheel.append(np.concatenate([[rec.wr_meas - w_ref for rec in recs],
+                                              [rec.wl_meas - w_ref for rec in recs]]))
+                ey.append([rec.e_track for rec in recs if rec.t >= setup.duration_s - 3.0])
+            rows[(th, ky)] = (rmse(ewheel), rmse(ew),
+                              max(float(np.max(e)) if len(e) else math.nan for e in ey))
+    wall = time.perf_counter() - t0
+    best = min(rows, key=lambda k: rows[k][0])
+    head = "| K_θ \\ K_y | " + " | ".join(f"{k:g}" for k in WIRE_KYS) + " |"
+    lines = [f"### Coarse sweep over the ARCOS path (simulated PowerBot, lockstep; "
+             f"{len(rows) * runs} runs, {wall:.0f} s wall)", "",
+             "Wheel-rotation RMSE (rad/s of the SIP-measured wheel rates against v_r / r = "
+             f"{setup.speed_m_s / 0.135:.3f} rad/s), K_x = 0.30, 3 seeded placements; in "
+             "brackets the largest tracking error over the last 3 s of any run (mm); bold = "
+             "minimum:", "", head, "|---" * (len(WIRE_KYS) + 1) + "|"]
+    for th in WIRE_THETAS:
+        cells = []
+        for ky in WIRE_KYS:
+            wh, _, emax = rows[(th, ky)]
+            txt = f"{wh:.4f} ({1000 * emax:.0f})"
+            cells.append(f"**{txt}**" if (th, ky) == best else txt)
+        lines.append(f"| {th:g} | " + " | ".join(cells) + " |")
+    lines += ["", f"Minimum at (K_θ, K_y) = ({best[0]:g}, {best[1]:g}).", ""]
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="kanayama_sweep", description=__doc__.split("\n")[0])
     parser.add_argument("--write", metavar="PATH", help="write the results into PATH between "
                         "the <!-- results:begin/end --> markers (whole file if absent)")
     parser.add_argument("--quick", action="store_true", help="main sweep only")
+    parser.add_argument("--wire", action="store_true", help="add the coarse sweep over the "
+                        "ARCOS path (lockstep simulated PowerBot)")
     args = parser.parse_args([] if argv is None else list(argv))
     from control.logsetup import configure_logging
 
     configure_logging("warning")  # an application: keep stdout for the figures
     text, _ = build(quick=args.quick)
+    if args.wire:
+        text += "\n" + build_wire(TrialSetup())
     print(text)
     if args.write:
         path = pathlib.Path(args.write)
