@@ -249,12 +249,12 @@ def build_wire(setup: TrialSetup, runs: int = 3) -> str:
     wall = time.perf_counter() - t0
     best = min(rows, key=lambda k: rows[k][0])
     head = "| K_θ \\ K_y | " + " | ".join(f"{k:g}" for k in WIRE_KYS) + " |"
-    lines = [f"### Coarse sweep over the ARCOS path (simulated PowerBot, lockstep; "
-             f"{len(rows) * runs} runs, {wall:.0f} s wall)", "",
-             "Wheel-rotation RMSE (rad/s of the SIP-measured wheel rates against v_r / r = "
+    lines = [(f"### Coarse sweep over the ARCOS path (simulated PowerBot, lockstep; "
+             f"{len(rows) * runs} runs, {wall:.0f} s wall)"), "",
+             ("Wheel-rotation RMSE (rad/s of the SIP-measured wheel rates against v_r / r = "
              f"{setup.speed_m_s / 0.135:.3f} rad/s), K_x = 0.30, 3 seeded placements; in "
              "brackets the largest tracking error over the last 3 s of any run (mm); bold = "
-             "minimum:", "", head, "|---" * (len(WIRE_KYS) + 1) + "|"]
+             "minimum:"), "", head, "|---" * (len(WIRE_KYS) + 1) + "|"]
     for th in WIRE_THETAS:
         cells = []
         for ky in WIRE_KYS:
