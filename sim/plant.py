@@ -98,9 +98,20 @@ class PlantConfig:
     which removes the torque noise a count-difference speed would inject.
     ``pid_feedforward`` adds H·(profiled wheel acceleration) with the plant's own H (an
     idealised, perfectly calibrated firmware), so ramps are followed without lag or
-    overshoot. Once both wheel references are zero the wheels hold position with a soft PD
-    (double pole at ``-hold_pole_rad_s``, no integrator): the model has no static friction,
-    and the full gains would make a wheel dither across a count edge at rest.
+    overshoot. Once both wheel references are zero and the full PID has brought both wheels
+    back to rest (estimated rate < 0.02 rad/s, within a count of the reference), the wheels
+    hold position with a PD (natural frequency ``hold_pole_rad_s``, no integrator, light D)
+    on the centre of the encoder count cell that holds the reference: an equilibrium the
+    quantised observer can see (a target on a count edge makes the wheel hunt across it).
+
+    The amplifier is a voltage-mode (PWM) drive: the motor's back-EMF damps the wheel by
+    ``back_emf_damping_nm_s`` (wheel side, B = Kt·Ke·N²/R) about the profiled reference speed,
+    whose back-EMF the firmware feeds forward, so applied torque = demand + B·(ω_ref − ω).
+    While moving this only stiffens the speed loop; at rest it is what stops a frictionless
+    wheel below one count, where the encoder cannot see it (without it the hold limit-cycles
+    across a count edge and the SIP reads ±11 mm/s). ``None`` = 3 s⁻¹ × the observer
+    inertia (3.9 N m s/rad for the default preset, 0.008 N m s/rad at the motor: e.g. Kt = Ke
+    = 0.03 N m/A, R = 0.115 Ω). The current limiter acts on the total.
 
     ``motor_torque_limit_nm`` is the amplifier's limit on |τ_m| in wheel-control mode (None =
     only the physical motor limit). ``saturation_slip_ratio`` (default 0) makes a wheel whose
@@ -120,7 +131,8 @@ class PlantConfig:
     rot_decel_rad_s2: float = 1.74
     pid_pole_rad_s: float = 8.0
     pid_feedforward: bool = True
-    hold_pole_rad_s: float = 2.0
+    hold_pole_rad_s: float = 8.0
+    back_emf_damping_nm_s: float | None = None
     pid_kp: float | None = None
     pid_kd: float | None = None
     pid_ki: float | None = None
@@ -169,6 +181,11 @@ class PlantConfig:
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
                                   or not (math.isfinite(v) and v >= 0)):
                 raise PlantError("PlantConfig", name, "a finite number >= 0 or None", v)
+        v = self.back_emf_damping_nm_s
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not (math.isfinite(v) and v >= 0)):
+            raise PlantError("PlantConfig", "back_emf_damping_nm_s",
+                             "a finite number >= 0 or None", v)
         if self.observer_inertia_kg_m2 is not None and not self.observer_inertia_kg_m2 > 0:
             raise PlantError("PlantConfig", "observer_inertia_kg_m2", "> 0 or None",
                              self.observer_inertia_kg_m2)
@@ -237,7 +254,7 @@ def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, A
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PlantError(source, "plant.seed", "an integer", value)
         elif value is None and key in ("motor_torque_limit_nm", "observer_inertia_kg_m2",
-                                       "pid_kp", "pid_kd", "pid_ki"):
+                                       "pid_kp", "pid_kd", "pid_ki", "back_emf_damping_nm_s"):
             pass
         elif isinstance(value, bool) or not isinstance(value, (int, float)):
             raise PlantError(source, f"plant.{key}", "a number", value)
@@ -324,6 +341,10 @@ def _wrap(a: float) -> float:
 
 
 _SIDES = ("right", "left")
+# entering the hold: both wheels' estimated rates below this (rad/s, 2.7 mm/s at the rim) and
+# within this many counts of their reference; until then the full PID brings them back
+_SETTLE_W_RAD_S = 0.02
+_SETTLE_COUNTS = 1.0
 
 
 class Plant:
@@ -382,6 +403,7 @@ class Plant:
         self._move: tuple[float, float, float, float] | None = None  # x0, y0, th0, dist
         self._enabled = True
         self._braking = False
+        self._holding = False
         # per-wheel controller state, index 0 = right, 1 = left
         self._ref = [0.0, 0.0]            # wheel reference angle (firmware radians)
         self._integ = [0.0, 0.0]
@@ -397,8 +419,13 @@ class Plant:
         self._kd = c.pid_kd if c.pid_kd is not None else 3 * j_obs * pp
         self._ki = c.pid_ki if c.pid_ki is not None else j_obs * pp ** 3
         hp = c.hold_pole_rad_s
-        self._kp_hold = j_obs * hp * hp       # PD double pole at -hold_pole when at rest
-        self._kd_hold = 2 * j_obs * hp
+        # hold PD: natural frequency hold_pole; a light D on the observer rate (it jumps at
+        # each count edge, and a full-damping D kicks the wheel back across the edge): most
+        # of the damping is the drive's back-EMF below (together ζ ≈ 0.5 for the defaults)
+        self._kp_hold = j_obs * hp * hp
+        self._kd_hold = 0.6 * j_obs * hp
+        self._b_emf = (c.back_emf_damping_nm_s if c.back_emf_damping_nm_s is not None
+                       else 3.0 * j_obs)
         self._obs_f, self._obs_l = _observer_gains(j_obs, c.control_period_s,
                                                    c.observer_pole_rad_s)
         # sensing
@@ -656,6 +683,7 @@ class Plant:
         self._mode = "body"
 
     def _reset_controller(self) -> None:
+        self._holding = False     # the next hold snaps its target to a count-cell centre
         for i in (0, 1):
             self._ref[i] = self._th_hat[i]
             self._integ[i] = 0.0
@@ -722,6 +750,19 @@ class Plant:
                 ff = (0.0, 0.0)
             holding = (not braking and w_refs[0] == 0.0 and w_refs[1] == 0.0
                        and self._w_ref_prev[0] == 0.0 and self._w_ref_prev[1] == 0.0)
+            if holding and not self._holding and not all(
+                    abs(w_hat[i]) < _SETTLE_W_RAD_S
+                    and abs(self._ref[i] - th_hat[i]) * self._cpr < _SETTLE_COUNTS
+                    for i in (0, 1)):
+                holding = False       # the full PID first brings the wheels back to rest
+            if holding and not self._holding:
+                # entering the hold: aim at the centre of the count cell holding the reference
+                cpr = self._cpr
+                for i in (0, 1):
+                    self._ref[i] = (math.floor(self._ref[i] * cpr) + 0.5) / cpr
+            self._holding = holding
+            b_emf = self._b_emf
+            w_true = (self._state[5], self._state[6])
             self._w_ref_prev = w_refs
             for i in (0, 1):
                 w_ref = w_refs[i]
@@ -736,8 +777,7 @@ class Plant:
                     e = math.copysign(tw_lim / kp, e)
                     self._ref[i] = th_hat[i] + e
                 if holding:
-                    # holding still: soft PD (no integrator), so the frictionless wheel does
-                    # not hunt across a count edge with the full-bandwidth gains
+                    # holding still: PD on the cell centre, no integrator (no load at rest)
                     self._integ[i] = 0.0
                     demand = self._kp_hold * e - self._kd_hold * w_hat[i]
                 else:
@@ -745,6 +785,8 @@ class Plant:
                     if ki > 0 and abs(self._integ[i]) * ki > tw_lim:
                         self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
                     demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i] + ff[i]
+                # voltage drive: back-EMF about the fed-forward reference speed (see PlantConfig)
+                demand += b_emf * (w_ref - w_true[i])
                 tau_m = demand / kg
                 if tau_m >= lim or tau_m <= -lim:
                     sat[i] = True

@@ -15,3 +15,4 @@ plant:
   max_rot_vel_rad_s: 1.74    # SETRV default
   motor_torque_limit_nm: 2.0 # amplifier limit on |tau_m| (44.6 N m at the wheel)
   dist_conv_mm: 0.5813       # powerbot DistConvFactor
+  back_emf_damping_nm_s: null  # voltage drive's back-EMF damping, wheel side (null = 3/s x h1)

@@ -328,3 +328,110 @@ def test_slip_when_saturating_makes_odometry_drift():
     assert abs(odo_minus_truth(0.0)) < 2 * 0.5813e-3
     # braking wheels lag the ground: odometry under-reads by ≈ ratio × braking distance
     assert odo_minus_truth(0.1) == pytest.approx(-0.1 * 0.105, rel=0.35)
+
+
+# --------------------------------------------------------------------------- quiet at rest
+# A real ARCOS robot standing still reports 0 mm/s. Bounds used below:
+# * measured rim speed < 5e-5 m/s: a tenth of the SIP's 1 mm/s unit, so every SIP reads 0;
+# * no encoder count changes at all (the old hold hunted across a count edge ~20 times/s,
+#   reading ±11 mm/s with the true wheel moving at ±0.01 rad/s ≈ 1.4 mm/s at the rim);
+# * true wheel rate < 2e-3 rad/s while the last sub-count motion decays, travel < half a
+#   count, and < 1e-6 rad/s (no creep) at the end of the 5 s window.
+_COUNT_RAD = 0.5813e-3 / 0.135
+
+
+def _quiet_window(p: Plant, seconds: float) -> dict[str, float]:
+    counts0 = p.encoder_counts()
+    tr0 = p.truth()
+    worst = {"meas": 0.0, "w_true": 0.0, "count_changes": 0.0}
+    prev = counts0
+    for _ in range(round(seconds / 0.01)):
+        p.advance(0.01)
+        left, right = p.measured_wheel_speeds()
+        tr = p.truth()
+        worst["meas"] = max(worst["meas"], abs(left), abs(right))
+        worst["w_true"] = max(worst["w_true"], abs(tr.w_r_rad_s), abs(tr.w_l_rad_s))
+        c = p.encoder_counts()
+        worst["count_changes"] += (c[0] != prev[0]) + (c[1] != prev[1])
+        prev = c
+    tr = p.truth()
+    worst["travel"] = max(abs(tr.th_r_rad - tr0.th_r_rad), abs(tr.th_l_rad - tr0.th_l_rad))
+    return worst
+
+
+def test_fresh_plant_is_quiet():
+    p = Plant()
+    w = _quiet_window(p, 10.0)
+    assert w == {"meas": 0.0, "w_true": 0.0, "count_changes": 0.0, "travel": 0.0}
+    assert p.sense().left_m_s == 0.0 and p.sense().right_m_s == 0.0
+    assert not p.is_moving
+
+
+@pytest.mark.parametrize("motion", ["straight", "reverse-arc", "spin", "slow", "vel2", "estop",
+                                    "head"])
+def test_at_rest_after_a_stop_is_quiet(motion):
+    p = Plant()
+    if motion == "vel2":
+        p.set_wheel_velocities(0.3, 0.5)
+    elif motion == "head":
+        p.set_heading_target(1.0)
+    else:
+        v, w = {"straight": (1.0, 0.0), "reverse-arc": (-0.5, 0.3), "spin": (0.0, 1.0),
+                "slow": (0.05, 0.0), "estop": (1.0, 0.0)}[motion]
+        p.set_velocity(v, w)
+    p.advance(5.0)
+    p.emergency_stop() if motion == "estop" else p.stop()
+    # the 1 m/s stop profile ends after 1/0.6 = 1.67 s; the hold settles within ~1 s
+    p.advance(3.0)
+    w = _quiet_window(p, 5.0)
+    assert w["count_changes"] == 0
+    assert w["meas"] < 5e-5
+    assert w["w_true"] < 2e-3           # the last sub-count motion, decaying (back-EMF)
+    assert w["travel"] < 0.5 * _COUNT_RAD
+    tr = p.truth()
+    assert max(abs(tr.w_r_rad_s), abs(tr.w_l_rad_s)) < 1e-6   # and no creep left
+    assert not p.is_moving
+
+
+def test_hold_is_quiet_on_other_presets():
+    for name in ("powerbot-hw", "seed-literal"):
+        p = plant_from_config(name)
+        p.set_velocity(0.5, 0.2)
+        p.advance(5.0)
+        p.stop()
+        p.advance(4.0)
+        w = _quiet_window(p, 5.0)
+        assert w["count_changes"] == 0 and w["meas"] < 5e-5, (name, w)
+
+
+def test_sip_wheel_speeds_read_zero_on_a_stopped_robot():
+    """Over the wire (real codecs, lockstep): every SIP after the stop settles reads 0 mm/s."""
+    from arcos.client import ArcosClient
+    from sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    client = ArcosClient(robot.transport(), clock=clock)
+    client.connect(timeout_s=5.0)
+    fresh = list(client.stream(2.0))
+    assert fresh and all(s.left_m_s == 0.0 and s.right_m_s == 0.0 for s in fresh)
+    client.enable_motors(True)
+    client.set_velocity(0.5, 0.3)
+    moving = list(client.stream(3.0))
+    assert max(abs(s.left_m_s) for s in moving[-5:]) > 0.3
+    client.stop()
+    list(client.stream(3.0))
+    still = list(client.stream(5.0))
+    assert len(still) >= 45
+    assert all(s.left_m_s == 0.0 and s.right_m_s == 0.0 and s.v_m_s == 0.0 for s in still)
+    client.close()
+
+
+def test_back_emf_damping_is_configurable_and_validated(tmp_path):
+    assert Plant()._b_emf == pytest.approx(3.0 * DynamicModel(preset("default")).h1)
+    assert Plant(config=PlantConfig(back_emf_damping_nm_s=0.0))._b_emf == 0.0
+    with pytest.raises(PlantError, match="back_emf_damping_nm_s"):
+        PlantConfig(back_emf_damping_nm_s=-1.0)
+    f = tmp_path / "s.yaml"
+    f.write_text("plant:\n  back_emf_damping_nm_s: null\n")
+    assert load_sim_config(f).plant.back_emf_damping_nm_s is None
