@@ -253,12 +253,11 @@ def test_sync2_reply_is_byte_exact(link):
     assert got is not None and got[1].raw == SYNC2_REPLY_MOBILESIM_POWERBOT
 
 
+@pytest.mark.parametrize("link", ["lockstep"], indirect=True)
 def test_aria_reconnect_to_robot_left_open_three_times(link):
     """(Lockstep only; sim/test_serve.py reconnects over a real pty and TCP.)
     ARIA died without CLOSE; a new ARIA syncs: SIP (0x32) reply -> CLOSE(1) per SIP in the
     200 ms window -> restart at SYNC0 -> normal connection (spec §4.2 step 2, §4.4)."""
-    if link.kind != "lockstep":
-        pytest.skip("real-time variant covered by test_serve")
     aria_connect(link, serial_link=False, name="MobileSim")
     link.write(ENABLE_1)
     link.write(VEL_300)

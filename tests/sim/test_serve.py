@@ -105,10 +105,10 @@ def test_drive_estop_and_watchdog():
         sim.close()
 
 
+# pty only: TCP sessions one after another are covered by test_sim_cli,
+# test_tcp_reset_fault and tests/peers/test_aria.py; kept short for the suite budget
+@pytest.mark.parametrize("sim", ["pty"], indirect=True)
 def test_reconnects_after_close_and_after_vanishing(sim):
-    if isinstance(sim.endpoint, TcpEndpoint):
-        pytest.skip("TCP sessions one after another: test_sim_cli, test_tcp_reset_fault, "
-                    "tests/peers/test_aria.py; kept short for the suite budget")
     fw = sim.firmware
     for _ in range(1):             # polite: CLOSE, then a new session
         with sim.client() as c:
