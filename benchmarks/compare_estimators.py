@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks._docs import write_between_markers
 from control.paper import run_paper
 from control.references import (
     FigureEightReference,
@@ -274,16 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = build()
     print(text)
     if args.write:
-        import pathlib
-
-        path = pathlib.Path(args.write)
-        begin, end = "<!-- table:begin -->", "<!-- table:end -->"
-        if path.exists() and begin in (old := path.read_text()) and end in old:
-            head, rest = old.split(begin, 1)
-            _, tail = rest.split(end, 1)
-            path.write_text(f"{head}{begin}\n{text}\n{end}{tail}")
-        else:
-            path.write_text(f"{begin}\n{text}\n{end}\n")
+        write_between_markers(args.write, text, "<!-- table:begin -->", "<!-- table:end -->")
     return 0
 
 

@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import pathlib
 import sys
 import time
 from collections.abc import Sequence
 
+from benchmarks._docs import write_between_markers
 from control.tuning import (
     GridPoint,
     Seed001Sweep,
@@ -282,14 +282,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         text += "\n" + build_wire(TrialSetup())
     print(text)
     if args.write:
-        path = pathlib.Path(args.write)
-        begin, end = "<!-- results:begin -->", "<!-- results:end -->"
-        if path.exists() and begin in (old := path.read_text()) and end in old:
-            head, rest = old.split(begin, 1)
-            _, tail = rest.split(end, 1)
-            path.write_text(f"{head}{begin}\n{text}\n{end}{tail}")
-        else:
-            path.write_text(f"{begin}\n{text}\n{end}\n")
+        write_between_markers(args.write, text, "<!-- results:begin -->",
+                              "<!-- results:end -->")
     return 0
 
 
