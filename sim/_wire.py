@@ -109,7 +109,7 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     """One standard SIP (§5.2) from SI values; counters are wrapped by the encoder."""
     left_raw = _clip16(left * 1000.0 / conv.vel_conv)
     right_raw = _clip16(right * 1000.0 / conv.vel_conv)
-    moving = max(abs(left), abs(right)) >= PlantPort.REST_M_S   # encoder dither is not motion
+    moving = max(abs(left), abs(right)) >= PlantPort.REST_M_S   # quantisation/noise is not motion
     typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
     th_counts = _clip16(math.remainder(th, 2 * math.pi) / conv.angle_conv_rad)
     pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))
@@ -186,7 +186,7 @@ class PlantPort:
         return self.plant.true_pose()
 
     #: measured rim speed below which a wheel counts as stopped (m/s). Generous on purpose:
-    #: a wheel holding position dithers by an encoder count, which the measured speed shows.
+    #: encoder quantisation (one count per window) and optional noise show in the measured speed.
     REST_M_S = 0.02
 
     def at_rest(self) -> bool:
