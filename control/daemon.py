@@ -59,6 +59,10 @@ _REST_V_M_S = 0.005
 _REST_W_RAD_S = 0.01
 
 
+#: SYNC2 subclasses the shared dynamic model (sim.model: seed 000's PowerBot) describes
+MODELLED_SUBCLASSES = ("powerbot", "powerbot-sh")
+
+
 class DaemonError(ControlError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
@@ -374,6 +378,17 @@ class Daemon:
                        f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
                        peak_m_s=round(peak, 4), v_max_m_s=limits.v_max)
 
+    def _check_robot_model(self, client: Any) -> None:
+        """Warn when the robot is not one the controllers' model describes: the dynamic model
+        (``sim.model``) and the estimators' wheel geometry are the PowerBot's for every robot."""
+        sub = str(getattr(getattr(client, "identity", None), "subclass", "") or "").lower()
+        if sub and sub not in MODELLED_SUBCLASSES:
+            self._warn("model_mismatch",
+                       f"robot subclass {sub!r} is not a PowerBot: the controller's dynamic "
+                       "model and the estimators' wheel geometry are the PowerBot's "
+                       "(sim.model), so expect larger tracking and estimate errors",
+                       subclass=sub, modelled=list(MODELLED_SUBCLASSES))
+
     def _say(self, text: str) -> None:
         if self.progress is not None:
             self.progress(text)
@@ -668,6 +683,7 @@ class Daemon:
             self._frame = self._anchor(client, first)
             if first:
                 self._session_record(client)
+                self._check_robot_model(client)
             else:
                 assert lost_at is not None
                 down = self.clock.now() - lost_at

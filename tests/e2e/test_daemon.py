@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 
@@ -230,3 +231,29 @@ def test_seed_circle_needs_a_higher_speed_limit_and_says_so(tmp_path):
     assert any(r["type"].startswith("SETV") and r["hex"].startswith("fafb06063bdc05e240")
                for r in c.of("tx"))
     assert c.summary["rmse_track"] < 0.05, c.summary
+
+
+def test_a_robot_the_model_does_not_describe_is_warned_about(tmp_path):
+    """A P3-DX answers: the run goes ahead, but the log says that the controller's model and
+    the estimators' geometry are the PowerBot's; a PowerBot gets no such warning."""
+    runs = {}
+    for sub in ("p3dx", "powerbot"):
+        sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim",
+                                "--subclass", sub], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+        try:
+            path = json.loads(sim.stdout.readline())["pty"]
+            log = tmp_path / f"{sub}.jsonl"
+            p = subprocess.run([PY, "-m", "control.cli", "--log-level", "error", "run", path,
+                                "--trajectory", "seed000-circle-compact", "--duration", "0.5",
+                                "--log", str(log)], capture_output=True, text=True, timeout=30)
+            assert p.returncode == 0, p.stderr
+            c = read_log(log)
+            assert validate_log(c) == [] and c.session["identity"]["subclass"] == sub
+            runs[sub] = [r for r in c.of("warning") if r.get("kind") == "model_mismatch"]
+        finally:
+            sim.send_signal(signal.SIGTERM)
+            sim.wait(10)
+    assert len(runs["p3dx"]) == 1 and runs["p3dx"][0]["subclass"] == "p3dx"
+    assert "PowerBot" in runs["p3dx"][0]["message"]
+    assert runs["powerbot"] == []
