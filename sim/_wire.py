@@ -139,7 +139,8 @@ class PlantPort:
     """Adapter from the firmware's needs to ``sim.plant.Plant`` (the only place naming it).
 
     Optional plant features (``set_motors_enabled``, ``emergency_stop``) degrade to a plain
-    zero-velocity setpoint when a plant lacks them (e.g. a kinematic test double).
+    zero-velocity setpoint when a plant lacks them (e.g. a kinematic test double); a plant
+    without ``set_obstacles`` simply ignores solid walls.
     """
 
     __slots__ = ("_has_enable", "_has_estop", "plant")
@@ -148,6 +149,11 @@ class PlantPort:
         self.plant = plant
         self._has_enable = callable(getattr(plant, "set_motors_enabled", None))
         self._has_estop = callable(getattr(plant, "emergency_stop", None))
+
+    def set_obstacles(self, overlaps: Any) -> None:
+        fn = getattr(self.plant, "set_obstacles", None)
+        if callable(fn):
+            fn(overlaps)
 
     def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
                    rot_accel: float, rot_decel: float) -> None:

@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from .lockstep import make_plant
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
-    from .world import World, WorldError, parse_wall, sonar_units
+    from .world import Bumpers, World, WorldError, parse_wall, sonar_units
 
     try:
         cfg = FirmwareConfig(name=args.name, robot_class=args.robot_class,
@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     params = _load_params(cfg.subclass)
     plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
                        dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
-    world = World(sonar=sonar_units(params, cfg.subclass)).with_walls(walls)
+    world = World(sonar=sonar_units(params, cfg.subclass),
+                  bumpers=Bumpers.from_params(params)).with_walls(walls)
     try:
         truth: TruthLog | None = TruthLog.open(args.truth_log, args.truth_period) \
             if args.truth_log else None

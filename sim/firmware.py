@@ -200,7 +200,8 @@ class Firmware:
         config: :class:`FirmwareConfig`.
         params: the ``arcos.params.RobotParams`` whose conversion factors ARIA will load for
             ``config.subclass``; loaded with ``arcos.params.load_robot_params`` when omitted.
-        world: walls for the sonar (empty by default).
+        world: walls for the sonar and bumpers (empty by default); solid walls
+            (``World.solid``) also stop the plant's body (``Plant.set_obstacles``).
         on_tick: called as ``on_tick(t_s, firmware)`` after every firmware tick (truth log).
         start: the time the firmware is created at (seconds, caller's clock).
     """
@@ -240,6 +241,17 @@ class Firmware:
         self._apply_limits(force=True)
 
     # ------------------------------------------------------------------ public state
+    @property
+    def world(self) -> World:
+        """Walls, sonar and bumpers; setting it also gives the plant its solid walls."""
+        return self._world
+
+    @world.setter
+    def world(self, world: World) -> None:
+        self._world = world
+        self.plant.set_obstacles(world.body_overlaps_wall if world.walls and world.solid
+                                 else None)
+
     @property
     def now(self) -> float:
         """Time up to which the plant has been advanced (s)."""

@@ -27,7 +27,14 @@ integrated from the count increments with the firmware's own idea of wheel radiu
 (``odometry_radius_scale`` / ``odometry_track_scale`` create a calibration mismatch; optional
 encoder-level slip while a torque saturates), measured wheel rim speeds (the observer's rate
 estimate from the counts), optional seeded noise, and stall flags (torque saturated while the
-wheel does not turn, e.g. under :meth:`Plant.stall_wheel`).
+wheel does not turn, e.g. under :meth:`Plant.stall_wheel` or against a wall).
+
+Obstacles (:meth:`Plant.set_obstacles`, e.g. ``sim.world.World.body_overlaps_wall``): a tick
+whose end pose would make the body overlap an obstacle is refused; the body keeps its pose and
+both wheel rates drop to zero (an inelastic, no-slip impact; the obstacle supplies whatever
+force holds the robot, as the ground does for :meth:`Plant.stall_wheel`). A tick whose motion
+leaves the obstacle is accepted, so the robot can back out. The model itself
+(``sim.model``) knows nothing of obstacles; with none set (the default) the tick is unchanged.
 Truth (for the truth log and tests) comes from :meth:`Plant.truth` and :meth:`Plant.true_pose`.
 
 Position-control building blocks (:meth:`Plant.set_heading_target`,
@@ -43,7 +50,7 @@ from __future__ import annotations
 import math
 import pathlib
 import random
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -312,6 +319,7 @@ class Truth:
     saturated_l: bool
     blocked_r: bool
     blocked_l: bool
+    wall_blocked: bool = False   # an obstacle refused the last tick's motion
 
     def as_dict(self) -> dict[str, float | bool]:
         return {f.name: getattr(self, f.name) for f in fields(Truth)}
@@ -437,6 +445,9 @@ class Plant:
         self._stall_timer = [0.0, 0.0]
         self._stall = [False, False]
         self._blocked = [False, False]
+        self._overlaps: Callable[[float, float, float], bool] | None = None
+        self._inside = False              # the current pose already overlaps an obstacle
+        self._wall_blocked = False
         self._sat = [False, False]
         self._tau_w = (0.0, 0.0)
         self._tau_m = (0.0, 0.0)
@@ -608,6 +619,23 @@ class Plant:
 
     set_wheel_blocked = stall_wheel  # the name sim.firmware's PlantPort uses
 
+    def set_obstacles(self, overlaps: Callable[[float, float, float], bool] | None) -> None:
+        """Solid obstacles: ``overlaps(x_m, y_m, th_rad)`` says whether the body at that TRUE
+        axle pose touches or overlaps one (``sim.world.World.body_overlaps_wall``); ``None``
+        (the default) is free space. See the module docstring for the contact rule. A body
+        that already overlaps an obstacle is not constrained until it is clear of it."""
+        self._overlaps = overlaps
+        self._wall_blocked = False
+        self._inside = overlaps is not None and overlaps(*self.true_pose())
+        if self._inside:
+            log.warning("body_overlaps_obstacle", pose=[round(v, 4) for v in self.true_pose()],
+                        t_s=round(self.time_s, 4))
+
+    @property
+    def wall_blocked(self) -> bool:
+        """True while an obstacle refuses the robot's motion (the last tick was refused)."""
+        return self._wall_blocked
+
     def reset_odometry(self, x_m: float = 0.0, y_m: float = 0.0, th_rad: float = 0.0) -> None:
         """Set the dead-reckoned pose (the encoder counters keep running)."""
         self._odo = [float(x_m), float(y_m), float(th_rad)]
@@ -664,7 +692,8 @@ class Plant:
         v, w = self.model.body_rates(s[5], s[6])
         return Truth(self.time_s, s[0], s[1], s[2], xa, ya, s[3], s[4], s[5], s[6], v, w,
                      self._tau_w[0], self._tau_w[1], self._tau_m[0], self._tau_m[1],
-                     self._sat[0], self._sat[1], self._blocked[0], self._blocked[1])
+                     self._sat[0], self._sat[1], self._blocked[0], self._blocked[1],
+                     self._wall_blocked)
 
     # ------------------------------------------------------------------------- internals
     def _enter_body(self) -> None:
@@ -810,9 +839,29 @@ class Plant:
             tw = self._tau_w
             for _ in range(self._nsub):
                 state = step(state, tw, h)
+        if self._overlaps is not None:
+            state = self._collide(state)
         self._state = state
         self._ticks += 1
         self._sense(dt)
+
+    def _collide(self, new: tuple[float, ...]) -> tuple[float, ...]:
+        """The contact rule: refuse a tick that ends overlapping an obstacle (see the module
+        docstring). ``self._state`` is the start of the tick, ``new`` its free end."""
+        assert self._overlaps is not None
+        m = self.model
+        hit = self._overlaps(*m.axle_from_com(new[0], new[1], new[2]))
+        if not hit or self._inside:
+            self._inside = hit          # an overlapping start is free until clear
+            if self._wall_blocked:
+                self._wall_blocked = False
+                log.debug("wall_contact", blocked=False, t_s=round(self.time_s, 4))
+            return new
+        if not self._wall_blocked:
+            self._wall_blocked = True
+            log.debug("wall_contact", blocked=True, t_s=round(self.time_s, 4))
+        old = self._state
+        return (old[0], old[1], old[2], old[3], old[4], 0.0, 0.0)
 
     def _rk4_blocked(self, s: tuple[float, ...], tau: tuple[float, float],
                      h: float) -> tuple[float, ...]:

@@ -9,9 +9,25 @@ Sonar geometry comes from the robot's parameter file layout (`SonarUnit n x y he
 nearest wall within a narrow cone (three rays, ±``half_cone_rad``), capped at ``max_range_m``.
 Placeholder transducers (heading −180° at the origin, spec §7) read ``max_range_m``.
 
-Bumpers: a ring segment reports contact when a wall is within ``Bumpers.contact_m`` of it.
-Walls have no physics: the robot is not stopped by them (the firmware's bump-stall and a
-collision model are not implemented), so the bits only flag the moment of contact.
+Bumpers: a ring segment (a straight piece of the front/rear edge of the footprint) reports
+contact when a wall comes within ``Bumpers.contact_m`` of any point of it.
+
+Collision (:meth:`World.body_overlaps_wall`, used by ``sim.plant.Plant.set_obstacles``): the
+robot's body is the footprint rectangle the bumper rings span (``RobotLengthFront`` ahead of
+the axle, ``RobotLengthRear`` behind it, ``RobotWidth`` wide; 0.911 m x 0.68 m for the
+PowerBot), and walls are solid (``World.solid``). The plant integrates each 10 ms tick as
+usual and refuses a tick whose end pose would make the footprint overlap a wall: the body
+stays where it was and both wheel rates drop to zero (a perfectly inelastic, no-slip impact
+against a high-friction wall). While the wheels keep pushing into the wall every tick is
+refused, the wheel PIDs saturate and the plant's stall detection reports both wheels stalled,
+as MobileSim reports a collision (spec peers.md); a tick whose motion from rest leaves the
+wall (backing out, turning the touching corner away) is accepted, so the robot drives off.
+Limits: the body is a rectangle (no rounded corners); there is no sliding along a wall and no
+rotation about the contact point (a robot flush against a wall cannot turn in place, since a
+front corner would enter it); an impact is detected at the end of a tick, so the robot stops
+up to one tick's travel short of the wall (<= v * 10 ms) and then creeps up to it; a body that
+already overlaps a wall (e.g. an initial pose inside one) is not constrained until it is clear
+of every wall; the firmware's BUMPSTALL setting (stored only) does not stop the motors.
 """
 
 from __future__ import annotations
@@ -31,6 +47,7 @@ __all__ = [
     "World",
     "WorldError",
     "parse_wall",
+    "segment_overlaps_box",
     "sonar_layout",
     "sonar_units",
 ]
@@ -148,10 +165,57 @@ def _ray_segment(ox: float, oy: float, dx: float, dy: float, w: Wall) -> float:
     return t
 
 
+def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float,
+                            by: float) -> float:
+    ex, ey = bx - ax, by - ay
+    L2 = ex * ex + ey * ey
+    u = 0.0 if L2 == 0 else max(0.0, min(1.0, ((px - ax) * ex + (py - ay) * ey) / L2))
+    return math.hypot(ax + u * ex - px, ay + u * ey - py)
+
+
+def _segment_distance(ax: float, ay: float, bx: float, by: float, w: Wall) -> float:
+    """Distance between the segment (a, b) and a wall (0 when they cross)."""
+    cx, cy, dx, dy = w.x0, w.y0, w.x1, w.y1
+    d1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    d2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    d3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    d4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    if d1 * d2 < 0 and d3 * d4 < 0:
+        return 0.0
+    return min(_point_segment_distance(ax, ay, cx, cy, dx, dy),
+               _point_segment_distance(bx, by, cx, cy, dx, dy),
+               _point_segment_distance(cx, cy, ax, ay, bx, by),
+               _point_segment_distance(dx, dy, ax, ay, bx, by))
+
+
+def segment_overlaps_box(x0: float, y0: float, x1: float, y1: float, x_min: float,
+                         x_max: float, y_min: float, y_max: float) -> bool:
+    """True when the segment (x0, y0)-(x1, y1) has a point inside or on the axis-aligned box
+    (Liang-Barsky clipping)."""
+    dx, dy = x1 - x0, y1 - y0
+    t0, t1 = 0.0, 1.0
+    for p, q in ((-dx, x0 - x_min), (dx, x_max - x0), (-dy, y0 - y_min), (dy, y_max - y0)):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+        else:
+            t = q / p
+            if p < 0.0:
+                if t > t1:
+                    return False
+                t0 = max(t0, t)
+            else:
+                if t < t0:
+                    return False
+                t1 = min(t1, t)
+    return t0 <= t1
+
+
 @dataclass(frozen=True, slots=True)
 class Bumpers:
     """Bumper rings: segments spread across the front/rear edge of the footprint (m, axle
-    frame). Segment i of a ring is reported as bit i+1 of its SIP byte (spec §5.2)."""
+    frame). Segment i of a ring is reported as bit i+1 of its SIP byte (spec §5.2). The same
+    rectangle (``rear_x_m``..``front_x_m`` by ``width_m``) is the body walls stop."""
 
     front_x_m: float = 0.369
     rear_x_m: float = -0.542
@@ -179,21 +243,41 @@ class Bumpers:
 
 @dataclass(frozen=True, slots=True)
 class World:
-    """Walls plus sonar range model and bumper contact. Empty by default."""
+    """Walls plus sonar range model, bumper contact and body collision. Empty by default.
+
+    ``solid=False`` makes the walls visible to sonar and bumpers only (the robot drives
+    through them)."""
 
     walls: tuple[Wall, ...] = ()
     max_range_m: float = 5.0
     half_cone_rad: float = math.radians(7.5)
     sonar: tuple[SonarUnit, ...] = field(default=POWERBOT_SONAR)
     bumpers: Bumpers = field(default_factory=Bumpers)
+    solid: bool = True
 
     def with_walls(self, walls: Iterable[Wall]) -> World:
         return World(tuple(walls), self.max_range_m, self.half_cone_rad, self.sonar,
-                     self.bumpers)
+                     self.bumpers, self.solid)
+
+    def body_overlaps_wall(self, x_m: float, y_m: float, th_rad: float) -> bool:
+        """True when the body (the footprint rectangle of :class:`Bumpers`) at the TRUE axle
+        pose touches or overlaps any wall."""
+        b = self.bumpers
+        c, s = math.cos(th_rad), math.sin(th_rad)
+        hw = 0.5 * b.width_m
+        for w in self.walls:
+            # the wall in the axle frame, clipped against the footprint box
+            ax, ay = w.x0 - x_m, w.y0 - y_m
+            bx, by = w.x1 - x_m, w.y1 - y_m
+            if segment_overlaps_box(c * ax + s * ay, c * ay - s * ax, c * bx + s * by,
+                                    c * by - s * bx, b.rear_x_m, b.front_x_m, -hw, hw):
+                return True
+        return False
 
     def bumper_bits(self, x_m: float, y_m: float, th_rad: float) -> int:
-        """STALL&BUMPERS bits for walls touching the bumper rings at the TRUE axle pose:
-        front segment i -> bit 9+i (high byte bit i+1), rear segment i -> bit 1+i.
+        """STALL&BUMPERS bits for walls within ``contact_m`` of a bumper segment (any point
+        of it) at the TRUE axle pose: front segment i -> bit 9+i (high byte bit i+1), rear
+        segment i -> bit 1+i.
         Front segment 0 is at the robot's left (+y), rear segment 0 at its right (-y): each
         ring is numbered from its own left as seen facing outwards (an assumption; the
         manuals do not say)."""
@@ -204,11 +288,14 @@ class World:
         bits = 0
         for ring_x, n, shift, sign in ((b.front_x_m, b.front_segments, 9, 1.0),
                                        (b.rear_x_m, b.rear_segments, 1, -1.0)):
+            px, py = x_m + c * ring_x, y_m + s * ring_x
             for i in range(n):
-                ly = sign * (b.width_m / 2 - b.width_m * (i + 0.5) / n)
-                px = x_m + c * ring_x - s * ly
-                py = y_m + s * ring_x + c * ly
-                if self.distance_to_nearest_wall_m(px, py) <= b.contact_m:
+                ly0 = sign * (b.width_m / 2 - b.width_m * i / n)
+                ly1 = sign * (b.width_m / 2 - b.width_m * (i + 1) / n)
+                ax, ay = px - s * ly0, py + c * ly0
+                bx, by = px - s * ly1, py + c * ly1
+                if any(_segment_distance(ax, ay, bx, by, w) <= b.contact_m
+                       for w in self.walls):
                     bits |= 1 << (shift + i)
         return bits
 
