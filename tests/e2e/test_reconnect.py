@@ -3,7 +3,9 @@ motor enable, no stale command) and the run continues; exhausted reconnects exit
 
 from __future__ import annotations
 
+import json
 import math
+import signal
 import subprocess
 import sys
 
@@ -111,3 +113,25 @@ def test_realtime_pty_hangup_reconnects(tmp_path):
     assert s["reconnects"] == 1 and s["exit"] == "duration"
     _check_resumed_cleanly(c)
     assert max(r["t"] for r in c.of("tick")) > s["time_without_link_s"] + 2.0
+
+
+def test_realtime_tcp_reset_reconnects(tmp_path):
+    """`powerbot sim --tcp` resets the daemon's TCP connection (3.5 s after the simulator
+    starts, well after the daemon has connected); the daemon reconnects to the
+    same tcp:// URL with a fresh handshake and the run goes on."""
+    sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim", "--tcp",
+                            "127.0.0.1:0", "--fault", "hangup@3.5"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        url = "tcp://" + json.loads(sim.stdout.readline())["tcp"]
+        p, c = _run(tmp_path, url, "--duration", "6", realtime=True)
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.wait(10)
+    assert p.returncode == 0, p.stderr
+    s = c.summary
+    assert s["reconnects"] == 1 and s["exit"] == "duration", s
+    lost = [r for r in c.of("fault") if r["kind"] == "link_lost"]
+    assert len(lost) == 1
+    _check_resumed_cleanly(c)
+    assert c.session["url"] == url
