@@ -70,7 +70,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
                         "negative x)")
     p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
-                   help="add a wall segment for the sonar and bumpers (metres; repeatable; "
+                   help="add a solid wall segment: sonar, bumpers, collision (metres; repeatable; "
                         "write --wall=-1,... when the first number is negative)")
     p.add_argument("--seed", type=int, default=0, help="seed for plant noise and faults")
     f = parser.add_argument_group("faults and logs")

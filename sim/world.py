@@ -1,4 +1,5 @@
-"""The simulated robot's surroundings: wall segments and the sonar that sees them.
+"""The simulated robot's surroundings: wall segments, the sonar and bumpers that sense them,
+and the body they stop.
 
 Owns the world geometry (straight wall segments, metres, world frame) and the range sensing
 the firmware reports in the SIP (spec arcos-protocol §5.4). Pure: no I/O, no time. The world
@@ -15,19 +16,24 @@ contact when a wall comes within ``Bumpers.contact_m`` of any point of it.
 Collision (:meth:`World.body_overlaps_wall`, used by ``sim.plant.Plant.set_obstacles``): the
 robot's body is the footprint rectangle the bumper rings span (``RobotLengthFront`` ahead of
 the axle, ``RobotLengthRear`` behind it, ``RobotWidth`` wide; 0.911 m x 0.68 m for the
-PowerBot), and walls are solid (``World.solid``). The plant integrates each 10 ms tick as
-usual and refuses a tick whose end pose would make the footprint overlap a wall: the body
-stays where it was and both wheel rates drop to zero (a perfectly inelastic, no-slip impact
-against a high-friction wall). While the wheels keep pushing into the wall every tick is
-refused, the wheel PIDs saturate and the plant's stall detection reports both wheels stalled,
-as MobileSim reports a collision (spec peers.md); a tick whose motion from rest leaves the
-wall (backing out, turning the touching corner away) is accepted, so the robot drives off.
+PowerBot), and walls are solid unless ``World(solid=False)``. The plant integrates each 10 ms
+tick as usual and refuses a tick whose end pose would make the footprint touch or overlap a
+wall: the body keeps its pose and both wheel rates drop to zero (a perfectly inelastic impact
+against a wall that grips: no bounce, no slip, so odometry stays true). While the drive keeps
+pushing into the wall every tick is refused, the wheel PIDs saturate and the plant's stall
+detection (torque saturated, measured speed below ``stall_speed_m_s``, for ``stall_time_s``)
+sets both stall bits, as MobileSim reports a collision as a stall (spec peers.md). A tick whose
+motion does not reach the wall (backing out, turning the touching corner away) is accepted, so
+the robot drives off once its torque turns round.
+
 Limits: the body is a rectangle (no rounded corners); there is no sliding along a wall and no
-rotation about the contact point (a robot flush against a wall cannot turn in place, since a
-front corner would enter it); an impact is detected at the end of a tick, so the robot stops
-up to one tick's travel short of the wall (<= v * 10 ms) and then creeps up to it; a body that
-already overlaps a wall (e.g. an initial pose inside one) is not constrained until it is clear
-of every wall; the firmware's BUMPSTALL setting (stored only) does not stop the motors.
+slewing about the contact point, so an oblique hit stops the robot dead, and a robot flush
+against a wall cannot turn in place (a front corner would enter it); an impact is detected at
+the end of a tick, so the robot stops up to one tick's travel short of the wall (v x 10 ms)
+and the saturating drive then creeps it up to within a fraction of a millimetre; a body that
+already overlaps a wall (an initial pose inside one) is not constrained until it is clear of
+every wall; the firmware's BUMPSTALL (stored only) does not stop the motors, and its speed
+profile keeps running while blocked (a reverse command first ramps the old setpoint down).
 """
 
 from __future__ import annotations
