@@ -56,7 +56,7 @@ from .connection import (
 )
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
 from .transport import Transport, open_transport
-from .units import OdometryUnwrapper, RobotState, sip_to_state
+from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
 
 __all__ = ["ArcosClient", "ClientStats", "Limits", "MonotonicClock"]
 
@@ -67,6 +67,9 @@ _MOVE_WIRE_MAX_M = 32.767
 _DEFAULT_ACCEL_TOP_M_S2 = 1.0  # ARIA's absolute accel when no CONFIG arrives (§6.1)
 _DEFAULT_ROT_ACCEL_TOP_RAD_S2 = math.radians(100.0)
 _CLOSE_WAIT_LIMIT_S = 2.0  # never spend longer than this shutting down
+DEFAULT_SIP_CYCLE_MS = 100  # ARCOS default SIP cycle, when CONFIG does not say (§4.1)
+#: above this fraction of the serial line, the SIP stream is warned about (once per session)
+LINE_LOAD_WARN = 0.9
 
 
 class MonotonicClock:
@@ -178,6 +181,8 @@ class ArcosClient:
         self._failed: HandshakeFailed | None = None
         self._closed = False
         self._braking = False
+        self._sip_bytes_max = 0
+        self._load_warned = False
         self._prev_sigterm: Any = None
         self._sigterm_installed = False
 
@@ -223,6 +228,18 @@ class ArcosClient:
     @property
     def baud(self) -> int | None:
         return self._conn.baud
+
+    @property
+    def line_load(self) -> float | None:
+        """Fraction of the serial line's capacity the SIP stream takes (largest SIP seen this
+        session, CONFIG's SIP cycle, the line's baud, 8N1); ``None`` before the first SIP or on
+        links without a baud (TCP). Above :data:`LINE_LOAD_WARN` SIPs arrive late and stale,
+        and a warning is logged once per session."""
+        baud = self._conn.baud
+        if not baud or not self._sip_bytes_max:
+            return None
+        cycle_ms = getattr(self._conn.config, "sip_cycle_ms", None) or DEFAULT_SIP_CYCLE_MS
+        return line_load(baud, self._sip_bytes_max, cycle_ms / 1000.0)
 
     @property
     def connection(self) -> Connection:
@@ -537,6 +554,7 @@ class ArcosClient:
                 self._recompute_limits()
             elif isinstance(e, Connected):
                 self._unwrapper = OdometryUnwrapper()
+                self._sip_bytes_max, self._load_warned = 0, False
                 self._recompute_limits()
                 log.info("arcos client connected", url=self.url, identity=repr(e.identity),
                          baud=e.baud, limits=repr(self._limits))
@@ -555,6 +573,15 @@ class ArcosClient:
         params = self._conn.params
         if params is None:  # SIP before params are chosen cannot be converted
             return
+        if len(e.packet.raw) > self._sip_bytes_max:
+            self._sip_bytes_max = len(e.packet.raw)
+            load = self.line_load
+            if load is not None and load > LINE_LOAD_WARN and not self._load_warned:
+                self._load_warned = True
+                log.warning("arcos line saturated: SIPs will arrive late", url=self.url,
+                            expected=f"SIP stream below {LINE_LOAD_WARN:.0%} of the line",
+                            found=f"{load:.0%} of {self._conn.baud} baud "
+                                  f"({self._sip_bytes_max}-byte SIPs)")
         st = sip_to_state(e.sip, params, self._unwrapper, e.t_s)
         self._state = st
         states.append(st)

@@ -31,6 +31,7 @@ __all__ = [
     "battery_to_dv",
     "deg_from_rad",
     "deg_s_from_rad_s",
+    "line_load",
     "mm_from_m",
     "normalize_angle",
     "rotvel_to_ddeg_s",
@@ -50,6 +51,21 @@ class _Params(Protocol):  # the attributes of arcos.params.RobotParams used here
     vel_conv: float
     range_conv: float
     diff_conv: float
+
+
+#: bits on the line per byte of an 8N1 serial frame (start bit, 8 data bits, stop bit)
+SERIAL_BITS_PER_BYTE = 10
+
+
+def line_load(baud: int, frame_bytes: int, period_s: float) -> float:
+    """Fraction of a serial line's capacity that one ``frame_bytes`` packet every
+    ``period_s`` seconds takes (8N1). 1.0 is a full line: a 137-byte PowerBot SIP every
+    100 ms needs 13 700 bit/s, 1.43 of a 9600-baud line and 0.36 of 38400 (spec §4.5, peers §4:
+    115200 baud carries about 84 such SIPs per second)."""
+    if baud <= 0 or period_s <= 0:
+        raise ValueError(f"line_load: expected baud > 0 and period_s > 0, "
+                         f"found baud={baud!r}, period_s={period_s!r}")
+    return frame_bytes * SERIAL_BITS_PER_BYTE / period_s / baud
 
 
 def normalize_angle(a: float) -> float:

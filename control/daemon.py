@@ -31,6 +31,7 @@ from typing import Any
 
 import structlog
 
+from arcos.client import LINE_LOAD_WARN
 from arcos.constants import Command, PacketType, command_names
 from arcos.errors import ConnectError, LinkLost, TransportError
 from control.config import Config
@@ -389,6 +390,17 @@ class Daemon:
                        "(sim.model), so expect larger tracking and estimate errors",
                        subclass=sub, modelled=list(MODELLED_SUBCLASSES))
 
+    def _check_line_load(self) -> None:
+        """Warn (per session) when the SIP stream does not fit the serial line (a failed
+        HOSTBAUD switch, a slow ``link.baud``): SIPs then queue up and arrive late."""
+        load = getattr(self.client, "line_load", None)
+        if isinstance(load, float) and load > LINE_LOAD_WARN:
+            baud = getattr(self.client, "baud", None)
+            self._warn("line_saturated",
+                       f"the SIP stream takes {load:.0%} of the {baud}-baud line: SIPs will "
+                       "arrive late and the control acts on stale state (use a faster baud, "
+                       "fewer sonar or a longer SIP cycle)", load=round(load, 3), baud=baud)
+
     def _say(self, text: str) -> None:
         if self.progress is not None:
             self.progress(text)
@@ -526,6 +538,7 @@ class Daemon:
     def _on_record(self, rec: TickRecord) -> None:
         if self._sess_offset is None:
             self._sess_offset = (self.clock.now() - rec.compute_s - rec.t) - self._t_start
+            self._check_line_load()
         t = rec.t + self._sess_offset
         t_ref = rec.t + self._ref_offset
         self._t_ref = t_ref

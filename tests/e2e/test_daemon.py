@@ -257,3 +257,30 @@ def test_a_robot_the_model_does_not_describe_is_warned_about(tmp_path):
     assert len(runs["p3dx"]) == 1 and runs["p3dx"][0]["subclass"] == "p3dx"
     assert "PowerBot" in runs["p3dx"][0]["message"]
     assert runs["powerbot"] == []
+
+
+def test_a_sip_stream_too_big_for_the_line_is_warned_about(tmp_path):
+    """SIPs every 30 ms at 38400 baud need about 119 % of the line: the run goes ahead, and
+    the field log says once that SIPs will arrive late; the default 100 ms cycle does not."""
+    warned = {}
+    for cycle in ("0.03", "0.1"):
+        sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim",
+                                "--sip-cycle", cycle], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+        try:
+            path = json.loads(sim.stdout.readline())["pty"]
+            log = tmp_path / f"c{cycle}.jsonl"
+            p = subprocess.run([PY, "-m", "control.cli", "--log-level", "error", "run", path,
+                                "--trajectory", "seed000-circle-compact", "--duration", "0.5",
+                                "--log", str(log)], capture_output=True, text=True, timeout=30)
+            assert p.returncode == 0, p.stderr
+            c = read_log(log)
+            assert validate_log(c) == []
+            warned[cycle] = [r for r in c.of("warning") if r.get("kind") == "line_saturated"]
+        finally:
+            sim.send_signal(signal.SIGTERM)
+            sim.wait(10)
+    assert len(warned["0.03"]) == 1
+    w = warned["0.03"][0]
+    assert w["baud"] == 38400 and 1.0 < w["load"] < 1.3
+    assert warned["0.1"] == []
