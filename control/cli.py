@@ -31,6 +31,15 @@ def _load(name: str):
     return importlib.import_module(SUBCOMMANDS[name])
 
 
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("powerbot")
+    except Exception:  # noqa: BLE001 - running from a checkout that is not installed
+        return "0+unknown"
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="powerbot",
@@ -41,6 +50,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         choices=["debug", "info", "warning", "error"],
         help="console event log level (default: warning)",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         if only is not None and name != only:

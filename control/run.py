@@ -361,12 +361,9 @@ class ChildSim:
 # ------------------------------------------------------------------ run
 
 def _version() -> str:
-    try:
-        from importlib.metadata import version
+    from control.cli import _version as version
 
-        return version("powerbot")
-    except Exception:  # noqa: BLE001 - not installed: still run
-        return "0+unknown"
+    return version()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -459,9 +456,12 @@ def run(args: argparse.Namespace) -> int:
         rmse = s.get("rmse_track")
         rmse_txt = f"{rmse:.4f} m" if isinstance(rmse, float) else "n/a (run shorter than " \
             f"settle_s = {s.get('settle_s')} s)"
-        line = (f"powerbot run: {outcome.message} ({outcome.exit}); ticks {s.get('ticks')}, "
-                f"rmse_track after {s.get('settle_s')} s {rmse_txt}, "
-                f"reconnects {s.get('reconnects')}; log {cfg.log.path}")
+        if s.get("ticks"):
+            line = (f"powerbot run: {outcome.message} ({outcome.exit}); ticks {s.get('ticks')}, "
+                    f"rmse_track after {s.get('settle_s')} s {rmse_txt}, "
+                    f"reconnects {s.get('reconnects')}; log {cfg.log.path}")
+        else:  # nothing ran (e.g. the first connection failed): just say why
+            line = f"powerbot run: {outcome.message} ({outcome.exit}); log {cfg.log.path}"
         if stop.requested and outcome.exit == "signal":
             line += f" [{stop.reason}]"
         print(line, file=sys.stderr)

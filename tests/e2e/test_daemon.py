@@ -143,7 +143,7 @@ def test_no_robot_answering_is_a_clear_error(tmp_path):
         p = powerbot("run", path, "--config", cfg, "--log", "n.jsonl", cwd=tmp_path)
         assert p.returncode == 3, p.stderr
         assert "could not connect" in p.stderr and path in p.stderr
-        assert "Traceback" not in p.stderr
+        assert "Traceback" not in p.stderr and "rmse_track" not in p.stderr  # nothing ran
         sent = _bytes_sent(master, 0.1)
         assert b"\xfa\xfb\x06\x04\x3b\x01" not in sent  # never ENABLE 1
         c = read_log(tmp_path / "n.jsonl")

@@ -1,0 +1,35 @@
+"""The `powerbot` entry point: version, help, and a clear refusal of a missing subcommand."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from importlib.metadata import version
+
+import pytest
+
+from control.cli import SUBCOMMANDS, main
+
+
+def _powerbot(*args):
+    return subprocess.run([sys.executable, "-m", "control.cli", *args], capture_output=True,
+                          text=True, timeout=30)
+
+
+def test_version_is_the_installed_package_version():
+    p = _powerbot("--version")
+    assert p.returncode == 0
+    assert p.stdout.strip() == f"powerbot {version('powerbot')}"
+
+
+def test_help_lists_every_subcommand_and_no_command_exits_2(capsys):
+    assert main([]) == 2
+    out = capsys.readouterr().out
+    for name in SUBCOMMANDS:
+        assert name in out
+
+
+def test_unknown_subcommand_is_a_usage_error():
+    with pytest.raises(SystemExit) as e:
+        main(["fly"])
+    assert e.value.code == 2
