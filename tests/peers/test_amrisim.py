@@ -14,6 +14,7 @@ import math
 import os
 import pathlib
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -56,11 +57,17 @@ def amrisim(tmp_path):
             break
         time.sleep(0.2)
     else:
-        os.killpg(proc.pid, 15)
+        os.killpg(proc.pid, signal.SIGKILL)
         pytest.fail(f"AMRISim never got ready: {log.read_text() if log.exists() else ''}")
     yield f"tcp://127.0.0.1:{port}", log
-    os.killpg(proc.pid, 15)
-    proc.wait(timeout=10)
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        # AriaCoda's ArThread::create() leaves SIGTERM blocked in the thread that starts a
+        # thread, so a headless AMRISim can ignore it; never leave one running
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
 
 
 def test_client_drives_amrisim(amrisim):
