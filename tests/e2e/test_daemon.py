@@ -233,27 +233,37 @@ def test_seed_circle_needs_a_higher_speed_limit_and_says_so(tmp_path):
     assert c.summary["rmse_track"] < 0.05, c.summary
 
 
+def _short_run_against_sim(log, *sim_args):
+    """A 0.5 s real-time run against a `powerbot sim` on a pty started with ``sim_args``;
+    returns the validated field log."""
+    sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim", *sim_args],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        path = json.loads(sim.stdout.readline())["pty"]
+        p = subprocess.run([PY, "-m", "control.cli", "--log-level", "error", "run", path,
+                            "--trajectory", "seed000-circle-compact", "--duration", "0.5",
+                            "--log", str(log)], capture_output=True, text=True, timeout=30)
+        assert p.returncode == 0, p.stderr
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.wait(10)
+    c = read_log(log)
+    assert validate_log(c) == []
+    return c
+
+
+def _warnings(c, kind):
+    return [r for r in c.of("warning") if r.get("kind") == kind]
+
+
 def test_a_robot_the_model_does_not_describe_is_warned_about(tmp_path):
     """A P3-DX answers: the run goes ahead, but the log says that the controller's model and
     the estimators' geometry are the PowerBot's; a PowerBot gets no such warning."""
     runs = {}
     for sub in ("p3dx", "powerbot"):
-        sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim",
-                                "--subclass", sub], stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL, text=True)
-        try:
-            path = json.loads(sim.stdout.readline())["pty"]
-            log = tmp_path / f"{sub}.jsonl"
-            p = subprocess.run([PY, "-m", "control.cli", "--log-level", "error", "run", path,
-                                "--trajectory", "seed000-circle-compact", "--duration", "0.5",
-                                "--log", str(log)], capture_output=True, text=True, timeout=30)
-            assert p.returncode == 0, p.stderr
-            c = read_log(log)
-            assert validate_log(c) == [] and c.session["identity"]["subclass"] == sub
-            runs[sub] = [r for r in c.of("warning") if r.get("kind") == "model_mismatch"]
-        finally:
-            sim.send_signal(signal.SIGTERM)
-            sim.wait(10)
+        c = _short_run_against_sim(tmp_path / f"{sub}.jsonl", "--subclass", sub)
+        assert c.session["identity"]["subclass"] == sub
+        runs[sub] = _warnings(c, "model_mismatch")
     assert len(runs["p3dx"]) == 1 and runs["p3dx"][0]["subclass"] == "p3dx"
     assert "PowerBot" in runs["p3dx"][0]["message"]
     assert runs["powerbot"] == []
@@ -262,24 +272,9 @@ def test_a_robot_the_model_does_not_describe_is_warned_about(tmp_path):
 def test_a_sip_stream_too_big_for_the_line_is_warned_about(tmp_path):
     """SIPs every 30 ms at 38400 baud need about 119 % of the line: the run goes ahead, and
     the field log says once that SIPs will arrive late; the default 100 ms cycle does not."""
-    warned = {}
-    for cycle in ("0.03", "0.1"):
-        sim = subprocess.Popen([PY, "-m", "control.cli", "--log-level", "error", "sim",
-                                "--sip-cycle", cycle], stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL, text=True)
-        try:
-            path = json.loads(sim.stdout.readline())["pty"]
-            log = tmp_path / f"c{cycle}.jsonl"
-            p = subprocess.run([PY, "-m", "control.cli", "--log-level", "error", "run", path,
-                                "--trajectory", "seed000-circle-compact", "--duration", "0.5",
-                                "--log", str(log)], capture_output=True, text=True, timeout=30)
-            assert p.returncode == 0, p.stderr
-            c = read_log(log)
-            assert validate_log(c) == []
-            warned[cycle] = [r for r in c.of("warning") if r.get("kind") == "line_saturated"]
-        finally:
-            sim.send_signal(signal.SIGTERM)
-            sim.wait(10)
+    warned = {cycle: _warnings(_short_run_against_sim(tmp_path / f"c{cycle}.jsonl",
+                                                      "--sip-cycle", cycle), "line_saturated")
+              for cycle in ("0.03", "0.1")}
     assert len(warned["0.03"]) == 1
     w = warned["0.03"][0]
     assert w["baud"] == 38400 and 1.0 < w["load"] < 1.3
