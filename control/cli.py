@@ -31,7 +31,8 @@ def _load(name: str):
     return importlib.import_module(SUBCOMMANDS[name])
 
 
-def _version() -> str:
+def package_version() -> str:
+    """The installed ``powerbot`` version (``--version`` and the field log's session record)."""
     try:
         from importlib.metadata import version
 
@@ -50,7 +51,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         choices=["debug", "info", "warning", "error"],
         help="console event log level (default: warning)",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         if only is not None and name != only:

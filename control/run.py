@@ -39,6 +39,7 @@ from typing import Any
 
 import structlog
 
+from control.cli import package_version
 from control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
 from control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
 from control.fieldlog import FieldLog, FieldLogError
@@ -360,12 +361,6 @@ class ChildSim:
 
 # ------------------------------------------------------------------ run
 
-def _version() -> str:
-    from control.cli import _version as version
-
-    return version()
-
-
 def run(args: argparse.Namespace) -> int:
     # 1. everything that can be wrong in the configuration, before anything is opened
     try:
@@ -441,7 +436,7 @@ def run(args: argparse.Namespace) -> int:
         daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
                         make_controller=make_controller, make_velocity_source=make_source,
                         fieldlog=flog, should_stop=stop, progress=progress,
-                        session_extra=extra, version=_version())
+                        session_extra=extra, version=package_version())
         try:
             outcome = daemon.run()
         except KeyboardInterrupt:

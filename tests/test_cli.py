@@ -33,3 +33,13 @@ def test_unknown_subcommand_is_a_usage_error():
     with pytest.raises(SystemExit) as e:
         main(["fly"])
     assert e.value.code == 2
+
+
+def test_the_session_record_carries_the_same_version(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "control.cli", "--log-level", "error", "run",
+                        "--lockstep", "--duration", "0.5", "--log", str(tmp_path / "r.jsonl")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    from control.fieldlog import read_log
+
+    assert read_log(tmp_path / "r.jsonl").session["version"] == version("powerbot")
