@@ -12,10 +12,10 @@ import sys
 import time
 from pathlib import Path
 
-from arcos.client import ArcosClient
-from arcos.connection import Connected, Connection
-from arcos.packets import Sip, encode_sip
-from arcos.units import OdometryUnwrapper, sip_to_state
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.connection import Connected, Connection
+from powerbot.arcos.packets import Sip, encode_sip
+from powerbot.arcos.units import OdometryUnwrapper, sip_to_state
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from tests.arcos.peers import (  # noqa: E402 - test helpers, not library code

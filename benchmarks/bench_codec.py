@@ -10,9 +10,9 @@ from __future__ import annotations
 import random
 import time
 
-from arcos import commands
-from arcos.codec import Decoder
-from arcos.packets import Sip, encode_sip
+from powerbot.arcos import commands
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.packets import Sip, encode_sip
 
 N_PACKETS = 20000
 WIRE_BAUD = 115200

@@ -29,7 +29,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 _CLIENT = r"""
 import math, sys, time
-from arcos.client import ArcosClient
+from powerbot.arcos.client import ArcosClient
 c = ArcosClient.open(sys.argv[1]); c.connect(timeout_s=5.0); c.enable_motors(True)
 end = time.monotonic() + float(sys.argv[2]); k = 0
 while time.monotonic() < end:
@@ -44,8 +44,8 @@ def _quiet() -> None:
 
 def lockstep_rtf(duration_s: float = 60.0) -> float:
     """Client attached: simulated s per wall s."""
-    from arcos.client import ArcosClient
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock()
     robot = LockstepRobot(clock)
@@ -67,9 +67,9 @@ def lockstep_rtf(duration_s: float = 60.0) -> float:
 
 def lockstep_rtf_robot_only(duration_s: float = 60.0) -> float:
     """Nobody reading: an OPEN session streaming SIPs, VEL 0.5 m/s, no watchdog."""
-    from arcos import commands as C
-    from sim.firmware import FirmwareConfig
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.arcos import commands as C
+    from powerbot.sim.firmware import FirmwareConfig
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock()
     robot = LockstepRobot(clock, config=FirmwareConfig(watchdog_s=1e6))
@@ -82,9 +82,9 @@ def lockstep_rtf_robot_only(duration_s: float = 60.0) -> float:
 
 
 def realtime_cpu(duration_s: float = 5.0) -> tuple[float, float]:
-    from sim.firmware import Firmware
-    from sim.lockstep import make_plant
-    from sim.serve import PtyEndpoint, Server
+    from powerbot.sim.firmware import Firmware
+    from powerbot.sim.lockstep import make_plant
+    from powerbot.sim.serve import PtyEndpoint, Server
 
     fw = Firmware(make_plant())
     server = Server(fw, PtyEndpoint())

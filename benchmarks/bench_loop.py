@@ -59,7 +59,7 @@ class _Hooks:
 
 
 def _start_sim(sip_cycle_s: float) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "control.cli", "sim", "--sip-cycle", str(sip_cycle_s),
+    cmd = [sys.executable, "-m", "powerbot.control.cli", "sim", "--sip-cycle", str(sip_cycle_s),
            "--sonar-per-sip", "0", "--pose", "0.5,3.06,225"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     deadline = time.monotonic() + 20.0
@@ -92,7 +92,7 @@ def _stop_sim(proc: subprocess.Popen) -> None:
 
 
 def _pct(values: list[float], q: float) -> float:
-    from control.records import percentile
+    from powerbot.control.records import percentile
 
     return percentile(sorted(values), q)
 
@@ -100,14 +100,14 @@ def _pct(values: list[float], q: float) -> float:
 def _run_one(label: str, period_s: float, sip_cycle_s: float, phase_s: float) -> None:
     import structlog
 
-    from arcos.client import ArcosClient
-    from control.clock import MonotonicClock
-    from control.kanayama import KanayamaController
-    from control.loop import ControlLoop
-    from control.references import seed000_circle_compact
-    from control.safety import Limits
-    from control.velocity import make_velocity_source
-    from sim.model import preset
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.control.clock import MonotonicClock
+    from powerbot.control.kanayama import KanayamaController
+    from powerbot.control.loop import ControlLoop
+    from powerbot.control.references import seed000_circle_compact
+    from powerbot.control.safety import Limits
+    from powerbot.control.velocity import make_velocity_source
+    from powerbot.sim.model import preset
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(40))  # errors only
     params = preset("default")
@@ -210,8 +210,8 @@ class _OdometryStart:
 
 def main() -> None:
     try:
-        import arcos.client  # noqa: F401
-        import sim.serve  # noqa: F401
+        import powerbot.arcos.client  # noqa: F401
+        import powerbot.sim.serve  # noqa: F401
     except ImportError as exc:
         print(f"loop: skipped ({exc}): needs arcos.client and sim.serve")
         return

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from observer import ElmanConfig, ElmanNetwork, make_estimator
+from powerbot.observer import ElmanConfig, ElmanNetwork, make_estimator
 
 R, B = 0.135, 0.313
 

@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from sim.model import DynamicModel, PhysicalParams
-from sim.plant import Plant, PlantConfig
+from powerbot.sim.model import DynamicModel, PhysicalParams
+from powerbot.sim.plant import Plant, PlantConfig
 
 CRITERION_M = 1e-6
 DURATION_S = 60.0

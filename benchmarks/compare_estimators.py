@@ -34,15 +34,15 @@ from typing import Any
 import numpy as np
 
 from benchmarks._docs import write_between_markers
-from control.paper import run_paper
-from control.references import (
+from powerbot.control.paper import run_paper
+from powerbot.control.references import (
     FigureEightReference,
     seed000_circle,
     seed000_circle_compact,
     seed000_line,
 )
-from observer import LearningSchedule, make_estimator
-from sim.model import PhysicalParams
+from powerbot.observer import LearningSchedule, make_estimator
+from powerbot.sim.model import PhysicalParams
 
 PLANT = PhysicalParams()
 DURATION_S = 40.0
@@ -169,12 +169,12 @@ def _wire_references() -> list[tuple[str, Any]]:
 def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float) -> dict[str, float]:
     """One lockstep run: ArcosClient <-> LockstepRobot on a virtual clock, ControlLoop at
     ``period_s`` (the SIP cycle), linearizing controller through its dynamic extension."""
-    from arcos.client import ArcosClient
-    from control.linearizing import LinearizingController, LinearizingGains
-    from control.loop import ControlLoop
-    from control.safety import Limits
-    from control.velocity import make_velocity_source
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.control.linearizing import LinearizingController, LinearizingGains
+    from powerbot.control.loop import ControlLoop
+    from powerbot.control.safety import Limits
+    from powerbot.control.velocity import make_velocity_source
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(0.0)
     ip = reference.initial_pose
@@ -223,9 +223,9 @@ def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float
 def _wire_rows() -> tuple[list[str], str]:
     """Rows of the full ARCOS path, or an explanation of why there are none."""
     try:
-        import arcos.client  # noqa: F401
-        import control.loop  # noqa: F401
-        import sim.lockstep  # noqa: F401
+        import powerbot.arcos.client  # noqa: F401
+        import powerbot.control.loop  # noqa: F401
+        import powerbot.sim.lockstep  # noqa: F401
     except ImportError as exc:
         return [], f"not available in this build ({exc})"
     period = 0.1
@@ -269,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--write", metavar="PATH", help="also write the tables into PATH "
                         "between the <!-- table --> markers (whole file if absent)")
     args = parser.parse_args(argv)
-    from control.logsetup import configure_logging
+    from powerbot.control.logsetup import configure_logging
 
     configure_logging("warning")  # the script is an application: keep stdout for the table
     text = build()

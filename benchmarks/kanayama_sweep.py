@@ -29,7 +29,7 @@ import time
 from collections.abc import Sequence
 
 from benchmarks._docs import write_between_markers
-from control.tuning import (
+from powerbot.control.tuning import (
     GridPoint,
     Seed001Sweep,
     TrialSetup,
@@ -185,14 +185,14 @@ def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, flo
     Returns (tick records, wheel radius, v_r)."""
     import numpy as np
 
-    from arcos.client import ArcosClient
-    from control.kanayama import KanayamaController
-    from control.loop import ControlLoop
-    from control.references import LineReference
-    from control.safety import Limits
-    from control.velocity import make_velocity_source
-    from sim.lockstep import LockstepRobot, VirtualClock
-    from sim.model import preset
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.control.kanayama import KanayamaController
+    from powerbot.control.loop import ControlLoop
+    from powerbot.control.references import LineReference
+    from powerbot.control.safety import Limits
+    from powerbot.control.velocity import make_velocity_source
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.model import preset
 
     params = preset("default")
     rng = np.random.default_rng(seed)
@@ -229,7 +229,7 @@ def build_wire(setup: TrialSetup, runs: int = 3) -> str:
     """Coarse (K_theta, K_y) sweep over the ARCOS path; markdown."""
     import numpy as np
 
-    from control.kanayama import rmse
+    from powerbot.control.kanayama import rmse
 
     rows: dict[tuple[float, float], tuple[float, float, float]] = {}
     t0 = time.perf_counter()
@@ -274,7 +274,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--wire", action="store_true", help="add the coarse sweep over the "
                         "ARCOS path (lockstep simulated PowerBot)")
     args = parser.parse_args([] if argv is None else list(argv))
-    from control.logsetup import configure_logging
+    from powerbot.control.logsetup import configure_logging
 
     configure_logging("warning")  # an application: keep stdout for the figures
     text, _ = build(quick=args.quick)

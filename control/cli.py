@@ -19,11 +19,11 @@ from collections.abc import Sequence
 
 #: subcommand name -> module implementing it (see module docstring for the protocol)
 SUBCOMMANDS: dict[str, str] = {
-    "probe": "arcos.probe",
-    "sim": "sim.cli",
-    "run": "control.run",
-    "report": "control.report",
-    "replay": "control.replay",
+    "probe": "powerbot.arcos.probe",
+    "sim": "powerbot.sim.cli",
+    "run": "powerbot.control.run",
+    "report": "powerbot.control.report",
+    "replay": "powerbot.control.replay",
 }
 
 
@@ -75,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = next((a for a in argv if a in SUBCOMMANDS), None)
     parser = build_parser(only=command)
     args = parser.parse_args(argv)
-    from control.logsetup import configure_logging
+    from powerbot.control.logsetup import configure_logging
 
     configure_logging(args.log_level)
     if getattr(args, "_unavailable", None):

@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from control.errors import ControlError
+from powerbot.control.errors import ControlError
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")

@@ -31,15 +31,15 @@ from typing import Any
 
 import structlog
 
-from arcos.client import LINE_LOAD_WARN
-from arcos.constants import Command, PacketType, command_names
-from arcos.errors import ConnectError, LinkLost, TransportError
-from control.config import Config
-from control.errors import ControlError
-from control.fieldlog import FieldLog, TrackStats
-from control.loop import ControlLoop, LoopError
-from control.records import TickRecord
-from control.safety import limits_for
+from powerbot.arcos.client import LINE_LOAD_WARN
+from powerbot.arcos.constants import Command, PacketType, command_names
+from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
+from powerbot.control.config import Config
+from powerbot.control.errors import ControlError
+from powerbot.control.fieldlog import FieldLog, TrackStats
+from powerbot.control.loop import ControlLoop, LoopError
+from powerbot.control.records import TickRecord
+from powerbot.control.safety import limits_for
 
 log = structlog.get_logger(__name__)
 

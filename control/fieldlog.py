@@ -26,7 +26,7 @@ from typing import Any
 
 import structlog
 
-from control.errors import ControlError
+from powerbot.control.errors import ControlError
 
 LOG_SCHEMA = "powerbot.fieldlog"
 LOG_SCHEMA_VERSION = 1

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 import structlog
 
-from control.errors import ControlError
-from control.references import RefSample
-from control.safety import Limits, SafetyGate
+from powerbot.control.errors import ControlError
+from powerbot.control.references import RefSample
+from powerbot.control.safety import Limits, SafetyGate
 
 __all__ = [
     "ControllerError",

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 
 import structlog
 
-from control.kanayama import ControllerError
-from control.references import RefSample
-from control.safety import Limits, SafetyGate
-from sim.model import DynamicModel, PhysicalParams
+from powerbot.control.kanayama import ControllerError
+from powerbot.control.references import RefSample
+from powerbot.control.safety import Limits, SafetyGate
+from powerbot.sim.model import DynamicModel, PhysicalParams
 
 __all__ = [
     "LinearizingController",

@@ -48,11 +48,11 @@ from typing import Any
 
 import structlog
 
-from arcos.errors import LinkLost
-from control.clock import Clock
-from control.errors import ControlError
-from control.records import LoopSummary, TickRecord, TimingStats
-from control.safety import CLAMP_KINDS, Limits, SafetyGate
+from powerbot.arcos.errors import LinkLost
+from powerbot.control.clock import Clock
+from powerbot.control.errors import ControlError
+from powerbot.control.records import LoopSummary, TickRecord, TimingStats
+from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
 
 __all__ = ["ControlLoop", "LoopError", "extrapolate_pose", "sip_cycle_from_config"]
 

@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from control.kanayama import ControllerError, KanayamaController, KanayamaGains, arc_update
-from control.linearizing import LinearizingController, LinearizingGains
-from control.references import InitialPose, Reference
-from control.safety import Limits
-from sim.model import DynamicModel, PhysicalParams
+from powerbot.control.kanayama import ControllerError, KanayamaController, KanayamaGains, arc_update
+from powerbot.control.linearizing import LinearizingController, LinearizingGains
+from powerbot.control.references import InitialPose, Reference
+from powerbot.control.safety import Limits
+from powerbot.sim.model import DynamicModel, PhysicalParams
 
 __all__ = ["PaperRun", "run_paper"]
 
@@ -300,7 +300,7 @@ def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
     |e| is measured at the *true* tracked point (P with the plant's ell; the axle for
     Kanayama), so with kinematic errors it includes the ell_model - ell_true offset.
     """
-    from control.references import (
+    from powerbot.control.references import (
         FigureEightReference,
         seed000_circle,
         seed000_circle_compact,
@@ -323,7 +323,7 @@ def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
             for label, model in params:
                 source: Any = "true"
                 if vs == "enn":
-                    from observer import EnnObserver
+                    from powerbot.observer import EnnObserver
 
                     source = EnnObserver(model.wheel_radius_m, model.half_track_m, seed=0)
                 run = run_paper(ref, plant_params=plant, model_params=model, controller=ctrl,

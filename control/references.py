@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from control.errors import ControlError
+from powerbot.control.errors import ControlError
 
 __all__ = [
     "DEFAULT_COM_OFFSET_M",

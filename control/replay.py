@@ -34,8 +34,8 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any
 
-from control.errors import ControlError
-from control.fieldlog import FieldLogError, LogContents, read_log
+from powerbot.control.errors import ControlError
+from powerbot.control.fieldlog import FieldLogError, LogContents, read_log
 
 HELP = "replay a field log: serve it as a recorded robot, or re-run a velocity estimator on it"
 
@@ -128,7 +128,7 @@ class RecordedRobot:
     """
 
     def __init__(self, recording: Recording, speed: float = 1.0) -> None:
-        from arcos.codec import Decoder
+        from powerbot.arcos.codec import Decoder
 
         if not speed > 0:
             raise ValueError(f"speed: expected > 0, found {speed!r}")
@@ -283,10 +283,10 @@ def _serve_tcp(robot: RecordedRobot, hostport: str, sessions: int) -> int:
 def states_from_log(contents: LogContents) -> list[Any]:
     """The logged SIPs as SI ``RobotState`` s (``t_s`` = log time), with the robot
     parameters chosen by the logged identity's subclass."""
-    from arcos.codec import Decoder
-    from arcos.packets import Sip, decode_packet
-    from arcos.params import load_robot_params
-    from arcos.units import OdometryUnwrapper, sip_to_state
+    from powerbot.arcos.codec import Decoder
+    from powerbot.arcos.packets import Sip, decode_packet
+    from powerbot.arcos.params import load_robot_params
+    from powerbot.arcos.units import OdometryUnwrapper, sip_to_state
 
     ident = (contents.session or {}).get("identity") or {}
     params = load_robot_params(ident.get("subclass"))
@@ -329,8 +329,8 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     convergence), in rad/s, per wheel: against the SIP's measured wheel rates, against the
     logged estimates (nearest tick at or after the SIP), and against the truth.
     """
-    from control.velocity import make_velocity_source
-    from sim.model import PhysicalParams
+    from powerbot.control.velocity import make_velocity_source
+    from powerbot.sim.model import PhysicalParams
 
     p = PhysicalParams()
     src = make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
@@ -347,7 +347,7 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     session = contents.session or {}
     truth = None
     if truth_path is not None and truth_path.exists():
-        from control.report import _truth_wheel_rates
+        from powerbot.control.report import _truth_wheel_rates
 
         t0 = session.get("truth_t0_s")
         truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float))
@@ -411,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot replay: {log_path}: skipped a torn last line", file=sys.stderr)
     try:
         if args.estimate:
-            from control.report import truth_path_for
+            from powerbot.control.report import truth_path_for
 
             tp = pathlib.Path(args.truth) if args.truth else truth_path_for(log_path)
             res = estimate(contents, args.estimate, tp)

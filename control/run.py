@@ -39,10 +39,10 @@ from typing import Any
 
 import structlog
 
-from control.cli import package_version
-from control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
-from control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
-from control.fieldlog import FieldLog, FieldLogError
+from powerbot.control.cli import package_version
+from powerbot.control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
+from powerbot.control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
+from powerbot.control.fieldlog import FieldLog, FieldLogError
 
 HELP = "run the control daemon: track a reference on a robot (or the embedded simulator)"
 
@@ -105,7 +105,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def build_reference(name: str) -> Any:
     """A preset by name, or a YAML file; raises ConfigError naming ``run.trajectory``."""
-    from control import references
+    from powerbot.control import references
 
     if name.endswith((".yaml", ".yml")) or os.sep in name:
         try:
@@ -123,7 +123,7 @@ def build_reference(name: str) -> Any:
 
 def physical_params(cfg: Config) -> Any:
     """The controller's internal model: the PowerBot defaults, perturbed if configured."""
-    from sim.model import PhysicalParams
+    from powerbot.sim.model import PhysicalParams
 
     p = PhysicalParams()
     err = cfg.controller.linearizing.param_error
@@ -132,7 +132,7 @@ def physical_params(cfg: Config) -> Any:
 
 def controller_factory(cfg: Config) -> Callable[[Any], Any]:
     """``make(client) -> controller``; built once now so bad gains fail before connecting."""
-    from control.safety import Limits, limits_for
+    from powerbot.control.safety import Limits, limits_for
 
     params = physical_params(cfg)
 
@@ -144,7 +144,7 @@ def controller_factory(cfg: Config) -> Callable[[Any], Any]:
         return limits_for(cfg.limits, client) or Limits.from_robot(
             getattr(client, "params", None), getattr(client, "config", None))
     if cfg.run.controller == "linearizing":
-        from control.linearizing import LinearizingController, LinearizingGains
+        from powerbot.control.linearizing import LinearizingController, LinearizingGains
 
         g = cfg.controller.linearizing
         gains = LinearizingGains(g.kp, g.kv)
@@ -152,7 +152,7 @@ def controller_factory(cfg: Config) -> Callable[[Any], Any]:
         def make(client: Any) -> Any:
             return LinearizingController(params, gains, limits=robot_limits(client))
     else:
-        from control.kanayama import KanayamaController, KanayamaGains
+        from powerbot.control.kanayama import KanayamaController, KanayamaGains
 
         kgains = KanayamaGains.from_config(cfg.controller.kanayama)
 
@@ -165,8 +165,8 @@ def controller_factory(cfg: Config) -> Callable[[Any], Any]:
 
 
 def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
-    from control.velocity import make_velocity_source
-    from sim.model import PhysicalParams
+    from powerbot.control.velocity import make_velocity_source
+    from powerbot.sim.model import PhysicalParams
 
     p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
     kind = cfg.run.velocity_source
@@ -179,7 +179,7 @@ def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
 
 
 def truth_log_path(log_path: str) -> pathlib.Path:
-    from control.report import truth_path_for
+    from powerbot.control.report import truth_path_for
 
     return truth_path_for(log_path)
 
@@ -243,7 +243,7 @@ def _client_kwargs(cfg: Config, clock: Any, hooks: PacketHooks) -> dict[str, Any
 
 
 def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], Any]:
-    from arcos.client import ArcosClient
+    from powerbot.arcos.client import ArcosClient
 
     def connect(hooks: PacketHooks) -> Any:
         client = ArcosClient.open(url, baud=cfg.link.baud, **_client_kwargs(cfg, clock, hooks))
@@ -263,8 +263,8 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None
                        ) -> tuple[Any, Callable[[PacketHooks], Any]]:
     """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
     fed by the firmware's tick hook, as in ``powerbot sim --truth-log``."""
-    from arcos.client import ArcosClient
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(start=0.0)
     robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed)
@@ -303,7 +303,7 @@ class ChildSim:
         # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
         self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
         link = os.path.join(self._dir, "robot")
-        cmd = [sys.executable, "-m", "control.cli", "sim", "--seed", str(cfg.sim.seed),
+        cmd = [sys.executable, "-m", "powerbot.control.cli", "sim", "--seed", str(cfg.sim.seed),
                "--link", link]
         if truth is not None:
             cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]
@@ -373,7 +373,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError("<command line>", "--sim-fault",
                                   "no URL (faults apply to the embedded simulator)",
                                   cfg.link.url)
-            from sim.faults import parse_fault
+            from powerbot.sim.faults import parse_fault
 
             for spec in args.sim_fault:
                 try:
@@ -409,14 +409,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         if embedded and cfg.sim.lockstep:
             if truth_path is not None:
-                from sim.truthlog import TruthLog
+                from powerbot.sim.truthlog import TruthLog
 
                 truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
             clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth)
             extra["url"] = "lockstep"
             extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
-            from control.clock import MonotonicClock
+            from powerbot.control.clock import MonotonicClock
 
             clock = MonotonicClock()
             url = cfg.link.url

@@ -43,8 +43,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import structlog
 
-from control.errors import ControlError
-from control.kanayama import (
+from powerbot.control.errors import ControlError
+from powerbot.control.kanayama import (
     KanayamaGains,
     arc_update,
     kanayama_law,

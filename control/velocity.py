@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol
 
-from control.errors import ControlError
+from powerbot.control.errors import ControlError
 
 __all__ = [
     "VELOCITY_KINDS",
@@ -124,7 +124,7 @@ def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: floa
     if kind not in VELOCITY_KINDS:
         raise VelocitySourceError(
             f"velocity source: expected one of {', '.join(VELOCITY_KINDS)}, found {kind!r}")
-    from observer import make_estimator  # lazy: observer is optional for the 'sip' source
+    from powerbot.observer import make_estimator  # lazy: observer is optional for the 'sip' source
 
     est = make_estimator(kind, wheel_radius_m=wheel_radius_m, half_track_m=half_track_m, **kw)
     return EstimatorVelocitySource(est, kind=kind)

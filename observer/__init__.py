@@ -6,18 +6,18 @@ Public API: ``WheelRates``, ``VelocityEstimator``, ``EnnObserver``, ``ElmanNetwo
 (``observer.errors``).
 """
 
-from observer.base import PoseStreamEstimator, VelocityEstimator, WheelRates
-from observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
-from observer.elman import ElmanConfig, ElmanNetwork, LearningSchedule
-from observer.enn import EnnObserver
-from observer.errors import (
+from powerbot.observer.base import PoseStreamEstimator, VelocityEstimator, WheelRates
+from powerbot.observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
+from powerbot.observer.elman import ElmanConfig, ElmanNetwork, LearningSchedule
+from powerbot.observer.enn import EnnObserver
+from powerbot.observer.errors import (
     ObserverConfigError,
     ObserverError,
     ObserverInputError,
     WeightsFileError,
 )
-from observer.factory import ESTIMATOR_KINDS, make_estimator
-from observer.kinematics import (
+from powerbot.observer.factory import ESTIMATOR_KINDS, make_estimator
+from powerbot.observer.kinematics import (
     body_finite_difference,
     body_rates,
     lookahead_velocity,

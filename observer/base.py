@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from observer.errors import ObserverConfigError, ObserverInputError
-from observer.kinematics import body_rates, lookahead_velocity, wrap_angle
+from powerbot.observer.errors import ObserverConfigError, ObserverInputError
+from powerbot.observer.kinematics import body_rates, lookahead_velocity, wrap_angle
 
 __all__ = ["PoseStreamEstimator", "VelocityEstimator", "WheelRates"]
 

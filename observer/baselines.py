@@ -35,9 +35,9 @@ import math
 
 import numpy as np
 
-from observer.base import PoseStreamEstimator
-from observer.errors import ObserverConfigError
-from observer.kinematics import body_finite_difference, wheel_rates, wrap_angle
+from powerbot.observer.base import PoseStreamEstimator
+from powerbot.observer.errors import ObserverConfigError
+from powerbot.observer.kinematics import body_finite_difference, wheel_rates, wrap_angle
 
 __all__ = ["FiniteDifferenceEstimator", "KalmanEstimator"]
 

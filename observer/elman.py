@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from observer.errors import ObserverConfigError, WeightsFileError
+from powerbot.observer.errors import ObserverConfigError, WeightsFileError
 
 __all__ = ["WEIGHTS_FORMAT", "ElmanConfig", "ElmanNetwork", "LearningSchedule"]
 

@@ -29,10 +29,10 @@ import os
 
 import numpy as np
 
-from observer.base import PoseStreamEstimator
-from observer.elman import ElmanConfig, ElmanNetwork, LearningSchedule
-from observer.errors import ObserverConfigError
-from observer.kinematics import body_finite_difference
+from powerbot.observer.base import PoseStreamEstimator
+from powerbot.observer.elman import ElmanConfig, ElmanNetwork, LearningSchedule
+from powerbot.observer.errors import ObserverConfigError
+from powerbot.observer.kinematics import body_finite_difference
 
 __all__ = ["EnnObserver"]
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from observer.base import PoseStreamEstimator
-from observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
-from observer.enn import EnnObserver
-from observer.errors import ObserverConfigError
+from powerbot.observer.base import PoseStreamEstimator
+from powerbot.observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
+from powerbot.observer.enn import EnnObserver
+from powerbot.observer.errors import ObserverConfigError
 
 __all__ = ["ESTIMATOR_KINDS", "make_estimator"]
 

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from arcos.packets import (
+from powerbot.arcos.packets import (
     ConfigPacket,
     EncoderPacket,
     Identity,

@@ -62,11 +62,11 @@ from typing import Any
 
 import structlog
 
-from arcos.codec import Decoder, Packet, encode_packet
-from arcos.commands import ClientCommand, decode_command, split_2bytes
-from arcos.constants import Command
-from arcos.params import load_robot_params
-from sim.model import SimError
+from powerbot.arcos.codec import Decoder, Packet, encode_packet
+from powerbot.arcos.commands import ClientCommand, decode_command, split_2bytes
+from powerbot.arcos.constants import Command
+from powerbot.arcos.params import load_robot_params
+from powerbot.sim.model import SimError
 
 from . import _wire
 from .world import Bumpers, World, sonar_units

@@ -28,7 +28,7 @@ from typing import Any
 
 import structlog
 
-from arcos.errors import LinkLost
+from powerbot.arcos.errors import LinkLost
 
 from ._wire import Conversions
 from .faults import FaultInjector, FaultSpec

@@ -56,7 +56,7 @@ from typing import Any
 
 import structlog
 
-from sim.model import (
+from powerbot.sim.model import (
     DynamicModel,
     PhysicalParams,
     SimError,

@@ -10,14 +10,15 @@ import pkgutil
 import pytest
 
 ROOTS = {
-    "arcos": ("arcos.errors", "ArcosError"),
-    "control": ("control.errors", "ControlError"),
-    "observer": ("observer.errors", "ObserverError"),
-    "sim": ("sim.model", "SimError"),
+    "arcos": ("powerbot.arcos.errors", "ArcosError"),
+    "control": ("powerbot.control.errors", "ControlError"),
+    "observer": ("powerbot.observer.errors", "ObserverError"),
+    "sim": ("powerbot.sim.model", "SimError"),
 }
 
 
 def _exception_classes(package: str) -> list[type]:
+    package = f"powerbot.{package}"
     pkg = importlib.import_module(package)
     found = []
     for info in pkgutil.walk_packages(pkg.__path__, prefix=f"{package}."):

@@ -61,7 +61,15 @@ def _imports(modname: str, path: pathlib.Path) -> set[str]:
             # `from arcos import client` imports the submodule arcos.client
             for alias in node.names:
                 found.add(f"{mod}.{alias.name}")
-    return found
+    # installed names live under ``powerbot.`` (pyproject's package-dir); the rules speak
+    # of the repository's packages, so ``powerbot.arcos.codec`` is checked as ``arcos.codec``
+    return {_unprefix(name) for name in found}
+
+
+def _unprefix(name: str) -> str:
+    if name.startswith("powerbot.") and name.split(".")[1] in PROJECT:
+        return name[len("powerbot."):]
+    return name
 
 
 MODULES = _modules()
@@ -130,12 +138,13 @@ def test_layering(modname, path):
 def test_checker_catches_violations(tmp_path):
     """The checker itself must be able to fail."""
     f = tmp_path / "x.py"
-    f.write_text("import control.loop\nfrom arcos import client\nimport serial\n")
+    f.write_text("import powerbot.control.loop\nfrom powerbot.arcos import client\nimport serial\n")
     assert any("nothing imports control" in v for v in _violations("sim.firmware", f))
     assert any("not a pure arcos module" in v for v in _violations("sim.firmware", f))
     assert any("pure arcos module" in v for v in _violations("arcos.codec", f))
     h = tmp_path / "z.py"
-    h.write_text("from sim.lockstep import VirtualClock\nfrom sim.model import preset\n")
+    h.write_text("from powerbot.sim.lockstep import VirtualClock\n"
+                 "from powerbot.sim.model import preset\n")
     assert [v for v in _violations("control.loop", h) if "sim.lockstep" in v]
     assert _violations("control.run", h) == []
     g = tmp_path / "y.py"

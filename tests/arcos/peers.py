@@ -25,11 +25,11 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-from arcos.codec import Decoder, Packet
-from arcos.commands import decode_command
-from arcos.connection import Connection, Event, Send, SetBaud
-from arcos.constants import BAUD_FOR_CODE, Command
-from arcos.packets import (
+from powerbot.arcos.codec import Decoder, Packet
+from powerbot.arcos.commands import decode_command
+from powerbot.arcos.connection import Connection, Event, Send, SetBaud
+from powerbot.arcos.constants import BAUD_FOR_CODE, Command
+from powerbot.arcos.packets import (
     ConfigPacket,
     Identity,
     Sip,
@@ -227,7 +227,7 @@ class ScriptedPeer:
 
 
 def _raw(ptype: int) -> bytes:
-    from arcos.codec import encode_packet
+    from powerbot.arcos.codec import encode_packet
 
     return encode_packet(bytes((ptype,)))
 
@@ -290,7 +290,7 @@ class PeerTransport:
         self.closed = False
 
     def write(self, data: bytes) -> None:
-        from arcos.errors import LinkLost
+        from powerbot.arcos.errors import LinkLost
 
         if self.closed or self.peer.hung_up:
             raise LinkLost("peer transport: peer hung up")
@@ -298,7 +298,7 @@ class PeerTransport:
         self.peer.receive(bytes(data), self.clock.now())
 
     def read(self, timeout_s: float) -> bytes:
-        from arcos.errors import LinkLost
+        from powerbot.arcos.errors import LinkLost
 
         s = self.peer.script
         end = self.clock.now() + max(0.0, timeout_s)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arcos.checksum import checksum
+from powerbot.arcos.checksum import checksum
 
 
 def reference_checksum(body: bytes) -> int:

@@ -12,13 +12,13 @@ import pytest
 import serial
 from structlog.testing import capture_logs
 
-from arcos import commands as cmds
-from arcos.client import ArcosClient, compute_limits
-from arcos.codec import Decoder
-from arcos.commands import decode_command
-from arcos.connection import State
-from arcos.constants import Command
-from arcos.errors import ArcosError, ConnectError, LinkLost
+from powerbot.arcos import commands as cmds
+from powerbot.arcos.client import ArcosClient, compute_limits
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.commands import decode_command
+from powerbot.arcos.connection import State
+from powerbot.arcos.constants import Command
+from powerbot.arcos.errors import ArcosError, ConnectError, LinkLost
 
 from .peers import FakeClock, PeerRunner, PeerScript, PeerTransport, ScriptedPeer, make_config
 
@@ -250,7 +250,7 @@ def test_stale_session_through_the_client():
 
 
 def test_limits_without_config_come_from_params():
-    from arcos.params import load_robot_params
+    from powerbot.arcos.params import load_robot_params
 
     p = load_robot_params("p3dx")
     lim = compute_limits(None, p)
@@ -329,7 +329,7 @@ def test_pty_hangup_mid_stream_raises_link_lost():
 
 # --- against the simulated PowerBot (sim, issue 3) ---------------------------------------------
 def test_client_drives_the_lockstep_robot_in_virtual_time():
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(start=0.0)
     robot = LockstepRobot(clock)
@@ -369,7 +369,7 @@ def test_a_late_poll_reads_the_backlog_before_judging_the_link():
 def test_a_packet_split_across_reads_survives_a_slow_application():
     # bytes are stamped when read: 150 ms of application work between the two halves of one
     # SIP must not look like a mid-packet stall
-    from arcos.packets import Sip, encode_sip
+    from powerbot.arcos.packets import Sip, encode_sip
 
     master, path, slave = _pty()
     try:
@@ -419,7 +419,7 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
 
 def test_close_while_moving_brakes_to_rest_before_disabling_motors():
     """ENABLE 0 on a moving robot lets it coast; close() first stops and waits for rest."""
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(start=0.0)
     robot = LockstepRobot(clock)

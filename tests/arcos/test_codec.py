@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arcos.codec import Decoder, Packet, encode_packet
+from powerbot.arcos.codec import Decoder, Packet, encode_packet
 
 # Every worked packet of spec §1.6 and the §6.1 CONFIG, byte for byte.
 GOLDEN = {

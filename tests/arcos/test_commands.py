@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arcos import commands as c
-from arcos.codec import Decoder
-from arcos.constants import Command, command_names
-from arcos.errors import ArcosError, CommandError
+from powerbot.arcos import commands as c
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.constants import Command, command_names
+from powerbot.arcos.errors import ArcosError, CommandError
 
 
 def h(s: str) -> bytes:
@@ -164,7 +164,7 @@ def test_decode_string_trusts_length_byte() -> None:
 
 
 def test_decode_short_and_odd() -> None:
-    from arcos.codec import Packet
+    from powerbot.arcos.codec import Packet
 
     assert c.decode_command(Packet(4, b"", b"")).value is None
     assert c.decode_command(Packet(4, b"\x3b", b"")).value == 0

@@ -6,10 +6,10 @@ from types import SimpleNamespace
 
 import pytest
 
-from arcos import commands as cmds
-from arcos.codec import Decoder
-from arcos.commands import decode_command
-from arcos.connection import (
+from powerbot.arcos import commands as cmds
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.commands import decode_command
+from powerbot.arcos.connection import (
     TRANSITIONS,
     WMS2,
     Closed,
@@ -25,8 +25,8 @@ from arcos.connection import (
     SipReceived,
     State,
 )
-from arcos.constants import Command
-from arcos.errors import ArcosError, LinkLost
+from powerbot.arcos.constants import Command
+from powerbot.arcos.errors import ArcosError, LinkLost
 
 from .peers import PeerScript, ScriptedPeer, deliver, make_config, pump
 

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arcos.codec import Decoder, Packet, encode_packet
-from arcos.errors import ProtocolError
-from arcos.packets import (
+from powerbot.arcos.codec import Decoder, Packet, encode_packet
+from powerbot.arcos.errors import ProtocolError
+from powerbot.arcos.packets import (
     CONFIG_LAYOUT,
     SIP_TAIL_GROUPS,
     ConfigPacket,

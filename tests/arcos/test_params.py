@@ -12,8 +12,8 @@ import pytest
 import structlog
 from structlog.testing import capture_logs
 
-from arcos.errors import ParamsError
-from arcos.params import (
+from powerbot.arcos.errors import ParamsError
+from powerbot.arcos.params import (
     DEFAULT_SUBCLASS,
     RobotParams,
     available_subclasses,

@@ -14,7 +14,7 @@ import sys
 import pytest
 import structlog
 
-from control.cli import main
+from powerbot.control.cli import main
 
 from .peers import PeerRunner, PeerScript, ScriptedPeer
 
@@ -118,7 +118,7 @@ def test_probe_connection_refused_from_the_real_command_line():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    proc = subprocess.run([sys.executable, "-m", "control.cli", "probe",
+    proc = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "probe",
                            f"tcp://127.0.0.1:{port}"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
@@ -139,7 +139,7 @@ def test_probe_link_lost_mid_stream_exit_3(pty_pair, capsys):
 # --- against the simulated PowerBot (powerbot sim, issue 3) -----------------------------------
 @pytest.fixture
 def sim_pty():
-    proc = subprocess.Popen([sys.executable, "-m", "control.cli", "sim"],
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         r, _, _ = select.select([proc.stdout], [], [], 20)

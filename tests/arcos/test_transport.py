@@ -9,8 +9,8 @@ import time
 import pytest
 import serial
 
-from arcos.errors import LinkLost, TransportError
-from arcos.transport import SerialTransport, Transport, open_transport
+from powerbot.arcos.errors import LinkLost, TransportError
+from powerbot.arcos.transport import SerialTransport, Transport, open_transport
 
 
 @pytest.fixture
@@ -206,7 +206,7 @@ def test_os_level_permission_error_is_named():
     # what pyserial raises when open(2) fails with EACCES (covers the root-run case above)
     import errno
 
-    from arcos.transport import _reason
+    from powerbot.arcos.transport import _reason
 
     exc = serial.SerialException(errno.EACCES, "could not open port /dev/ttyS0: [Errno 13]")
     assert _reason(exc) == "permission denied"

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arcos.codec import Decoder
-from arcos.packets import Sip, decode_packet, encode_sip
-from arcos.params import load_robot_params
-from arcos.units import (
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.packets import Sip, decode_packet, encode_sip
+from powerbot.arcos.params import load_robot_params
+from powerbot.arcos.units import (
     OdometryUnwrapper,
     battery_to_dv,
     normalize_angle,

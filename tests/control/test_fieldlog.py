@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from control.fieldlog import (
+from powerbot.control.fieldlog import (
     LOG_SCHEMA_VERSION,
     FieldLog,
     FieldLogError,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
-from control.kanayama import (
+from powerbot.control.kanayama import (
     ControllerError,
     KanayamaController,
     KanayamaGains,
@@ -25,8 +25,8 @@ from control.kanayama import (
     simulate_kinematic,
     tracking_error,
 )
-from control.references import CircleReference, LineReference, RefSample, seed001_line
-from control.safety import Limits
+from powerbot.control.references import CircleReference, LineReference, RefSample, seed001_line
+from powerbot.control.safety import Limits
 
 V_R_CM = 31.415
 CM_GAINS = KanayamaGains(0.27, 0.003, 0.06)  # seed 001's values, lengths in cm

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
-from control.kanayama import ControllerError, arc_update
-from control.linearizing import (
+from powerbot.control.kanayama import ControllerError, arc_update
+from powerbot.control.linearizing import (
     LinearizingController,
     LinearizingGains,
     decoupling_matrix,
@@ -19,9 +19,9 @@ from control.linearizing import (
     drift_term,
     output_point,
 )
-from control.references import RefSample, seed000_circle_compact, seed000_line
-from control.safety import Limits
-from sim.model import DynamicModel, PhysicalParams
+from powerbot.control.references import RefSample, seed000_circle_compact, seed000_line
+from powerbot.control.safety import Limits
+from powerbot.sim.model import DynamicModel, PhysicalParams
 
 P = PhysicalParams()
 C = P.wheel_radius_m / (2 * P.half_track_m)

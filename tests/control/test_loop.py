@@ -14,12 +14,12 @@ import pytest
 import structlog
 from structlog.testing import capture_logs
 
-from arcos.errors import LinkLost
-from control.clock import ManualClock
-from control.loop import ControlLoop, LoopError, extrapolate_pose, sip_cycle_from_config
-from control.records import TickRecord
-from control.safety import Limits
-from control.velocity import SipVelocitySource
+from powerbot.arcos.errors import LinkLost
+from powerbot.control.clock import ManualClock
+from powerbot.control.loop import ControlLoop, LoopError, extrapolate_pose, sip_cycle_from_config
+from powerbot.control.records import TickRecord
+from powerbot.control.safety import Limits
+from powerbot.control.velocity import SipVelocitySource
 
 R = 0.135
 B = 0.313

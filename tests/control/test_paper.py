@@ -12,17 +12,17 @@ import math
 import numpy as np
 import pytest
 
-from control.kanayama import ControllerError
-from control.paper import run_paper
-from control.references import (
+from powerbot.control.kanayama import ControllerError
+from powerbot.control.paper import run_paper
+from powerbot.control.references import (
     FigureEightReference,
     LineReference,
     seed000_circle,
     seed000_circle_compact,
     seed000_line,
 )
-from observer import EnnObserver, FiniteDifferenceEstimator
-from sim.model import PhysicalParams, preset
+from powerbot.observer import EnnObserver, FiniteDifferenceEstimator
+from powerbot.sim.model import PhysicalParams, preset
 
 P = PhysicalParams()
 S1, S2 = -0.458619, -6.541381  # roots of s^2 + 7 s + 3
@@ -290,7 +290,7 @@ def test_physics_substeps_and_initial_wheel_rates():
 
 
 def test_limits_in_paper_mode_bound_the_plant():
-    from control.safety import Limits
+    from powerbot.control.safety import Limits
 
     lim = Limits(v_max=0.25, w_max=0.4, accel=0.1, decel=0.1, rot_accel=0.3, rot_decel=0.3)
     run = _line_run(0.2, duration=30.0, limits=lim)
@@ -308,7 +308,7 @@ def test_limits_in_paper_mode_bound_the_plant():
 
 
 def test_figures_table():
-    from control.paper import figures
+    from powerbot.control.paper import figures
 
     rows = figures(t_from=10.0, duration_s=15.0, with_enn=False)
     assert len(rows) == 4 * 2 * 3

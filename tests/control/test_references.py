@@ -10,7 +10,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from control.references import (
+from powerbot.control.references import (
     PRESET_NAMES,
     CircleReference,
     FigureEightReference,
@@ -25,7 +25,7 @@ from control.references import (
     seed000_circle_compact,
     seed001_line,
 )
-from sim.model import PhysicalParams
+from powerbot.sim.model import PhysicalParams
 
 ROOT = Path(__file__).resolve().parents[2]
 TRAJ = ROOT / "etc" / "trajectories"

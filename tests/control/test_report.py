@@ -10,9 +10,9 @@ import sys
 import pytest
 import structlog
 
-from control.cli import main
-from control.fieldlog import FieldLog, read_log
-from control.report import FIGURES, summarize
+from powerbot.control.cli import main
+from powerbot.control.fieldlog import FieldLog, read_log
+from powerbot.control.report import FIGURES, summarize
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

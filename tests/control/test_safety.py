@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from structlog.testing import capture_logs
 
-from control.safety import CLAMP_KINDS, Limits, SafetyGate
+from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
 
 LIM = Limits(v_max=1.0, w_max=2.0, accel=0.5, decel=1.0, rot_accel=1.0, rot_decel=2.0)
 
@@ -126,7 +126,7 @@ def test_limits_validation_capping_and_from_robot():
 
 
 def test_absolute_limits_from_a_real_config_packet():
-    from arcos.packets import ConfigPacket
+    from powerbot.arcos.packets import ConfigPacket
 
     cfg = ConfigPacket(rot_vel_top=360, trans_vel_top=2000, rot_accel_top=300,
                        trans_accel_top=2000, rot_vel_max=100, trans_vel_max=1000, rot_accel=100,
@@ -148,8 +148,8 @@ class _Robot:
     """Just the attributes limits_for reads: params and CONFIG as the client exposes them."""
 
     def __init__(self):
-        from arcos.packets import ConfigPacket
-        from arcos.params import load_robot_params
+        from powerbot.arcos.packets import ConfigPacket
+        from powerbot.arcos.params import load_robot_params
 
         self.params = load_robot_params("powerbot")
         self.config = ConfigPacket(trans_vel_top=2000, rot_vel_top=360, trans_accel_top=1000,
@@ -159,8 +159,8 @@ class _Robot:
 
 
 def test_limits_for_unset_config_keeps_robot_limits():
-    from control.config import LimitsConfig
-    from control.safety import limits_for
+    from powerbot.control.config import LimitsConfig
+    from powerbot.control.safety import limits_for
 
     assert limits_for(LimitsConfig(), _Robot()) is None
 
@@ -168,8 +168,8 @@ def test_limits_for_unset_config_keeps_robot_limits():
 def test_limits_for_overrides_and_caps_at_absolute():
     import math
 
-    from control.config import LimitsConfig
-    from control.safety import Limits, limits_for
+    from powerbot.control.config import LimitsConfig
+    from powerbot.control.safety import Limits, limits_for
 
     robot = _Robot()
     lim = limits_for(LimitsConfig(v_max_m_s=1.5, w_max_rad_s=50.0 / 57.3), robot)

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from control.errors import ControlError
-from control.kanayama import KanayamaGains, rmse
-from control.tuning import (
+from powerbot.control.errors import ControlError
+from powerbot.control.kanayama import KanayamaGains, rmse
+from powerbot.control.tuning import (
     GridPoint,
     TrialSetup,
     TuningError,

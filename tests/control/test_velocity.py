@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from control.velocity import (
+from powerbot.control.velocity import (
     EstimatorVelocitySource,
     SipVelocitySource,
     VelocitySourceError,

@@ -22,22 +22,22 @@ from dataclasses import dataclass
 
 import pytest
 
-from arcos.client import ArcosClient
-from control.kanayama import KanayamaController
-from control.linearizing import LinearizingController
-from control.loop import ControlLoop
-from control.records import TickRecord
-from control.references import (
+from powerbot.arcos.client import ArcosClient
+from powerbot.control.kanayama import KanayamaController
+from powerbot.control.linearizing import LinearizingController
+from powerbot.control.loop import ControlLoop
+from powerbot.control.records import TickRecord
+from powerbot.control.references import (
     FigureEightReference,
     InitialPose,
     seed000_circle,
     seed000_circle_compact,
     seed000_line,
 )
-from control.safety import Limits
-from control.velocity import make_velocity_source
-from sim.lockstep import LockstepRobot, VirtualClock
-from sim.model import preset
+from powerbot.control.safety import Limits
+from powerbot.control.velocity import make_velocity_source
+from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+from powerbot.sim.model import preset
 
 CONV_S = 10.0
 LIMITS = os.environ.get("POWERBOT_TEST_LIMITS", "absolute")
@@ -197,8 +197,8 @@ def _wire_setup(faults=()):
 
 
 def test_should_stop_over_the_wire_stops_the_robot():
-    from arcos.commands import encode_command
-    from arcos.constants import Command
+    from powerbot.arcos.commands import encode_command
+    from powerbot.arcos.constants import Command
 
     clock, robot, client, loop, sent = _wire_setup()
     t_stop = clock.now() + 6.0
@@ -217,7 +217,7 @@ def test_should_stop_over_the_wire_stops_the_robot():
 
 
 def test_link_lost_over_the_wire_ends_the_loop_with_the_summary():
-    from arcos.errors import LinkLost
+    from powerbot.arcos.errors import LinkLost
 
     clock, robot, _client, loop, _sent = _wire_setup(faults=["hangup@5"])
     with pytest.raises(LinkLost):

@@ -3,10 +3,10 @@ and the run carries on on its grid (in-process, lockstep on the virtual clock)."
 
 from __future__ import annotations
 
-from control.config import load_config
-from control.daemon import Daemon
-from control.fieldlog import FieldLog, read_log, validate_log
-from control.run import (
+from powerbot.control.config import load_config
+from powerbot.control.daemon import Daemon
+from powerbot.control.fieldlog import FieldLog, read_log, validate_log
+from powerbot.control.run import (
     build_reference,
     controller_factory,
     lockstep_connector,

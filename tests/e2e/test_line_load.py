@@ -9,12 +9,12 @@ import threading
 import pytest
 from structlog.testing import capture_logs
 
-from arcos.client import LINE_LOAD_WARN, ArcosClient
-from arcos.units import line_load
-from sim.faults import FaultInjector
-from sim.firmware import Firmware, FirmwareConfig
-from sim.lockstep import make_plant
-from sim.serve import PtyEndpoint, Server
+from powerbot.arcos.client import LINE_LOAD_WARN, ArcosClient
+from powerbot.arcos.units import line_load
+from powerbot.sim.faults import FaultInjector
+from powerbot.sim.firmware import Firmware, FirmwareConfig
+from powerbot.sim.lockstep import make_plant
+from powerbot.sim.serve import PtyEndpoint, Server
 
 
 def test_line_load_figures():
@@ -61,7 +61,7 @@ def test_saturated_line_is_warned_once(pty_robot, switch, baud, warned):
 
 
 def test_no_baud_no_load():
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock(start=0.0)
     robot = LockstepRobot(clock)

@@ -8,8 +8,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from observer import ElmanConfig, ElmanNetwork, LearningSchedule
-from observer.errors import ObserverConfigError, WeightsFileError
+from powerbot.observer import ElmanConfig, ElmanNetwork, LearningSchedule
+from powerbot.observer.errors import ObserverConfigError, WeightsFileError
 
 PARAMS = ("W_s", "W_c", "b_h", "W_o", "b_o")
 

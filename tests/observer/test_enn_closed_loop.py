@@ -17,10 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from control.paper import run_paper
-from control.references import seed000_circle, seed000_line
-from observer import EnnObserver
-from sim.model import PhysicalParams
+from powerbot.control.paper import run_paper
+from powerbot.control.references import seed000_circle, seed000_line
+from powerbot.observer import EnnObserver
+from powerbot.sim.model import PhysicalParams
 
 PLANT = PhysicalParams()
 

@@ -10,14 +10,14 @@ import math
 import numpy as np
 import pytest
 
-from observer import (
+from powerbot.observer import (
     EnnObserver,
     FiniteDifferenceEstimator,
     KalmanEstimator,
     WheelRates,
     make_estimator,
 )
-from observer.errors import ObserverConfigError, ObserverInputError, WeightsFileError
+from powerbot.observer.errors import ObserverConfigError, ObserverInputError, WeightsFileError
 
 KINDS = ("enn", "kalman", "finite-difference")
 
@@ -75,7 +75,7 @@ def test_enn_noise_rms_below_ten_percent(kit, shape) -> None:
 
 def test_alpha_schedule_filters_noise_better_than_constant_alpha(kit) -> None:
     """The configurable schedule (alpha 0.8 -> 0.1 after 5 s) is what §7.5 asks for."""
-    from observer import LearningSchedule
+    from powerbot.observer import LearningSchedule
 
     track = kit.line(kit.times(25.0, 100.0))
     noisy = track.noisy(1e-3, 1e-3, seed=2)

@@ -21,7 +21,7 @@ import time
 
 import pytest
 
-from arcos.client import ArcosClient
+from powerbot.arcos.client import ArcosClient
 
 AMRISIM = os.environ.get("POWERBOT_AMRISIM")
 pytestmark = [

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from arcos import commands as C
-from arcos.codec import Decoder
-from arcos.packets import Identity, Sip, SyncReply, decode_packet
-from sim.firmware import Firmware, FirmwareConfig
-from sim.lockstep import make_plant
+from powerbot.arcos import commands as C
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.packets import Identity, Sip, SyncReply, decode_packet
+from powerbot.sim.firmware import Firmware, FirmwareConfig
+from powerbot.sim.lockstep import make_plant
 
 
 class Harness:

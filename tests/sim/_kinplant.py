@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from sim._wire import Sensed
+from powerbot.sim._wire import Sensed
 
 
 class KinematicPlant:

@@ -16,11 +16,11 @@ import time
 import pytest
 import serial
 
-from arcos.codec import Decoder
-from arcos.packets import ConfigPacket, Identity, Sip, decode_packet
-from sim.firmware import Firmware, FirmwareConfig, SessionState
-from sim.lockstep import LockstepRobot, VirtualClock, make_plant
-from sim.serve import PtyEndpoint, Server
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.packets import ConfigPacket, Identity, Sip, decode_packet
+from powerbot.sim.firmware import Firmware, FirmwareConfig, SessionState
+from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant
+from powerbot.sim.serve import PtyEndpoint, Server
 
 H = bytes.fromhex
 WMS2 = H("574D53320D")
@@ -41,7 +41,7 @@ SYNC2_REPLY_MOBILESIM_POWERBOT = H(
 
 
 def _int_cmd(cmd: int, value: int) -> bytes:
-    from arcos.commands import encode_command
+    from powerbot.arcos.commands import encode_command
     return encode_command(cmd, value)
 
 

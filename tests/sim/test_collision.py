@@ -12,9 +12,9 @@ import math
 
 import pytest
 
-from arcos.client import ArcosClient
-from sim.lockstep import LockstepRobot, VirtualClock, make_plant
-from sim.world import Wall, World
+from powerbot.arcos.client import ArcosClient
+from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant
+from powerbot.sim.world import Wall, World
 
 WALL_X = 2.0
 _FRONT, _REAR, _HALF_W = 0.369, -0.542, 0.34

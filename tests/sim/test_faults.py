@@ -6,10 +6,10 @@ from __future__ import annotations
 import pytest
 from structlog.testing import capture_logs
 
-from arcos.client import ArcosClient
-from arcos.errors import LinkLost
-from sim.faults import FaultError, FaultInjector, FaultSpec, parse_fault
-from sim.lockstep import LockstepRobot, VirtualClock
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.errors import LinkLost
+from powerbot.sim.faults import FaultError, FaultInjector, FaultSpec, parse_fault
+from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
 
 @pytest.mark.parametrize("text,spec", [

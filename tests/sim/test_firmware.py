@@ -10,13 +10,13 @@ import math
 
 import pytest
 
-from arcos import commands as C
-from arcos.codec import encode_packet
-from arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
-from arcos.params import load_robot_params
-from sim.firmware import FirmwareConfig, SessionState
-from sim.lockstep import make_plant
-from sim.world import Wall, World
+from powerbot.arcos import commands as C
+from powerbot.arcos.codec import encode_packet
+from powerbot.arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
+from powerbot.arcos.params import load_robot_params
+from powerbot.sim.firmware import FirmwareConfig, SessionState
+from powerbot.sim.lockstep import make_plant
+from powerbot.sim.world import Wall, World
 
 from ._harness import Harness
 

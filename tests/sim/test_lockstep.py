@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from arcos.client import ArcosClient
-from arcos.errors import LinkLost
-from sim.firmware import FirmwareConfig
-from sim.lockstep import LockstepRobot, VirtualClock
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.errors import LinkLost
+from powerbot.sim.firmware import FirmwareConfig
+from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
 
 def _connected(clock=None, **kw):

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from sim.model import DynamicModel, PhysicalParams, preset
-from sim.plant import (
+from powerbot.sim.model import DynamicModel, PhysicalParams, preset
+from powerbot.sim.plant import (
     Plant,
     PlantConfig,
     PlantError,
@@ -406,8 +406,8 @@ def test_hold_is_quiet_on_other_presets():
 
 def test_sip_wheel_speeds_read_zero_on_a_stopped_robot():
     """Over the wire (real codecs, lockstep): every SIP after the stop settles reads 0 mm/s."""
-    from arcos.client import ArcosClient
-    from sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     clock = VirtualClock()
     robot = LockstepRobot(clock)

@@ -15,12 +15,12 @@ import time
 import pytest
 import serial
 
-from arcos.client import ArcosClient
-from arcos.errors import LinkLost
-from sim.faults import FaultInjector
-from sim.firmware import Firmware, FirmwareConfig
-from sim.lockstep import make_plant
-from sim.serve import PtyEndpoint, Server, TcpEndpoint
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.errors import LinkLost
+from powerbot.sim.faults import FaultInjector
+from powerbot.sim.firmware import Firmware, FirmwareConfig
+from powerbot.sim.lockstep import make_plant
+from powerbot.sim.serve import PtyEndpoint, Server, TcpEndpoint
 
 
 class Sim:
