@@ -76,7 +76,7 @@ def test_estimator_fed_each_sip_once():
 
 @pytest.mark.parametrize("kind", ["finite-difference", "kalman", "enn"])
 def test_observer_kinds_estimate_wheel_rates_on_a_circle(kind):
-    pytest.importorskip("observer")
+    pytest.importorskip("powerbot.observer")
     # axle on a circle of radius 2 m at 0.5 m/s, SIPs at 10 Hz
     src = make_velocity_source(kind, wheel_radius_m=R, half_track_m=B)
     v, w = 0.5, 0.25
