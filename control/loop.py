@@ -126,7 +126,7 @@ class ControlLoop:
         convergence_s: the summary's tracking error uses ticks with ``t >= convergence_s``.
         first_state_timeout_s: how long ``run`` waits for the first SIP, s.
         wheel_radius_m: for the measured wheel rates in records; None → the velocity source's
-            ``wheel_radius_m``, else the client's ``params``.
+            ``wheel_radius_m`` (every source has one).
         stop_on_fault: end the run (reason ``fault``) on a non-finite command.
         rate_limit: let the safety gate bound accelerations (speed bounds always apply).
     """
@@ -171,23 +171,16 @@ class ControlLoop:
         self.limits = eff
         self._push_limits = limits is not None
         self.gate = SafetyGate(eff, rate_limit=rate_limit)
-        self.wheel_radius_m = self._resolve_wheel_radius(wheel_radius_m)
+        self.wheel_radius_m = float(wheel_radius_m if wheel_radius_m is not None
+                                    else velocity_source.wheel_radius_m)
+        if not (math.isfinite(self.wheel_radius_m) and self.wheel_radius_m > 0):
+            raise LoopError(f"wheel_radius_m: expected a finite number > 0, found "
+                            f"{self.wheel_radius_m!r}")
         self.summary: LoopSummary | None = None
         self.last_record: TickRecord | None = None
         self._reset_stats()
 
     # ------------------------------------------------------------------ setup helpers
-    def _resolve_wheel_radius(self, given: float | None) -> float:
-        if given is not None:
-            return float(given)
-        for obj, attr in ((self.velocity_source, "wheel_radius_m"),
-                          (getattr(self.client, "params", None), "wheel_radius_m"),
-                          (getattr(self.controller, "params", None), "wheel_radius_m")):
-            value = getattr(obj, attr, None) if obj is not None else None
-            if isinstance(value, (int, float)) and value > 0:
-                return float(value)
-        return math.nan
-
     def _reset_stats(self) -> None:
         self.ticks = 0
         self.overruns = 0

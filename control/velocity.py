@@ -16,9 +16,13 @@ Imports: ``observer`` (lazily, so ``sip`` works without it), stdlib.
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from powerbot.control.errors import ControlError
+
+if TYPE_CHECKING:
+    from powerbot.arcos.units import RobotState
+    from powerbot.observer.base import VelocityEstimator
 
 __all__ = [
     "VELOCITY_KINDS",
@@ -37,9 +41,17 @@ class VelocitySourceError(ControlError, ValueError):
 
 
 class VelocitySource(Protocol):
-    """What the loop calls each tick."""
+    """What the loop calls each tick.
 
-    def update(self, state: Any) -> tuple[float, float]:
+    Every source knows the drive geometry it converts with, so the loop (and its records'
+    measured wheel rates) takes the wheel radius from the source it was given, for every
+    controller (the radius used to be probed on the controller, and was NaN for Kanayama).
+    """
+
+    wheel_radius_m: float
+    half_track_m: float
+
+    def update(self, state: RobotState) -> tuple[float, float]:
         """Wheel rates ``(w_r, w_l)`` in rad/s for the latest ``RobotState``."""
         ...
 
@@ -64,7 +76,7 @@ class SipVelocitySource:
         self.wheel_radius_m = float(wheel_radius_m)
         self.half_track_m = float(half_track_m)
 
-    def update(self, state: Any) -> tuple[float, float]:
+    def update(self, state: RobotState) -> tuple[float, float]:
         r = self.wheel_radius_m
         return (float(state.right_m_s) / r, float(state.left_m_s) / r)
 
@@ -78,16 +90,21 @@ class EstimatorVelocitySource:
     Args:
         estimator: an object with ``update(t_s, x_m, y_m, th_rad) -> WheelRates`` and
             ``reset()`` (see ``docs/interfaces.md``, observer).
+        wheel_radius_m, half_track_m: the geometry the estimator was built with, m.
         kind: its name, for logs.
     """
 
-    def __init__(self, estimator: Any, *, kind: str = "estimator") -> None:
+    def __init__(self, estimator: VelocityEstimator, *, wheel_radius_m: float,
+                 half_track_m: float, kind: str = "estimator") -> None:
+        _check_geometry(wheel_radius_m, half_track_m)
         self.estimator = estimator
+        self.wheel_radius_m = float(wheel_radius_m)
+        self.half_track_m = float(half_track_m)
         self.kind = kind
         self._last_t: float | None = None
         self._last: tuple[float, float] = (0.0, 0.0)
 
-    def update(self, state: Any) -> tuple[float, float]:
+    def update(self, state: RobotState) -> tuple[float, float]:
         t = float(state.t_s)
         if self._last_t is not None and t <= self._last_t:
             return self._last  # same SIP as last tick (or out of order): no new information
@@ -103,7 +120,7 @@ class EstimatorVelocitySource:
 
 
 def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: float,
-                         **kw: Any) -> VelocitySource:
+                         **kw: object) -> VelocitySource:
     """Build a velocity source by name.
 
     Args:
@@ -127,4 +144,5 @@ def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: floa
     from powerbot.observer import make_estimator  # lazy: observer is optional for the 'sip' source
 
     est = make_estimator(kind, wheel_radius_m=wheel_radius_m, half_track_m=half_track_m, **kw)
-    return EstimatorVelocitySource(est, kind=kind)
+    return EstimatorVelocitySource(est, wheel_radius_m=wheel_radius_m,
+                                   half_track_m=half_track_m, kind=kind)

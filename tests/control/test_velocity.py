@@ -64,7 +64,7 @@ class CountingEstimator:
 
 def test_estimator_fed_each_sip_once():
     est = CountingEstimator()
-    src = EstimatorVelocitySource(est, kind="fake")
+    src = EstimatorVelocitySource(est, wheel_radius_m=0.1, half_track_m=0.3, kind="fake")
     s1, s2 = State(0.1, 1, 2, 0.3), State(0.2, 1.1, 2, 0.3)
     assert src.update(s1) == (1.0, -1.0)
     assert src.update(s1) == (1.0, -1.0)  # same SIP again: no new step
