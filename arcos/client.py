@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import signal
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from typing import Any, Self
 import structlog
 
 from . import commands as cmds
+from .clock import Clock, MonotonicClock
 from .codec import Decoder, Packet
 from .connection import (
     Closed,
@@ -56,6 +56,8 @@ from .connection import (
 )
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
 from .transport import Transport, open_transport
+from .packets import ConfigPacket, Identity
+from .params import RobotParams
 from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
 
 __all__ = ["ArcosClient", "ClientStats", "Limits", "MonotonicClock"]
@@ -70,14 +72,6 @@ _CLOSE_WAIT_LIMIT_S = 2.0  # never spend longer than this shutting down
 DEFAULT_SIP_CYCLE_MS = 100  # ARCOS default SIP cycle, when CONFIG does not say (§4.1)
 #: above this fraction of the serial line, the SIP stream is warned about (once per session)
 LINE_LOAD_WARN = 0.9
-
-
-class MonotonicClock:
-    """The default clock: :func:`time.monotonic`."""
-
-    @staticmethod
-    def now() -> float:
-        return time.monotonic()
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,8 +134,8 @@ class ArcosClient:
         self,
         transport: Transport | str,
         *,
-        clock: Any = None,
-        params: Any = None,
+        clock: Clock | None = None,
+        params: RobotParams | None = None,
         link_timeout_s: float = 2.0,
         keepalive_s: float = 0.5,
         on_rx: Callable[[Packet, float], None] | None = None,
@@ -156,18 +150,18 @@ class ArcosClient:
             url = url or transport
             transport = open_transport(transport)
         self.transport = transport
-        self.url = url or getattr(transport, "url", None) or repr(transport)
+        self.url = url or transport.url
         self._clock = clock if clock is not None else MonotonicClock()
         self.connect_timeout_s = connect_timeout_s
         self.stop_timeout_s = stop_timeout_s
         self.on_rx, self.on_tx, self.on_sip = on_rx, on_tx, on_sip
-        serial_link = bool(getattr(transport, "is_serial", False))
+        serial_link = transport.is_serial
         # No inter-byte timeout in the decoder: single-threaded, we stamp bytes when we read
         # them, not when they arrived, so a slow application between two reads of one packet
         # would look like a mid-packet stall (§1.4) and lose a good SIP. A genuinely broken
         # packet still fails its checksum and the decoder resynchronises on the next header.
         self._conn = Connection(
-            serial=serial_link, baud=getattr(transport, "baud", 9600) if serial_link else None,
+            serial=serial_link, baud=transport.baud if serial_link else None,
             link_timeout_s=link_timeout_s, keepalive_s=keepalive_s, params=params,
             switch_baud=switch_baud, decoder=Decoder(inter_byte_timeout_s=math.inf),
         )
@@ -187,7 +181,8 @@ class ArcosClient:
         self._sigterm_installed = False
 
     @classmethod
-    def open(cls, url: str, *, baud: int = 9600, clock: Any = None, **kw: Any) -> ArcosClient:
+    def open(cls, url: str, *, baud: int = 9600, clock: Clock | None = None,
+             **kw: Any) -> ArcosClient:  # Any: keyword options forwarded to __init__
         """Open ``url`` with :func:`open_transport` at ``baud`` and wrap it (not connected yet).
 
         Raises:
@@ -197,17 +192,17 @@ class ArcosClient:
 
     # --- properties ----------------------------------------------------------------------
     @property
-    def identity(self) -> Any:
+    def identity(self) -> Identity | None:
         """The SYNC2 identity (``arcos.packets.Identity``), once known."""
         return self._conn.identity
 
     @property
-    def config(self) -> Any:
+    def config(self) -> ConfigPacket | None:
         """The robot's CONFIG packet (``arcos.packets.ConfigPacket``), or ``None``."""
         return self._conn.config
 
     @property
-    def params(self) -> Any:
+    def params(self) -> RobotParams | None:
         """The robot parameters in use (``arcos.params.RobotParams``), once connected."""
         return self._conn.params
 

@@ -55,7 +55,7 @@ import enum
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import structlog
 
@@ -63,7 +63,10 @@ from . import commands as cmds
 from .codec import Decoder, Packet, encode_packet
 from .constants import HEADER, HOSTBAUD_CODES, SIP_TYPES, Command, PacketType
 from .errors import ArcosError, LinkLost
-from .packets import decode_packet
+from .packets import ConfigPacket, Identity, ServerPacket, Sip, decode_packet
+
+if TYPE_CHECKING:
+    from .params import RobotParams
 
 __all__ = [
     "TRANSITIONS",
@@ -177,33 +180,33 @@ class PacketReceived(Event):
     ``arcos.packets.decode_packet``."""
 
     packet: Packet
-    decoded: Any
+    decoded: ServerPacket
     t_s: float
 
 
 @dataclass(frozen=True, slots=True)
 class IdentityReceived(Event):
-    identity: Any  # arcos.packets.Identity
+    identity: Identity
 
 
 @dataclass(frozen=True, slots=True)
 class ConfigReceived(Event):
-    config: Any  # arcos.packets.ConfigPacket
+    config: ConfigPacket
     t_s: float
 
 
 @dataclass(frozen=True, slots=True)
 class SipReceived(Event):
-    sip: Any  # arcos.packets.Sip (raw units)
+    sip: Sip  # raw units
     packet: Packet
     t_s: float
 
 
 @dataclass(frozen=True, slots=True)
 class Connected(Event):
-    identity: Any
-    config: Any  # None when the robot never answered CONFIG
-    params: Any  # arcos.params.RobotParams
+    identity: Identity
+    config: ConfigPacket | None  # None when the robot never answered CONFIG
+    params: RobotParams
     baud: int | None  # line speed in use (None on links without one)
 
 
@@ -250,7 +253,7 @@ class ConnectionStats:
     unexpected: Counter[str] = field(default_factory=Counter)  # "SYNC1 answered with id 0x32"
 
 
-def _default_params_loader(subclass: str | None) -> Any:
+def _default_params_loader(subclass: str | None) -> RobotParams:
     from .params import load_robot_params  # pure; imported late so tests can inject params
 
     return load_robot_params(subclass)
@@ -290,8 +293,8 @@ class Connection:
         baud: int | None = 9600,
         link_timeout_s: float = 2.0,
         keepalive_s: float = 0.5,
-        params: Any = None,
-        params_loader: Callable[[str | None], Any] | None = None,
+        params: RobotParams | None = None,
+        params_loader: Callable[[str | None], RobotParams] | None = None,
         switch_baud: bool = True,
         close_burst: bool = True,
         decoder: Decoder | None = None,
@@ -307,9 +310,9 @@ class Connection:
         self.close_burst = close_burst
         self.decoder = decoder if decoder is not None else Decoder()
         self.stats = ConnectionStats()
-        self.identity: Any = None
-        self.config: Any = None
-        self.params: Any = params
+        self.identity: Identity | None = None
+        self.config: ConfigPacket | None = None
+        self.params: RobotParams | None = params
         self._params_given = params is not None
         self._params_loader = params_loader or _default_params_loader
         self.state = State.IDLE
@@ -468,7 +471,7 @@ class Connection:
         out.append(LinkDown(reason))
 
     # --- internals: packets ---------------------------------------------------------------
-    def _decode(self, pkt: Packet) -> Any:
+    def _decode(self, pkt: Packet) -> ServerPacket:
         return decode_packet(pkt)
 
     def _on_packet(self, out: list[Event], pkt: Packet, now: float) -> None:
@@ -496,8 +499,9 @@ class Connection:
         if pkt.type in SIP_TYPES:
             self._last_sip = now
             self.stats.sips += 1
-            out.append(SipReceived(decoded, pkt, now))
-        elif pkt.type == PacketType.CONFIG:
+            if isinstance(decoded, Sip):
+                out.append(SipReceived(decoded, pkt, now))
+        elif isinstance(decoded, ConfigPacket):
             self.config = decoded
             out.append(ConfigReceived(decoded, now))
         if st is State.CONFIG and pkt.type == PacketType.CONFIG:
@@ -514,7 +518,8 @@ class Connection:
                 self._step = step + 1
                 self._goto(State.SYNC_PAUSE, now + SYNC_PAUSE_S)
                 return
-            self.identity = decode_packet(pkt)
+            ident = decode_packet(pkt)
+            self.identity = ident if isinstance(ident, Identity) else Identity("", "", "")
             log.info("arcos identity", identity=repr(self.identity))
             out.append(IdentityReceived(self.identity))
             self._goto(State.OPEN_PAUSE, now + OPEN_PAUSE_S)
@@ -611,9 +616,9 @@ class Connection:
         if not self._params_given:
             self.params = self._params_loader(_subclass_of(self.identity))
         # accessory packet streams the param file asks for (§4.2 step 4; false for PowerBot)
-        if getattr(self.params, "request_io_packets", False):
+        if self.params is not None and self.params.request_io_packets:
             self._emit_send(out, cmds.iorequest(2), "IOREQUEST", now)
-        if getattr(self.params, "request_encoder_packets", False):
+        if self.params is not None and self.params.request_encoder_packets:
             self._emit_send(out, cmds.encoder(2), "ENCODER", now)
         self._goto(State.CONFIG, min(now + CONFIG_RETRY_S, now + CONFIG_GIVE_UP_S))
         self._emit_send(out, cmds.config_request(1), "CONFIG", now)
@@ -634,9 +639,9 @@ class Connection:
         if not (self.serial and self.switch_baud and self.config is not None
                 and self.baud is not None):
             return None
-        if getattr(self.config, "auto_baud", None) != 2:  # ARIA switches only on AutoBaud 2
+        if self.config.auto_baud != 2:  # ARIA switches only on AutoBaud 2
             return None
-        target = getattr(self.params, "switch_to_baud", 0) or 0
+        target = self.params.switch_to_baud if self.params is not None else 0
         if target not in HOSTBAUD_CODES or target <= self.baud:
             return None
         return int(target)
@@ -670,6 +675,7 @@ class Connection:
         self._last_sip = max(self._last_sip, now)  # ARIA resets its timeout clocks here
         log.info("arcos connected", identity=repr(self.identity), baud=self.baud,
                  config=self.config is not None)
+        assert self.identity is not None and self.params is not None  # set by SYNC2 and OPEN
         out.append(Connected(self.identity, self.config, self.params, self.baud))
         self._set_connected_deadline()
 
@@ -718,9 +724,7 @@ class Connection:
         return tried, heard
 
 
-def _subclass_of(identity: Any) -> str | None:
-    for attr in ("subclass", "subtype", "robot_subclass"):
-        v = getattr(identity, attr, None)
-        if v:
-            return str(v).lower()
-    return None
+def _subclass_of(identity: Identity | None) -> str | None:
+    if identity is None or not identity.subclass:
+        return None
+    return identity.subclass.lower()

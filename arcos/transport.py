@@ -51,7 +51,18 @@ _READ_CHUNK = 4096
 
 @runtime_checkable
 class Transport(Protocol):
-    """What the client needs from a link (docs/interfaces.md, ``arcos.transport``)."""
+    """What the client needs from a link (docs/interfaces.md, ``arcos.transport``).
+
+    ``url`` names the link in messages; ``is_serial`` is true for a line with a baud rate (a
+    device or a pty: the client then does WMS2, the CLOSE burst and the HOSTBAUD switch);
+    ``baud`` is that line's current speed (ignored when ``is_serial`` is false).
+    """
+
+    url: str
+    is_serial: bool
+
+    @property
+    def baud(self) -> int: ...
 
     def write(self, data: bytes) -> None:
         """Write all of ``data``; raise :class:`LinkLost` if the peer has gone."""

@@ -101,7 +101,7 @@ def _run_one(label: str, period_s: float, sip_cycle_s: float, phase_s: float) ->
     import structlog
 
     from powerbot.arcos.client import ArcosClient
-    from powerbot.control.clock import MonotonicClock
+    from powerbot.arcos.clock import MonotonicClock
     from powerbot.control.kanayama import KanayamaController
     from powerbot.control.loop import ControlLoop
     from powerbot.control.references import seed000_circle_compact

@@ -49,7 +49,7 @@ from typing import Any
 import structlog
 
 from powerbot.arcos.errors import LinkLost
-from powerbot.control.clock import Clock
+from powerbot.arcos.clock import Clock
 from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord, TimingStats
 from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate

@@ -416,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
             extra["url"] = "lockstep"
             extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
-            from powerbot.control.clock import MonotonicClock
+            from powerbot.arcos.clock import MonotonicClock
 
             clock = MonotonicClock()
             url = cfg.link.url

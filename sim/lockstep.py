@@ -137,6 +137,8 @@ class LockstepTransport:
         self._seq = 0
         self.closed = False
         self.lost = False
+        self.url = "lockstep://"
+        self.is_serial = False  # an in-memory link: no baud, no WMS2, no HOSTBAUD
         self.baud = 9600
         self.bytes_in = 0
         self.bytes_out = 0

@@ -23,6 +23,7 @@ PROJECT = ("arcos", "control", "observer", "sim")
 ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
+    "arcos.clock",
 }
 #: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
 CONTROL_EMBEDS_SIM = {"control.run"}

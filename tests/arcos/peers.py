@@ -283,6 +283,7 @@ class PeerTransport:
                  baud: int = 9600) -> None:
         self.peer = peer
         self.clock = clock
+        self.url = "peer://scripted"
         self.is_serial = is_serial
         self.baud = baud
         self.writes: list[tuple[float, bytes]] = []

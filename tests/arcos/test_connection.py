@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+import dataclasses
 
 import pytest
 
+from powerbot.arcos.params import load_robot_params
 from powerbot.arcos import commands as cmds
 from powerbot.arcos.codec import Decoder
 from powerbot.arcos.commands import decode_command
@@ -31,7 +32,7 @@ from powerbot.arcos.errors import ArcosError, LinkLost
 from .peers import PeerScript, ScriptedPeer, deliver, make_config, pump
 
 T0 = 100.0
-PARAMS = SimpleNamespace(switch_to_baud=38400, subclass="powerbot")
+PARAMS = dataclasses.replace(load_robot_params("powerbot"), switch_to_baud=38400)
 
 
 def _conn(**kw) -> Connection:
@@ -385,8 +386,8 @@ def test_setbaud_events_only_on_serial():
 
 
 def test_params_asking_for_encoder_and_io_packets_get_them_after_open():
-    params = SimpleNamespace(switch_to_baud=0, request_io_packets=True,
-                             request_encoder_packets=True)
+    params = dataclasses.replace(PARAMS, switch_to_baud=0, request_io_packets=True,
+                                 request_encoder_packets=True)
     conn, peer, evs, tx, _, _ = _run(params=params)
     names = _sent_names(tx)
     assert names[3:7] == ["OPEN", "IOREQUEST", "ENCODER", "CONFIG"]

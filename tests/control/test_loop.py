@@ -15,7 +15,7 @@ import structlog
 from structlog.testing import capture_logs
 
 from powerbot.arcos.errors import LinkLost
-from powerbot.control.clock import ManualClock
+from powerbot.arcos.clock import ManualClock
 from powerbot.control.loop import ControlLoop, LoopError, extrapolate_pose, sip_cycle_from_config
 from powerbot.control.records import TickRecord
 from powerbot.control.safety import Limits

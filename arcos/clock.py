@@ -1,6 +1,8 @@
-"""Clocks for the control loop: the ``Clock`` protocol, real monotonic time and a manual clock.
+"""Clocks: the ``Clock`` protocol, real monotonic time and a manual clock.
 
-Owns time for everything in ``control`` that is scheduled: logic never calls ``time.time()``
+Owns time for everything that is scheduled (the client, the control loop, the simulator's
+lockstep runner all take a ``Clock``; it lives in ``arcos`` so that every package may import
+it): logic never calls ``time.time()``
 or ``time.monotonic()`` directly, it is handed a clock. Three implementations share one shape
 (``now()``, ``sleep_until(t)``, ``sleep(dt)``, all in seconds on a monotonic axis):
 

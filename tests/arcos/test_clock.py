@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from powerbot.control.clock import Clock, ManualClock, MonotonicClock
+from powerbot.arcos.clock import Clock, ManualClock, MonotonicClock
 
 
 def test_monotonic_sleep_until_is_absolute_and_never_early():
