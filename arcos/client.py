@@ -37,6 +37,7 @@ from typing import Any, Self
 import structlog
 
 from . import commands as cmds
+from .angles import wrap_angle
 from .clock import Clock, MonotonicClock
 from .codec import Decoder, Packet
 from .connection import (
@@ -336,7 +337,7 @@ class ArcosClient:
 
     def set_heading(self, th_rad: float) -> None:
         """Absolute heading in the odometry frame of :attr:`state` (HEAD, −180…180°)."""
-        th = math.atan2(math.sin(_finite("HEAD", th_rad)), math.cos(th_rad))
+        th = wrap_angle(_finite("HEAD", th_rad))
         self._send(cmds.head(th), "HEAD", sticky=True)
 
     def set_delta_heading(self, dth_rad: float) -> None:

@@ -196,13 +196,13 @@ class _OdometryStart:
         return self.c * x - self.s * y, self.s * x + self.c * y
 
     def sample(self, t: float):
-        import math
+        from powerbot.arcos.angles import wrap_angle
 
         r = self.ref.sample(t)
         x, y = self._v(r.x_m, r.y_m)
         vx, vy = self._v(r.vx_m_s, r.vy_m_s)
         ax, ay = self._v(r.ax_m_s2, r.ay_m_s2)
-        th = math.atan2(math.sin(r.th_rad + self.dth), math.cos(r.th_rad + self.dth))
+        th = wrap_angle(r.th_rad + self.dth)
         return type(r)(t=r.t, x_m=x + self.dx, y_m=y + self.dy, vx_m_s=vx, vy_m_s=vy,
                        ax_m_s2=ax, ay_m_s2=ay, th_rad=th, v_m_s=r.v_m_s, w_rad_s=r.w_rad_s,
                        finished=r.finished)

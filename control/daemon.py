@@ -31,6 +31,7 @@ from typing import Any
 
 import structlog
 
+from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.client import LINE_LOAD_WARN
 from powerbot.arcos.constants import Command, PacketType, command_names
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
@@ -148,7 +149,7 @@ class FramedReference:
         x, y = f.point(s.x_m, s.y_m)
         vx, vy = f.vector(s.vx_m_s, s.vy_m_s)
         ax, ay = f.vector(s.ax_m_s2, s.ay_m_s2)
-        th = math.atan2(math.sin(s.th_rad + f.dth), math.cos(s.th_rad + f.dth))
+        th = wrap_angle(s.th_rad + f.dth)
         return type(s)(t=s.t, x_m=x, y_m=y, vx_m_s=vx, vy_m_s=vy, ax_m_s2=ax, ay_m_s2=ay,
                        th_rad=th, v_m_s=s.v_m_s, w_rad_s=s.w_rad_s,
                        **({"finished": s.finished} if hasattr(s, "finished") else {}))

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import structlog
 
+from powerbot.arcos.angles import wrap_angle
 from powerbot.control.errors import ControlError
 from powerbot.control.references import RefSample
 from powerbot.control.safety import Limits, SafetyGate
@@ -52,12 +53,6 @@ Pose = tuple[float, float, float]
 class ControllerError(ControlError, ValueError):
     """A controller was built or driven outside its conditions (what was expected, what
     was found). Shared by the Kanayama and linearizing controllers."""
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    w = math.atan2(math.sin(a), math.cos(a))
-    return math.pi if w == -math.pi else w
 
 
 @dataclass(frozen=True, slots=True)

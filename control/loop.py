@@ -48,6 +48,7 @@ from typing import Any
 
 import structlog
 
+from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import Clock
 from powerbot.control.errors import ControlError
@@ -89,7 +90,7 @@ def extrapolate_pose(x: float, y: float, th: float, v: float, w: float, dt: floa
     radius = v / w
     return (x + radius * (math.sin(th + dth) - math.sin(th)),
             y - radius * (math.cos(th + dth) - math.cos(th)),
-            math.atan2(math.sin(th + dth), math.cos(th + dth)))
+            wrap_angle(th + dth))
 
 
 def _never() -> bool:

@@ -31,6 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.control.errors import ControlError
 
 __all__ = [
@@ -131,12 +132,6 @@ class InitialPose:
             return (self.x_m, self.y_m, self.th_rad)
         c, s = math.cos(self.th_rad), math.sin(self.th_rad)
         return (self.x_m + com_offset_m * c, self.y_m + com_offset_m * s, self.th_rad)
-
-
-def _wrap(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    w = math.atan2(math.sin(a), math.cos(a))
-    return math.pi if w == -math.pi else w
 
 
 class Reference:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from powerbot.arcos.angles import wrap_angle  # the project's one wrap, (-pi, pi]
+
 __all__ = [
     "body_finite_difference",
     "body_rates",
@@ -20,12 +22,6 @@ __all__ = [
     "wrap_angle",
 ]
 
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (a_rad + math.pi) % _TWO_PI - math.pi
 
 
 def wheel_rates(

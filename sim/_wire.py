@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.packets import (
     ConfigPacket,
     EncoderPacket,
@@ -111,7 +112,7 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     right_raw = _clip16(right * 1000.0 / conv.vel_conv)
     moving = max(abs(left), abs(right)) >= PlantPort.REST_M_S   # quantisation/noise is not motion
     typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
-    th_counts = _clip16(math.remainder(th, 2 * math.pi) / conv.angle_conv_rad)
+    th_counts = _clip16(wrap_angle(th) / conv.angle_conv_rad)
     pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))
                   for n, r in sonar)
     stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0) | (bumpers & 0xFEFE)

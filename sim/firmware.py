@@ -62,6 +62,7 @@ from typing import Any
 
 import structlog
 
+from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.arcos.codec import Decoder, Packet, encode_packet
 from powerbot.arcos.commands import ClientCommand, decode_command, split_2bytes
 from powerbot.arcos.constants import Command
@@ -186,10 +187,6 @@ class FirmwareStats:
 def _load_params(subclass: str) -> Any:
     """The ``arcos.params.RobotParams`` ARIA would load for ``subclass`` (spec §4.2 step 4)."""
     return load_robot_params(subclass)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class Firmware:

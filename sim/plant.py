@@ -56,6 +56,7 @@ from typing import Any
 
 import structlog
 
+from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.sim.model import (
     DynamicModel,
     PhysicalParams,
@@ -342,10 +343,6 @@ def _ramp(cur: float, target: float, up: float, down: float, dt: float) -> float
 
 def _clamp(x: float, lim: float) -> float:
     return lim if x > lim else max(x, -lim)
-
-
-def _wrap(a: float) -> float:
-    return math.remainder(a, 2 * math.pi)
 
 
 _SIDES = ("right", "left")

@@ -2,7 +2,8 @@
 
 - ``arcos`` imports no other project package; only ``arcos.params`` may import yaml;
   its pure modules import no I/O (serial, socket, select, os-level pty, subprocess).
-- ``observer`` imports numpy and the standard library only.
+- ``observer`` imports numpy, the standard library and ``arcos.angles`` (the project's one
+  angle wrap) only.
 - ``sim`` imports only ``arcos``'s pure modules (never client/transport/probe) and never
   ``control`` or ``observer``; ``sim.model`` imports no project package at all.
 - ``control`` imports ``sim.model`` (the controller's internal model); only ``control.run``
@@ -23,8 +24,10 @@ PROJECT = ("arcos", "control", "observer", "sim")
 ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
-    "arcos.clock",
+    "arcos.clock", "arcos.angles",
 }
+#: the one angle convention is shared by every package, observer included
+OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
 #: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
 CONTROL_EMBEDS_SIM = {"control.run"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
@@ -113,8 +116,9 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
             bad.append(f"{modname} imports {imp} (nothing imports control)")
         if top == "arcos" and target != "arcos":
             bad.append(f"{modname} imports {imp} (arcos imports no other project package)")
-        if top == "observer" and target != "observer":
-            bad.append(f"{modname} imports {imp} (observer imports no project package)")
+        if top == "observer" and target != "observer" and imp not in OBSERVER_MAY:
+            bad.append(f"{modname} imports {imp} (observer imports no project package but "
+                       f"{sorted(OBSERVER_MAY)})")
         if top == "sim":
             if target in ("observer", "control"):
                 bad.append(f"{modname} imports {imp} (sim may import only arcos' pure modules)")
@@ -151,3 +155,8 @@ def test_checker_catches_violations(tmp_path):
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)
+    a = tmp_path / "a.py"
+    a.write_text("from powerbot.arcos.angles import wrap_angle\nfrom powerbot.arcos import units\n")
+    bad = _violations("observer.enn", a)
+    assert [v for v in bad if v.startswith("observer.enn imports arcos.units ")]
+    assert not [v for v in bad if v.startswith("observer.enn imports arcos.angles")]
