@@ -57,6 +57,7 @@ from .connection import (
 )
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
 from .transport import Transport, open_transport
+from .limits import Limits, compute_limits
 from .packets import ConfigPacket, Identity
 from .params import RobotParams
 from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
@@ -65,27 +66,11 @@ __all__ = ["ArcosClient", "ClientStats", "Limits", "MonotonicClock"]
 
 log = structlog.get_logger(__name__)
 
-_VEL_WIRE_MAX_M_S = 32.767  # int16 mm/s (spec §2)
 _MOVE_WIRE_MAX_M = 32.767
-_DEFAULT_ACCEL_TOP_M_S2 = 1.0  # ARIA's absolute accel when no CONFIG arrives (§6.1)
-_DEFAULT_ROT_ACCEL_TOP_RAD_S2 = math.radians(100.0)
 _CLOSE_WAIT_LIMIT_S = 2.0  # never spend longer than this shutting down
 DEFAULT_SIP_CYCLE_MS = 100  # ARCOS default SIP cycle, when CONFIG does not say (§4.1)
 #: above this fraction of the serial line, the SIP stream is warned about (once per session)
 LINE_LOAD_WARN = 0.9
-
-
-@dataclass(frozen=True, slots=True)
-class Limits:
-    """Command limits in SI, as the client clamps to them (absolute ``*_top`` and current)."""
-
-    v_top_m_s: float
-    v_max_m_s: float
-    w_top_rad_s: float
-    w_max_rad_s: float
-    accel_top_m_s2: float
-    rot_accel_top_rad_s2: float
-    wheel_max_m_s: float  # VEL2: min(v_max, 127 × Vel2Divisor)
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,8 +154,7 @@ class ArcosClient:
         self._unwrapper = OdometryUnwrapper()
         self._state: RobotState | None = None
         self._limits: Limits | None = None
-        self._user_v_max: float | None = None
-        self._user_w_max: float | None = None
+        self._user_limits: dict[str, float] = {}  # current fields set by SETV/SETRV/SETA/SETRA
         self._m = _Mutable()
         self._lost: str | None = None
         self._failed: HandshakeFailed | None = None
@@ -374,11 +358,11 @@ class ArcosClient:
         out = b""
         if v_max_m_s is not None:
             v = self._clamp("SETV", abs(v_max_m_s), lim.v_top_m_s)
-            self._user_v_max = v
+            self._user_limits["v_max_m_s"] = v
             out += cmds.setv(v)
         if w_max_rad_s is not None:
             w = self._clamp("SETRV", abs(w_max_rad_s), lim.w_top_rad_s)
-            self._user_w_max = w
+            self._user_limits["w_max_rad_s"] = w
             out += cmds.setrv(w)
         self._recompute_limits()
         if out:
@@ -392,15 +376,22 @@ class ArcosClient:
         lim = self._lim()
         out = b""
         if accel_m_s2 is not None:
-            out += cmds.seta(self._clamp("SETA", abs(accel_m_s2), lim.accel_top_m_s2))
+            a = self._clamp("SETA", abs(accel_m_s2), lim.accel_top_m_s2)
+            self._user_limits["accel_m_s2"] = a
+            out += cmds.seta(a)
         if decel_m_s2 is not None:
-            out += cmds.seta(-self._clamp("SETA", abs(decel_m_s2), lim.accel_top_m_s2))
+            d = self._clamp("SETA", abs(decel_m_s2), lim.accel_top_m_s2)
+            self._user_limits["decel_m_s2"] = d
+            out += cmds.seta(-d)
         if rot_accel_rad_s2 is not None:
-            out += cmds.setra(self._clamp("SETRA", abs(rot_accel_rad_s2),
-                                          lim.rot_accel_top_rad_s2))
+            ra = self._clamp("SETRA", abs(rot_accel_rad_s2), lim.rot_accel_top_rad_s2)
+            self._user_limits["rot_accel_rad_s2"] = ra
+            out += cmds.setra(ra)
         if rot_decel_rad_s2 is not None:
-            out += cmds.setra(-self._clamp("SETRA", abs(rot_decel_rad_s2),
-                                           lim.rot_accel_top_rad_s2))
+            rd = self._clamp("SETRA", abs(rot_decel_rad_s2), lim.rot_accel_top_rad_s2)
+            self._user_limits["rot_decel_rad_s2"] = rd
+            out += cmds.setra(-rd)
+        self._recompute_limits()
         if out:
             self._send(out, "accel limits")
 
@@ -617,43 +608,13 @@ class ArcosClient:
         return clamped
 
     def _vel2_divisor(self) -> float:
-        return float(getattr(self._conn.params, "vel2_divisor", 20) or 20)
+        params = self._conn.params
+        return params.vel2_divisor if params is not None and params.vel2_divisor > 0 else 20.0
 
     def _recompute_limits(self) -> None:
         self._limits = compute_limits(self._conn.config, self._conn.params,
-                                      self._user_v_max, self._user_w_max,
-                                      self._vel2_divisor())
-
-
-def compute_limits(config: Any, params: Any, user_v_max: float | None = None,
-                   user_w_max: float | None = None, vel2_divisor: float = 20) -> Limits:
-    """Limits as ARIA derives them (spec §6.1): absolute maxima from CONFIG *Top* fields (or
-    the param file's MaxVelocity/MaxRVelocity without CONFIG), current maxima from CONFIG's
-    TransVelMax/RotVelMax overridden by non-zero param-file values, then any user limit."""
-
-    def cfg(name: str) -> float:
-        v = getattr(config, name, None) if config is not None else None
-        return float(v) if v else 0.0
-
-    def par(name: str) -> float:
-        v = getattr(params, name, None) if params is not None else None
-        return float(v) if v else 0.0
-
-    v_top = cfg("trans_vel_top") / 1000.0 or par("max_vel_m_s") or _VEL_WIRE_MAX_M_S
-    w_top = math.radians(cfg("rot_vel_top")) or par("max_rot_vel_rad_s") or math.pi
-    v_max = par("trans_vel_max_m_s") or cfg("trans_vel_max") / 1000.0 or v_top
-    w_max = par("rot_vel_max_rad_s") or math.radians(cfg("rot_vel_max")) or w_top
-    if user_v_max is not None:
-        v_max = user_v_max
-    if user_w_max is not None:
-        w_max = user_w_max
-    v_top = min(v_top, _VEL_WIRE_MAX_M_S)
-    v_max = min(v_max, v_top)
-    w_max = min(w_max, w_top)
-    a_top = cfg("trans_accel_top") / 1000.0 or _DEFAULT_ACCEL_TOP_M_S2
-    ra_top = math.radians(cfg("rot_accel_top")) or _DEFAULT_ROT_ACCEL_TOP_RAD_S2
-    wheel = min(v_max, 127 * vel2_divisor / 1000.0)
-    return Limits(v_top, v_max, w_top, w_max, a_top, ra_top, wheel)
+                                      user=self._user_limits,
+                                      vel2_divisor=self._vel2_divisor())
 
 
 def _finite(command: str, value: float) -> float:

@@ -105,7 +105,6 @@ def _run_one(label: str, period_s: float, sip_cycle_s: float, phase_s: float) ->
     from powerbot.control.kanayama import KanayamaController
     from powerbot.control.loop import ControlLoop
     from powerbot.control.references import seed000_circle_compact
-    from powerbot.control.safety import Limits
     from powerbot.control.velocity import make_velocity_source
     from powerbot.sim.model import preset
 
@@ -121,7 +120,7 @@ def _run_one(label: str, period_s: float, sip_cycle_s: float, phase_s: float) ->
             client.connect(timeout_s=10.0)
             client.enable_motors(True)
             client.poll(0.3)
-            limits = Limits.from_robot(client.params, client.config)
+            limits = client.limits
             ctrl = KanayamaController(limits=limits, wheel_radius_m=params.wheel_radius_m,
                                       half_track_m=params.half_track_m)
             st = client.state

@@ -172,7 +172,6 @@ def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float
     from powerbot.arcos.client import ArcosClient
     from powerbot.control.linearizing import LinearizingController, LinearizingGains
     from powerbot.control.loop import ControlLoop
-    from powerbot.control.safety import Limits
     from powerbot.control.velocity import make_velocity_source
     from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
@@ -192,7 +191,7 @@ def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float
         client.enable_motors(True)
         while client.state is None:
             client.poll(0.05)
-        limits = Limits.from_robot(client.params, client.config)
+        limits = client.limits
         ctrl = LinearizingController(PLANT, LinearizingGains(3.0, 7.0), limits=limits)
         vs = make_velocity_source(kind, wheel_radius_m=PLANT.wheel_radius_m,
                                   half_track_m=PLANT.half_track_m, **est_kw)

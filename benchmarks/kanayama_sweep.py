@@ -189,7 +189,6 @@ def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, flo
     from powerbot.control.kanayama import KanayamaController
     from powerbot.control.loop import ControlLoop
     from powerbot.control.references import LineReference
-    from powerbot.control.safety import Limits
     from powerbot.control.velocity import make_velocity_source
     from powerbot.sim.lockstep import LockstepRobot, VirtualClock
     from powerbot.sim.model import preset
@@ -213,7 +212,8 @@ def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, flo
     ox = st.x_m - (c * start[0] - sn * start[1])
     oy = st.y_m - (sn * start[0] + c * start[1])
     ref = LineReference((ox, oy), dth, v_r, setup.duration_s)
-    limits = Limits.absolute(client.params, client.config)
+    assert client.limits is not None  # connected
+    limits = client.limits.at_tops()
     ctl = KanayamaController(point.gains, limits=limits, wheel_radius_m=params.wheel_radius_m,
                              half_track_m=params.half_track_m)
     src = make_velocity_source("sip", wheel_radius_m=params.wheel_radius_m,

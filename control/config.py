@@ -106,6 +106,10 @@ class LimitsConfig:
     def any_set(self) -> bool:
         return any(getattr(self, f.name) is not None for f in dataclasses.fields(self))
 
+    def values(self) -> dict[str, float | None]:
+        """Every limit by name (the names of ``arcos.limits.Limits``' current fields)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
 
 @dataclass(frozen=True, slots=True)
 class LinearizingGains:

@@ -372,13 +372,13 @@ class Daemon:
         horizon = min(float(getattr(ref, "duration_s", 60.0) or 60.0), 600.0)
         peak = max((abs(ref.sample(0.1 * k).v_m_s) for k in range(int(horizon * 10) + 1)),
                    default=0.0)
-        if peak >= 0.95 * limits.v_max:
+        if peak >= 0.95 * limits.v_max_m_s:
             self._speed_warned = True
             self._warn("reference_too_fast",
                        f"reference speed {peak:.2f} m/s is at or above the speed limit "
-                       f"{limits.v_max:.2f} m/s: the robot cannot catch up and will trail it "
+                       f"{limits.v_max_m_s:.2f} m/s: the robot cannot catch up and will trail it "
                        f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
-                       peak_m_s=round(peak, 4), v_max_m_s=limits.v_max)
+                       peak_m_s=round(peak, 4), v_max_m_s=limits.v_max_m_s)
 
     def _check_robot_model(self, client: Any) -> None:
         """Warn when the robot is not one the controllers' model describes: the dynamic model
@@ -722,7 +722,7 @@ class Daemon:
             source = self.make_velocity_source(client)
             loop = ControlLoop(self.clock, client, controller, ref, source,
                                period_s=cfg.run.period_s, on_record=self._on_record,
-                               limits=limits_for(cfg.limits, client),
+                               limits=limits_for(cfg.limits, client.limits),
                                convergence_s=cfg.run.settle_s,
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)

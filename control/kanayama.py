@@ -224,7 +224,7 @@ class KanayamaController:
 
     Args:
         gains: SI gains (default: seed 001's, converted).
-        limits: optional :class:`control.safety.Limits`; each command is clamped to the
+        limits: optional :class:`arcos.limits.Limits`; each command is clamped to the
             speed bounds and rate-limited against the previous command with them, every
             clamp counted (``saturations``) and logged (``control.safety.SafetyGate``).
             ``None``: no clamping here (the loop's own gate still applies).

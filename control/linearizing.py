@@ -127,7 +127,7 @@ class LinearizingController:
         params: the controller's physical parameters (its internal model; may differ from
             the plant's). Default ``PhysicalParams()``.
         gains: outer-loop gains (default K_p = 3, K_v = 7).
-        limits: optional :class:`control.safety.Limits`. In ``update`` every (v, w) command
+        limits: optional :class:`arcos.limits.Limits`. In ``update`` every (v, w) command
             passes a :class:`control.safety.SafetyGate` (speed bounds, then rate bounds
             against the previous command); when it clamps, the extension state is reset to
             the clamped command (back-calculation, no wind-up). In ``accelerations`` /
@@ -242,8 +242,9 @@ class LinearizingController:
                 return math.copysign(bound, rate)
             return rate
 
-        vd = clamp(vd, v, lim.v_max, lim.accel, lim.decel, ("v_max", "accel", "decel"))
-        wd = clamp(wd, w, lim.w_max, lim.rot_accel, lim.rot_decel,
+        vd = clamp(vd, v, lim.v_max_m_s, lim.accel_m_s2, lim.decel_m_s2,
+                   ("v_max", "accel", "decel"))
+        wd = clamp(wd, w, lim.w_max_rad_s, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2,
                    ("w_max", "rot_accel", "rot_decel"))
         if not kinds:
             return u

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import structlog
 
@@ -55,7 +55,58 @@ from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord, TimingStats
 from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
 
-__all__ = ["ControlLoop", "LoopError", "extrapolate_pose", "sip_cycle_from_config"]
+if TYPE_CHECKING:
+    from powerbot.arcos.packets import ConfigPacket
+    from powerbot.arcos.units import RobotState
+    from powerbot.control.references import RefSample
+    from powerbot.control.velocity import VelocitySource
+
+__all__ = ["ControlLoop", "Controller", "LoopError", "Reference", "RobotLink",
+           "extrapolate_pose", "sip_cycle_from_config"]
+
+Pose = tuple[float, float, float]
+
+
+class RobotLink(Protocol):
+    """The robot the loop drives: ``ArcosClient`` over any transport (a device, a pty, TCP, or
+    the lockstep simulator's in-memory link) satisfies it."""
+
+    @property
+    def state(self) -> RobotState | None: ...
+    @property
+    def config(self) -> ConfigPacket | None: ...
+    @property
+    def limits(self) -> Limits | None: ...
+    def poll(self, timeout_s: float = 0.0) -> object: ...
+    def set_velocity(self, v_m_s: float, w_rad_s: float) -> None: ...
+    def set_velocity_limits(self, v_max_m_s: float | None = None,
+                            w_max_rad_s: float | None = None) -> None: ...
+    def set_accel_limits(self, accel_m_s2: float | None = None,
+                         decel_m_s2: float | None = None,
+                         rot_accel_rad_s2: float | None = None,
+                         rot_decel_rad_s2: float | None = None) -> None: ...
+    def stop(self) -> None: ...
+
+
+class Controller(Protocol):
+    """A tracking controller: the linearizing (seed 000) and Kanayama (seed 001) ones."""
+
+    def reset(self, t_s: float, pose: Pose, wheel_rates: tuple[float, float]) -> None: ...
+    def update(self, t_s: float, dt_s: float, pose: Pose, wheel_rates: tuple[float, float],
+               ref: RefSample) -> tuple[float, float]:
+        """The command ``(v, w)`` in m/s and rad/s for this tick."""
+        ...
+    def controlled_point(self, pose: Pose) -> tuple[float, float]:
+        """The point whose tracking error the records report (the look-ahead point)."""
+        ...
+
+
+class Reference(Protocol):
+    """A reference trajectory: ``control.references`` and the daemon's framed wrapper."""
+
+    @property
+    def duration_s(self) -> float | None: ...
+    def sample(self, t: float) -> RefSample: ...
 
 log = structlog.get_logger(__name__)
 
@@ -66,16 +117,11 @@ class LoopError(ControlError, RuntimeError):
     """The loop could not run: bad arguments, or no state from the robot to start from."""
 
 
-def sip_cycle_from_config(config: Any) -> float | None:
+def sip_cycle_from_config(config: ConfigPacket | None) -> float | None:
     """The SIP cycle in seconds from a CONFIG packet (field ``SipCycle``, ms), or None."""
-    if config is None:
+    if config is None or not config.sip_cycle_ms or config.sip_cycle_ms <= 0:
         return None
-    for attr, scale in (("sip_cycle_ms", 1e-3), ("sipcycle_ms", 1e-3), ("sip_cycle", 1e-3),
-                        ("sip_cycle_s", 1.0)):
-        value = getattr(config, attr, None)
-        if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
-            return float(value) * scale
-    return None
+    return config.sip_cycle_ms * 1e-3
 
 
 def extrapolate_pose(x: float, y: float, th: float, v: float, w: float, dt: float
@@ -112,8 +158,8 @@ class ControlLoop:
         reference: ``sample(t) -> RefSample`` and ``duration_s`` (None or inf: endless).
         velocity_source: ``update(state) -> (w_r, w_l)`` and ``reset()``.
         period_s: tick period T; None → the SIP cycle from the client's CONFIG, else 0.1 s.
-        limits: safety limits; None → the robot's current ones (``Limits.from_robot``).
-            Given limits are capped to the robot's absolute ones (``Limits.absolute``; a
+        limits: safety limits; None → the robot's current ones (``client.limits``).
+            Given limits are capped to the robot's absolute ones (``Limits.tightened``; a
             warning names the fields that were higher) and sent to the firmware at the start
             of ``run`` (SETV/SETRV/SETA/SETRA through ``client.set_velocity_limits`` and
             ``client.set_accel_limits``), so the firmware's own clamps and ramps agree.
@@ -132,8 +178,9 @@ class ControlLoop:
         rate_limit: let the safety gate bound accelerations (speed bounds always apply).
     """
 
-    def __init__(self, clock: Clock, client: Any, controller: Any, reference: Any,
-                 velocity_source: Any, *, period_s: float | None = None,
+    def __init__(self, clock: Clock, client: RobotLink, controller: Controller,
+                 reference: Reference, velocity_source: VelocitySource, *,
+                 period_s: float | None = None,
                  limits: Limits | None = None,
                  on_record: Callable[[TickRecord], None] | None = None,
                  align_to_sip: bool = True, sip_phase_s: float = 0.002,
@@ -147,8 +194,7 @@ class ControlLoop:
         self.reference = reference
         self.velocity_source = velocity_source
         self.on_record = on_record
-        self.sip_cycle_s = sip_cycle_from_config(getattr(client, "config", None)) \
-            or DEFAULT_SIP_CYCLE_S
+        self.sip_cycle_s = sip_cycle_from_config(client.config) or DEFAULT_SIP_CYCLE_S
         self.period_s = float(period_s) if period_s is not None else self.sip_cycle_s
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise LoopError(f"period_s: expected a finite number > 0, found {period_s!r}")
@@ -159,16 +205,16 @@ class ControlLoop:
         self.convergence_s = float(convergence_s)
         self.first_state_timeout_s = float(first_state_timeout_s)
         self.stop_on_fault = stop_on_fault
-        params, config = getattr(client, "params", None), getattr(client, "config", None)
+        robot = client.limits if client.limits is not None else Limits()
         if limits is None:
-            eff = Limits.from_robot(params, config)
+            eff = robot
         else:
-            top = Limits.absolute(params, config)
-            high = limits.exceeding(top)
+            wanted = limits.current()
+            high = robot.above_top(**wanted)
             if high:
-                log.warning("limits_capped", fields=high, requested=limits.to_dict(),
-                            robot=top.to_dict())
-            eff = limits.capped_to(top)
+                log.warning("limits_capped", fields=high, requested=wanted,
+                            robot=robot.to_dict())
+            eff = robot.tightened(**wanted)
         self.limits = eff
         self._push_limits = limits is not None
         self.gate = SafetyGate(eff, rate_limit=rate_limit)
@@ -209,7 +255,7 @@ class ControlLoop:
             if should_stop():
                 return False
 
-    def _wait_fresh(self, newer_than: float | None, until: float) -> Any:
+    def _wait_fresh(self, newer_than: float | None, until: float) -> RobotState | None:
         """Poll until a state newer than ``newer_than`` arrives or ``until`` passes."""
         clock, client = self.clock, self.client
         while True:
@@ -263,7 +309,7 @@ class ControlLoop:
         reason = "exception"
         error: str | None = None
         T = self.period_s
-        ref_end = getattr(self.reference, "duration_s", None)
+        ref_end = self.reference.duration_s
         if ref_end is not None and not math.isfinite(ref_end):
             ref_end = None
         try:
@@ -321,13 +367,10 @@ class ControlLoop:
 
     def _send_limits(self) -> None:
         lim, client = self.limits, self.client
-        set_v = getattr(client, "set_velocity_limits", None)
-        set_a = getattr(client, "set_accel_limits", None)
-        if callable(set_v):
-            set_v(lim.v_max, lim.w_max)
-        if callable(set_a):
-            set_a(lim.accel, lim.decel, lim.rot_accel, lim.rot_decel)
-        log.info("limits_sent", **lim.to_dict())
+        client.set_velocity_limits(lim.v_max_m_s, lim.w_max_rad_s)
+        client.set_accel_limits(lim.accel_m_s2, lim.decel_m_s2, lim.rot_accel_rad_s2,
+                                lim.rot_decel_rad_s2)
+        log.info("limits_sent", **lim.current())
 
     def _stop_robot(self, reason: str) -> None:
         try:
@@ -337,7 +380,8 @@ class ControlLoop:
         self.gate.reset()
 
     # ------------------------------------------------------------------ one tick
-    def _tick(self, k: int, t0: float, deadline: float, state: Any, fresh: bool) -> bool:
+    def _tick(self, k: int, t0: float, deadline: float, state: RobotState, fresh: bool
+              ) -> bool:
         """Run tick ``k``; returns True if the command was a fault (non-finite)."""
         clock = self.clock
         start = clock.now()
@@ -399,20 +443,9 @@ class ControlLoop:
             self.on_record(rec)
         return gated.fault
 
-    def _controlled_point(self, pose: tuple[float, float, float]) -> tuple[float, float]:
-        fn = getattr(self.controller, "controlled_point", None)
-        if callable(fn):
-            px, py = fn(pose)
-            return float(px), float(py)
-        fn = getattr(self.controller, "output", None)  # LinearizingController: P for a pose
-        if callable(fn):
-            px, py = fn(pose)
-            return float(px), float(py)
-        ell = getattr(self.controller, "lookahead_m", getattr(self.controller, "ell", None))
-        x, y, th = pose
-        if isinstance(ell, (int, float)):
-            return x + ell * math.cos(th), y + ell * math.sin(th)
-        return x, y
+    def _controlled_point(self, pose: Pose) -> tuple[float, float]:
+        px, py = self.controller.controlled_point(pose)
+        return float(px), float(py)
 
     # ------------------------------------------------------------------ summary
     def _summarise(self, reason: str, error: str | None) -> LoopSummary:

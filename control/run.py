@@ -35,7 +35,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import structlog
 
@@ -43,6 +43,11 @@ from powerbot.control.cli import package_version
 from powerbot.control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
 from powerbot.control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
 from powerbot.control.fieldlog import FieldLog, FieldLogError
+
+if TYPE_CHECKING:
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.arcos.limits import Limits
+    from powerbot.control.loop import Controller
 
 HELP = "run the control daemon: track a reference on a robot (or the embedded simulator)"
 
@@ -130,33 +135,31 @@ def physical_params(cfg: Config) -> Any:
     return p.perturbed(1.0 + err) if err else p
 
 
-def controller_factory(cfg: Config) -> Callable[[Any], Any]:
+def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller]:
     """``make(client) -> controller``; built once now so bad gains fail before connecting."""
-    from powerbot.control.safety import Limits, limits_for
+    from powerbot.control.safety import limits_for
 
     params = physical_params(cfg)
 
-    def robot_limits(client: Any) -> Any:
+    def robot_limits(client: ArcosClient | None) -> Limits | None:
         """Same limits as the loop's (control.safety.limits_for), so an integrating
         controller never winds up against a clamp it doesn't know about."""
-        if client is None:
-            return limits_for(cfg.limits, None)
-        return limits_for(cfg.limits, client) or Limits.from_robot(
-            getattr(client, "params", None), getattr(client, "config", None))
+        robot = client.limits if client is not None else None
+        return limits_for(cfg.limits, robot) or robot
     if cfg.run.controller == "linearizing":
         from powerbot.control.linearizing import LinearizingController, LinearizingGains
 
         g = cfg.controller.linearizing
         gains = LinearizingGains(g.kp, g.kv)
 
-        def make(client: Any) -> Any:
+        def make(client: ArcosClient | None) -> Controller:
             return LinearizingController(params, gains, limits=robot_limits(client))
     else:
         from powerbot.control.kanayama import KanayamaController, KanayamaGains
 
         kgains = KanayamaGains.from_config(cfg.controller.kanayama)
 
-        def make(client: Any) -> Any:
+        def make(client: ArcosClient | None) -> Controller:
             return KanayamaController(kgains, limits=robot_limits(client),
                                       wheel_radius_m=params.wheel_radius_m,
                                       half_track_m=params.half_track_m)

@@ -1,159 +1,38 @@
-"""Safety limits and the gate every velocity command passes through before it is sent.
+"""The safety gate every velocity command passes through before it is sent.
 
-Owns ``Limits`` (speed and acceleration bounds, SI) and ``SafetyGate`` (clamps a requested
-``(v, w)`` to those bounds, counts and logs every clamp, and turns a non-finite request into a
-stop logged as a fault). The limits default to the robot's own current ones
-(``Limits.from_robot``: ``RobotParams`` and the CONFIG packet's current maxima and
-accelerations) and may be raised at most to its absolute ones (``Limits.absolute``: the
-param file's MaxVelocity and CONFIG's "Top" values), never above.
+Owns ``SafetyGate`` (clamps a requested ``(v, w)`` to the limits, counts and logs every
+clamp, and turns a non-finite request into a stop logged as a fault) and ``limits_for`` (the
+run's limits: the robot's, tightened by the run's config). The limits themselves are
+``arcos.limits.Limits``, the one class with the one policy (docs/interfaces.md): the robot's
+current limits come from the connected client (``client.limits``), and control may only
+*tighten* them (``Limits.tightened``), never re-derive them from raw CONFIG fields.
 
 The gate limits the *rate* of change between consecutive commands with the same trapezoid the
 firmware uses (accelerate with ``accel``, slow towards zero with ``decel``), so what the gate
 lets through is what the wheels can follow; the firmware still applies its own ramp.
 
-Imports: stdlib, structlog.
+Imports: ``arcos.limits``, stdlib, structlog.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import structlog
 
-__all__ = ["CLAMP_KINDS", "GateResult", "Limits", "SafetyGate"]
+from powerbot.arcos.limits import CURRENT_FIELDS, Limits
+
+if TYPE_CHECKING:
+    from powerbot.control.config import LimitsConfig
+
+__all__ = ["CLAMP_KINDS", "GateResult", "Limits", "SafetyGate", "limits_for"]
 
 log = structlog.get_logger(__name__)
 
 #: every kind of clamp the gate counts
 CLAMP_KINDS = ("v_max", "w_max", "accel", "decel", "rot_accel", "rot_decel", "nonfinite")
-
-# Fallbacks when neither params nor CONFIG say anything: ARCOS firmware defaults for a
-# PowerBot-class robot (arcos-protocol.md §6.1 MobileSim column, §7 MaxVelocity/MaxRVelocity).
-_DEFAULT_V_MAX = 2.0  # m/s (MaxVelocity 2000 mm/s)
-_DEFAULT_W_MAX = math.radians(360.0)  # rad/s
-_DEFAULT_ACCEL = 0.3  # m/s^2 (TransAccel 300 mm/s^2)
-_DEFAULT_ROT_ACCEL = math.radians(100.0)  # rad/s^2
-
-
-@dataclass(frozen=True, slots=True)
-class Limits:
-    """Speed and acceleration bounds for commands (all positive, SI).
-
-    Attributes:
-        v_max: |v| bound, m/s.
-        w_max: |w| bound, rad/s.
-        accel, decel: translational speed-up / slow-down rate, m/s^2.
-        rot_accel, rot_decel: rotational speed-up / slow-down rate, rad/s^2.
-    """
-
-    v_max: float = _DEFAULT_V_MAX
-    w_max: float = _DEFAULT_W_MAX
-    accel: float = _DEFAULT_ACCEL
-    decel: float = _DEFAULT_ACCEL
-    rot_accel: float = _DEFAULT_ROT_ACCEL
-    rot_decel: float = _DEFAULT_ROT_ACCEL
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"Limits.{f.name}: expected a finite number > 0, found {value!r}")
-
-    def capped_to(self, bound: Limits) -> Limits:
-        """These limits, with each field lowered to ``bound``'s where it is higher."""
-        return Limits(**{f.name: min(getattr(self, f.name), getattr(bound, f.name))
-                         for f in fields(self)})
-
-    def exceeding(self, bound: Limits) -> list[str]:
-        """Names of the fields that are above ``bound``'s."""
-        return [f.name for f in fields(self) if getattr(self, f.name) > getattr(bound, f.name)]
-
-    @classmethod
-    def from_robot(cls, params: Any = None, config: Any = None) -> Limits:
-        """The robot's own limits, from ``RobotParams`` and/or the CONFIG packet.
-
-        Each field is the smallest positive value any source gives (params' absolute maxima,
-        CONFIG's absolute "Top" values and current maxima/accelerations); a field that no
-        source gives keeps the class default. Either argument may be ``None``.
-        """
-        cands: dict[str, list[float]] = {f.name: [] for f in fields(cls)}
-
-        def add(name: str, value: Any, scale: float = 1.0) -> None:
-            if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
-                cands[name].append(float(value) * scale)
-
-        if params is not None:
-            for name, attrs in _PARAMS_ATTRS.items():
-                for attr in attrs:
-                    add(name, getattr(params, attr, None))
-        if config is not None:
-            for name, attrs in _CONFIG_ATTRS.items():
-                for attr, scale in attrs:
-                    add(name, getattr(config, attr, None), scale)
-        base = cls()
-        return replace(base, **{k: min(v) for k, v in cands.items() if v})
-
-    @classmethod
-    def absolute(cls, params: Any = None, config: Any = None) -> Limits:
-        """The robot's absolute limits: what the firmware can be *raised* to.
-
-        From the params' ``MaxVelocity``/``MaxRVelocity`` and CONFIG's "Top" fields
-        (``TransVelTop``, ``RotVelTop``, ``TransAccelTop``, ``RotAccelTop``, spec §6.1); a
-        field neither gives is the current limit (:meth:`from_robot`).
-        """
-        cands: dict[str, list[float]] = {f.name: [] for f in fields(cls)}
-
-        def add(name: str, value: Any, scale: float = 1.0) -> None:
-            if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
-                cands[name].append(float(value) * scale)
-
-        if params is not None:
-            add("v_max", getattr(params, "max_vel_m_s", None))
-            add("w_max", getattr(params, "max_rot_vel_rad_s", None))
-        if config is not None:
-            add("v_max", getattr(config, "trans_vel_top", None), _MM)
-            add("w_max", getattr(config, "rot_vel_top", None), _DEG)
-            for name in ("accel", "decel"):
-                add(name, getattr(config, "trans_accel_top", None), _MM)
-            for name in ("rot_accel", "rot_decel"):
-                add(name, getattr(config, "rot_accel_top", None), _DEG)
-        current = cls.from_robot(params, config)
-        return replace(current, **{k: max(min(v), getattr(current, k))
-                                   for k, v in cands.items() if v})
-
-    def to_dict(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-_DEG = math.pi / 180.0
-_MM = 1e-3
-# SI attribute names a RobotParams may carry for each limit (first found wins per name;
-# all found are min-combined).
-_PARAMS_ATTRS: dict[str, tuple[str, ...]] = {
-    "v_max": ("max_vel_m_s", "trans_vel_max_m_s"),
-    "w_max": ("max_rot_vel_rad_s", "rot_vel_max_rad_s"),
-    "accel": ("trans_accel_m_s2", "accel_m_s2", "max_accel_m_s2"),
-    "decel": ("trans_decel_m_s2", "decel_m_s2", "max_decel_m_s2"),
-    "rot_accel": ("rot_accel_rad_s2", "max_rot_accel_rad_s2"),
-    "rot_decel": ("rot_decel_rad_s2", "max_rot_decel_rad_s2"),
-}
-# CONFIG packet fields (raw wire units inside arcos; converted here) and SI aliases.
-_CONFIG_ATTRS: dict[str, tuple[tuple[str, float], ...]] = {
-    "v_max": (("trans_vel_top_mm_s", _MM), ("trans_vel_max_mm_s", _MM),
-              ("trans_vel_top", _MM), ("trans_vel_max", _MM), ("v_max_m_s", 1.0)),
-    "w_max": (("rot_vel_top_deg_s", _DEG), ("rot_vel_max_deg_s", _DEG),
-              ("rot_vel_top", _DEG), ("rot_vel_max", _DEG), ("w_max_rad_s", 1.0)),
-    "accel": (("trans_accel_mm_s2", _MM), ("trans_accel", _MM),
-              ("trans_accel_top_mm_s2", _MM), ("trans_accel_top", _MM)),
-    "decel": (("trans_decel_mm_s2", _MM), ("trans_decel", _MM),
-              ("trans_accel_top_mm_s2", _MM), ("trans_accel_top", _MM)),
-    "rot_accel": (("rot_accel_deg_s2", _DEG), ("rot_accel", _DEG),
-                  ("rot_accel_top_deg_s2", _DEG), ("rot_accel_top", _DEG)),
-    "rot_decel": (("rot_decel_deg_s2", _DEG), ("rot_decel", _DEG),
-                  ("rot_accel_top_deg_s2", _DEG), ("rot_accel_top", _DEG)),
-}
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,18 +133,19 @@ class SafetyGate:
             return GateResult(0.0, 0.0, ("nonfinite",), fault=True)
         kinds: list[str] = []
         v_req, w_req = v, w
-        if abs(v) > lim.v_max:
-            v = math.copysign(lim.v_max, v)
+        if abs(v) > lim.v_max_m_s:
+            v = math.copysign(lim.v_max_m_s, v)
             kinds.append("v_max")
-        if abs(w) > lim.w_max:
-            w = math.copysign(lim.w_max, w)
+        if abs(w) > lim.w_max_rad_s:
+            w = math.copysign(lim.w_max_rad_s, w)
             kinds.append("w_max")
         if self.rate_limit:
             dt = max(dt, 0.0)
-            v, kv = _rate_limit(v, self._prev_v, lim.accel, lim.decel, dt)
+            v, kv = _rate_limit(v, self._prev_v, lim.accel_m_s2, lim.decel_m_s2, dt)
             if kv is not None:
                 kinds.append("accel" if kv == "up" else "decel")
-            w, kw = _rate_limit(w, self._prev_w, lim.rot_accel, lim.rot_decel, dt)
+            w, kw = _rate_limit(w, self._prev_w, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2,
+                                dt)
             if kw is not None:
                 kinds.append("rot_accel" if kw == "up" else "rot_decel")
         for kind in kinds:
@@ -278,25 +158,19 @@ class SafetyGate:
         return GateResult(v, w, tuple(kinds))
 
 
-#: LimitsConfig field -> Limits field
-_CONFIG_FIELDS = {"v_max_m_s": "v_max", "w_max_rad_s": "w_max", "accel_m_s2": "accel",
-                  "decel_m_s2": "decel", "rot_accel_rad_s2": "rot_accel",
-                  "rot_decel_rad_s2": "rot_decel"}
-
-
-def limits_for(limits_cfg: Any, client: Any) -> Limits | None:
-    """The run's limits on a connected ``client``: the robot's current limits
-    (:meth:`Limits.from_robot`) with every field that ``limits_cfg`` (a ``LimitsConfig``)
-    sets replaced. ``None`` when nothing is set (then the loop and controllers keep the
-    robot's current limits and send nothing). The loop caps the result at
-    :meth:`Limits.absolute`.
+def limits_for(limits_cfg: LimitsConfig | None, robot: Limits | None) -> Limits | None:
+    """The run's limits: the robot's (``robot``, as the connected client derived them) with
+    every field that ``limits_cfg`` sets, each capped at the robot's absolute top (a warning
+    names the fields that were higher). ``None`` when the config sets nothing: the loop and
+    controllers then keep the robot's limits and send nothing. Without a robot (not
+    connected yet) the defaults of ``Limits`` stand in for it.
     """
     if limits_cfg is None or not limits_cfg.any_set():
         return None
-    params = getattr(client, "params", None) if client is not None else None
-    config = getattr(client, "config", None) if client is not None else None
-    base = Limits.from_robot(params, config)
-    chosen = {lim: getattr(limits_cfg, key) for key, lim in _CONFIG_FIELDS.items()
-              if getattr(limits_cfg, key) is not None}
-    wanted = replace(base, **chosen)
-    return wanted.capped_to(Limits.absolute(params, config)) if client is not None else wanted
+    base = robot if robot is not None else Limits()
+    wanted = {name: value for name, value in limits_cfg.values().items() if value is not None}
+    high = base.above_top(**wanted)
+    if high and robot is not None:
+        log.warning("limits_capped", fields=high, requested=wanted,
+                    robot={name: getattr(base, CURRENT_FIELDS[name]) for name in high})
+    return base.tightened(**wanted)

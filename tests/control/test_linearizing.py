@@ -20,7 +20,7 @@ from powerbot.control.linearizing import (
     output_point,
 )
 from powerbot.control.references import RefSample, seed000_circle_compact, seed000_line
-from powerbot.control.safety import Limits
+from powerbot.arcos.limits import Limits
 from powerbot.sim.model import DynamicModel, PhysicalParams
 
 P = PhysicalParams()
@@ -164,7 +164,7 @@ def test_update_integrates_u_into_setpoints():
 
 
 def test_update_saturations_counted_logged_and_no_windup():
-    lim = Limits(v_max=0.2, w_max=0.3, accel=0.2, decel=0.2, rot_accel=0.5, rot_decel=0.5)
+    lim = Limits(v_max_m_s=0.2, w_max_rad_s=0.3, accel_m_s2=0.2, decel_m_s2=0.2, rot_accel_rad_s2=0.5, rot_decel_rad_s2=0.5)
     ctrl = LinearizingController(P, limits=lim)
     ref = seed000_line(1.0, 30.0)  # asks for 1 m/s, above v_max
     pose, eta = ref.initial_pose.axle(P.com_offset_m), (0.0, 0.0)
@@ -185,7 +185,7 @@ def test_update_saturations_counted_logged_and_no_windup():
 
 
 def test_torque_mode_acceleration_clamp():
-    lim = Limits(v_max=0.5, w_max=1.0, accel=0.1, decel=0.2, rot_accel=0.3, rot_decel=0.3)
+    lim = Limits(v_max_m_s=0.5, w_max_rad_s=1.0, accel_m_s2=0.1, decel_m_s2=0.2, rot_accel_rad_s2=0.3, rot_decel_rad_s2=0.3)
     ctrl = LinearizingController(P, limits=lim)
     ref = seed000_line(0.3).sample(0.0)
     pose = (0.0, -0.0717, math.pi / 2)

@@ -18,7 +18,7 @@ from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import ManualClock
 from powerbot.control.loop import ControlLoop, LoopError, extrapolate_pose, sip_cycle_from_config
 from powerbot.control.records import TickRecord
-from powerbot.control.safety import Limits
+from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import SipVelocitySource
 
 R = 0.135
@@ -51,7 +51,13 @@ class FakeClient:
         self.sip_period = sip_period
         self.next_sip = first_sip
         self.config = config
-        self.params = None
+        # a fast robot, so the tests' own limits are what binds
+        self.limits = Limits(v_top_m_s=10.0, v_max_m_s=10.0, w_top_rad_s=20.0,
+                             w_max_rad_s=20.0, accel_top_m_s2=1000.0,
+                             rot_accel_top_rad_s2=1000.0, accel_m_s2=1000.0,
+                             decel_m_s2=1000.0, rot_accel_rad_s2=1000.0,
+                             rot_decel_rad_s2=1000.0, wheel_max_m_s=10.0)
+        self.limits_sent: list[tuple] = []
         self.lose_link_at = lose_link_at
         self.blackout = blackout  # (start, end): no SIPs in this interval
         self.stop_raises = stop_raises
@@ -90,6 +96,14 @@ class FakeClient:
         self._integrate(self.clock.now())
         self.cmd = (v, w)
         self.log.append(("vel", self.clock.now(), v, w))
+
+    def set_velocity_limits(self, v_max_m_s=None, w_max_rad_s=None):
+        self.limits_sent.append(("v", v_max_m_s, w_max_rad_s))
+
+    def set_accel_limits(self, accel_m_s2=None, decel_m_s2=None, rot_accel_rad_s2=None,
+                         rot_decel_rad_s2=None):
+        self.limits_sent.append(("a", accel_m_s2, decel_m_s2, rot_accel_rad_s2,
+                                 rot_decel_rad_s2))
 
     def stop(self):
         self.log.append(("stop", self.clock.now()))
@@ -142,14 +156,17 @@ class FakeController:
             return (math.nan, 0.0)
         return (self.v, self.w)
 
+    def controlled_point(self, pose):
+        return pose[0], pose[1]  # the axle
+
 
 def make(clock=None, *, client_kw=None, ctrl_kw=None, ref=None, **loop_kw):
     clock = clock or ManualClock()
     client = FakeClient(clock, **(client_kw or {}))
     ctrl = FakeController(clock, **(ctrl_kw or {}))
     records: list[TickRecord] = []
-    loop_kw.setdefault("limits", Limits(v_max=1.0, w_max=1.0, accel=10.0, decel=10.0,
-                                        rot_accel=10.0, rot_decel=10.0))
+    loop_kw.setdefault("limits", Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=10.0, decel_m_s2=10.0,
+                                        rot_accel_rad_s2=10.0, rot_decel_rad_s2=10.0))
     loop = ControlLoop(clock, client, ctrl, ref or LineRef(), SipVelocitySource(
         wheel_radius_m=R, half_track_m=B), on_record=records.append, **loop_kw)
     return clock, client, ctrl, loop, records
@@ -426,23 +443,20 @@ def test_records_carry_the_field_log_fields_and_tracking_summary():
 
 
 def test_loop_clamps_are_counted_and_given_limits_capped_to_robot():
-    @dataclass(frozen=True)
-    class Params:
-        max_vel_m_s: float = 0.5
-        max_rot_vel_rad_s: float = 1.0
-
     clock = ManualClock()
     client = FakeClient(clock)
-    client.params = Params()
+    # a robot whose absolute maxima are 0.5 m/s and 1 rad/s
+    client.limits = Limits(v_top_m_s=0.5, v_max_m_s=0.5, w_top_rad_s=1.0, w_max_rad_s=1.0,
+                           accel_top_m_s2=100.0, wheel_max_m_s=0.5)
     recs: list[TickRecord] = []
     with capture_logs() as logs:
         loop = ControlLoop(clock, client, FakeController(clock, v=2.0), LineRef(),
                            SipVelocitySource(wheel_radius_m=R, half_track_m=B),
-                           limits=Limits(v_max=3.0, accel=100.0, decel=100.0),
+                           limits=Limits(v_max_m_s=3.0, accel_m_s2=100.0, decel_m_s2=100.0),
                            on_record=recs.append)
         summary = loop.run(duration_s=0.5)
-    assert loop.limits.v_max == 0.5
-    assert any(e["event"] == "limits_capped" and "v_max" in e["fields"] for e in logs)
+    assert loop.limits.v_max_m_s == 0.5
+    assert any(e["event"] == "limits_capped" and "v_max_m_s" in e["fields"] for e in logs)
     assert all(r.v_cmd <= 0.5 for r in recs)
     assert summary.clamps["v_max"] == 5 and summary.clamps_total >= 5
     assert all("v_max" in r.clamps for r in recs)
@@ -461,8 +475,10 @@ def test_explicit_limits_are_sent_to_the_robot_before_the_first_command():
     sent = []
     client.set_velocity_limits = lambda v, w: sent.append(("v", v, w))
     client.set_accel_limits = lambda a, d, ra, rd: sent.append(("a", a, d, ra, rd))
-    # no CONFIG: the absolute limits are the class defaults (0.3 m/s^2), so 0.5 is capped
-    lim = Limits(v_max=0.7, w_max=0.9, accel=0.25, decel=0.5, rot_accel=0.6, rot_decel=0.8)
+    # the robot's absolute acceleration is 0.3 m/s^2, so the decel of 0.5 is capped
+    client.limits = Limits(accel_top_m_s2=0.3, rot_accel_top_rad_s2=10.0)
+    lim = Limits(v_max_m_s=0.7, w_max_rad_s=0.9, accel_m_s2=0.25, decel_m_s2=0.5,
+                 rot_accel_rad_s2=0.6, rot_decel_rad_s2=0.8)
     loop = ControlLoop(clock, client, FakeController(clock), LineRef(),
                        SipVelocitySource(wheel_radius_m=R, half_track_m=B), limits=lim)
     loop.run(duration_s=0.2)

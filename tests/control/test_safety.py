@@ -10,9 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from structlog.testing import capture_logs
 
-from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
+from powerbot.arcos.limits import Limits
+from powerbot.control.safety import CLAMP_KINDS, SafetyGate
 
-LIM = Limits(v_max=1.0, w_max=2.0, accel=0.5, decel=1.0, rot_accel=1.0, rot_decel=2.0)
+LIM = Limits(v_max_m_s=1.0, w_max_rad_s=2.0, accel_m_s2=0.5, decel_m_s2=1.0, rot_accel_rad_s2=1.0, rot_decel_rad_s2=2.0)
 
 
 def test_speed_bounds_clamp_count_and_log():
@@ -82,99 +83,41 @@ def test_property_output_within_speed_and_rate_bounds(seq):
     pv = pw = 0.0
     for v, w, dt in seq:
         r = gate.apply(v, w, dt)
-        assert abs(r.v) <= LIM.v_max + 1e-12 and abs(r.w) <= LIM.w_max + 1e-12
+        assert abs(r.v) <= LIM.v_max_m_s + 1e-12 and abs(r.w) <= LIM.w_max_rad_s + 1e-12
         # never faster than the larger of the two rates allows
-        assert abs(r.v - pv) <= max(LIM.accel, LIM.decel) * dt + 1e-9
-        assert abs(r.w - pw) <= max(LIM.rot_accel, LIM.rot_decel) * dt + 1e-9
+        assert abs(r.v - pv) <= max(LIM.accel_m_s2, LIM.decel_m_s2) * dt + 1e-9
+        assert abs(r.w - pw) <= max(LIM.rot_accel_rad_s2, LIM.rot_decel_rad_s2) * dt + 1e-9
         assert (r.v != min(max(v, -1.0), 1.0)) <= any(k in r.clamps for k in ("accel", "decel"))
         pv, pw = r.v, r.w
     assert set(gate.counts) == set(CLAMP_KINDS)
 
 
-def test_limits_validation_capping_and_from_robot():
-    with pytest.raises(ValueError, match="v_max"):
-        Limits(v_max=0.0)
-    with pytest.raises(ValueError, match="accel"):
-        Limits(accel=math.nan)
-    a = Limits(v_max=3.0, w_max=0.5)
-    b = Limits(v_max=1.0, w_max=1.0)
-    assert a.capped_to(b).v_max == 1.0 and a.capped_to(b).w_max == 0.5
-    assert a.exceeding(b) == ["v_max"]
-
-    @dataclass(frozen=True)
-    class Params:
-        max_vel_m_s: float = 2.0
-        max_rot_vel_rad_s: float = math.radians(360)
-
-    @dataclass(frozen=True)
-    class Config:  # raw CONFIG-packet units (mm/s, deg/s)
-        trans_vel_max_mm_s: int = 1000
-        rot_vel_max_deg_s: int = 100
-        trans_accel_mm_s2: int = 300
-        trans_decel_mm_s2: int = 500
-        rot_accel_deg_s2: int = 100
-        rot_decel_deg_s2: int = 0  # 0 = not given: ignored
-
-    lim = Limits.from_robot(Params(), Config())
-    assert lim.v_max == pytest.approx(1.0)
-    assert lim.w_max == pytest.approx(math.radians(100))
-    assert lim.accel == pytest.approx(0.3) and lim.decel == pytest.approx(0.5)
-    assert lim.rot_accel == pytest.approx(math.radians(100))
-    assert lim.rot_decel == Limits().rot_decel
-    assert Limits.from_robot(Params(), None).v_max == 2.0
-    assert Limits.from_robot() == Limits()
-
-
-def test_absolute_limits_from_a_real_config_packet():
+def _robot_limits():
+    from powerbot.arcos.limits import compute_limits
     from powerbot.arcos.packets import ConfigPacket
+    from powerbot.arcos.params import load_robot_params
 
-    cfg = ConfigPacket(rot_vel_top=360, trans_vel_top=2000, rot_accel_top=300,
-                       trans_accel_top=2000, rot_vel_max=100, trans_vel_max=1000, rot_accel=100,
-                       rot_decel=100, trans_accel=300, trans_decel=300, sip_cycle_ms=100)
-    cur = Limits.from_robot(None, cfg)
-    top = Limits.absolute(None, cfg)
-    assert (cur.v_max, cur.accel, cur.decel) == pytest.approx((1.0, 0.3, 0.3))
-    assert cur.w_max == pytest.approx(math.radians(100))
-    assert cur.rot_accel == pytest.approx(math.radians(100))
-    assert (top.v_max, top.accel, top.decel) == pytest.approx((2.0, 2.0, 2.0))
-    assert top.w_max == pytest.approx(math.radians(360))
-    assert top.rot_accel == pytest.approx(math.radians(300))
-    assert Limits(v_max=5.0).capped_to(top).v_max == 2.0
-
-
-# ---- limits from the run's config (control.safety.limits_for)
-
-class _Robot:
-    """Just the attributes limits_for reads: params and CONFIG as the client exposes them."""
-
-    def __init__(self):
-        from powerbot.arcos.packets import ConfigPacket
-        from powerbot.arcos.params import load_robot_params
-
-        self.params = load_robot_params("powerbot")
-        self.config = ConfigPacket(trans_vel_top=2000, rot_vel_top=360, trans_accel_top=1000,
-                                   rot_accel_top=300, trans_vel_max=1000, rot_vel_max=100,
-                                   trans_accel=300, trans_decel=300, rot_accel=100,
-                                   rot_decel=100)
+    cfg = ConfigPacket(trans_vel_top=2000, rot_vel_top=360, trans_accel_top=1000,
+                       rot_accel_top=300, trans_vel_max=1000, rot_vel_max=100,
+                       trans_accel=300, trans_decel=300, rot_accel=100, rot_decel=100)
+    return compute_limits(cfg, load_robot_params("powerbot"))
 
 
 def test_limits_for_unset_config_keeps_robot_limits():
     from powerbot.control.config import LimitsConfig
     from powerbot.control.safety import limits_for
 
-    assert limits_for(LimitsConfig(), _Robot()) is None
+    assert limits_for(LimitsConfig(), _robot_limits()) is None
 
 
 def test_limits_for_overrides_and_caps_at_absolute():
-    import math
-
     from powerbot.control.config import LimitsConfig
-    from powerbot.control.safety import Limits, limits_for
+    from powerbot.control.safety import limits_for
 
-    robot = _Robot()
+    robot = _robot_limits()
     lim = limits_for(LimitsConfig(v_max_m_s=1.5, w_max_rad_s=50.0 / 57.3), robot)
-    current = Limits.from_robot(robot.params, robot.config)
-    assert lim.v_max == 1.5 and math.isclose(lim.w_max, 50.0 / 57.3)
-    assert lim.accel == current.accel  # unset fields stay the robot's current ones
+    assert lim.v_max_m_s == 1.5 and math.isclose(lim.w_max_rad_s, 50.0 / 57.3)
+    assert lim.accel_m_s2 == robot.accel_m_s2  # unset fields stay the robot's current ones
     # above the absolute (Top 2000 mm/s) is lowered to it
-    assert limits_for(LimitsConfig(v_max_m_s=5.0), robot).v_max == 2.0
+    assert limits_for(LimitsConfig(v_max_m_s=5.0), robot).v_max_m_s == 2.0
+    assert limits_for(LimitsConfig(accel_m_s2=9.0), robot).accel_m_s2 == 1.0

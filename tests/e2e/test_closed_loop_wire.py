@@ -34,7 +34,7 @@ from powerbot.control.references import (
     seed000_circle_compact,
     seed000_line,
 )
-from powerbot.control.safety import Limits
+from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import make_velocity_source
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 from powerbot.sim.model import preset
@@ -109,10 +109,12 @@ def run_wire(controller_kind: str, ref_name: str, limits_kind: str = "absolute")
     st = client.state
     frame = Frame.between(start, (st.x_m, st.y_m, st.th_rad))
     if limits_kind == "absolute":  # raised to the CONFIG "Top" values; the loop sends them
-        limits = Limits.absolute(client.params, client.config)
+        assert client.limits is not None
+        limits = client.limits.at_tops()
         loop_limits: Limits | None = limits
     else:  # the firmware's current limits, the loop's default
-        limits, loop_limits = Limits.from_robot(client.params, client.config), None
+        assert client.limits is not None
+        limits, loop_limits = client.limits, None
     # the controllers get the same limits, so a clamp is back-calculated, not wound up
     if controller_kind == "linearizing":
         controller = LinearizingController(PARAMS, limits=limits)
