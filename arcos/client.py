@@ -40,6 +40,7 @@ from . import commands as cmds
 from .angles import wrap_angle
 from .clock import Clock, MonotonicClock
 from .codec import Decoder, Packet
+from .constants import DEFAULT_SIP_CYCLE_S
 from .connection import (
     Closed,
     ConfigReceived,
@@ -68,7 +69,6 @@ log = structlog.get_logger(__name__)
 
 _MOVE_WIRE_MAX_M = 32.767
 _CLOSE_WAIT_LIMIT_S = 2.0  # never spend longer than this shutting down
-DEFAULT_SIP_CYCLE_MS = 100  # ARCOS default SIP cycle, when CONFIG does not say (§4.1)
 #: above this fraction of the serial line, the SIP stream is warned about (once per session)
 LINE_LOAD_WARN = 0.9
 
@@ -218,8 +218,10 @@ class ArcosClient:
         baud = self._conn.baud
         if not baud or not self._sip_bytes_max:
             return None
-        cycle_ms = getattr(self._conn.config, "sip_cycle_ms", None) or DEFAULT_SIP_CYCLE_MS
-        return line_load(baud, self._sip_bytes_max, cycle_ms / 1000.0)
+        cfg = self._conn.config
+        cycle_s = cfg.sip_cycle_ms / 1000.0 if cfg is not None and cfg.sip_cycle_ms else \
+            DEFAULT_SIP_CYCLE_S
+        return line_load(baud, self._sip_bytes_max, cycle_s)
 
     @property
     def connection(self) -> Connection:

@@ -17,6 +17,7 @@ import enum
 
 __all__ = [
     "BAUD_FOR_CODE",
+    "DEFAULT_SIP_CYCLE_S",
     "FOOTER_LEN",
     "HEADER",
     "HEADER_LEN",
@@ -34,6 +35,9 @@ __all__ = [
     "PacketType",
     "command_names",
 ]
+
+#: the SIP cycle when CONFIG does not say (ARCOS default SipCycle, 100 ms; §4.1, §8)
+DEFAULT_SIP_CYCLE_S = 0.1
 
 SYNC1_BYTE = 0xFA
 SYNC2_BYTE = 0xFB

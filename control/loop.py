@@ -51,6 +51,7 @@ import structlog
 from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import Clock
+from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
 from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord, TimingStats
 from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
@@ -110,7 +111,6 @@ class Reference(Protocol):
 
 log = structlog.get_logger(__name__)
 
-DEFAULT_SIP_CYCLE_S = 0.1  # ARCOS default SipCycle, 100 ms (arcos-protocol.md §8)
 
 
 class LoopError(ControlError, RuntimeError):
