@@ -6,6 +6,7 @@ Every error says what was expected and what was found, where that is meaningful:
     ├── ProtocolError          a packet or argument that violates the wire format (spec §1-2)
     │   └── CommandError       a command we refuse to encode (range, length, unknown number)
     ├── ParamsError            a malformed robot-parameter file (path, key, expected, found)
+    ├── DataFileError          a data file (etc/) that is missing or unreadable (arcos.datafiles)
     ├── ConnectError           the handshake failed (url, what was tried, what was heard)
     ├── LinkLost               an established link went silent or hung up
     └── TransportError         opening/using a serial, pty or TCP transport failed
@@ -22,6 +23,7 @@ __all__ = [
     "ArcosError",
     "CommandError",
     "ConnectError",
+    "DataFileError",
     "LinkLost",
     "ParamsError",
     "ProtocolError",
@@ -79,6 +81,14 @@ class ParamsError(ArcosError):
         self.path = path
         self.key = key
         super().__init__(f"robot params {path}: key {key!r}", expected=expected, found=found)
+
+
+class DataFileError(ArcosError):
+    """A data file is missing or unreadable; ``file`` names it (a path or ``robots/x.yaml``)."""
+
+    def __init__(self, file: str, expected: str, found: str) -> None:
+        self.file = file
+        super().__init__(f"data file {file}", expected=expected, found=found)
 
 
 class ConnectError(ArcosError):

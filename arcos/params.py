@@ -2,8 +2,8 @@
 (our own files, every value from spec §7), chosen by the SYNC2 subclass as ARIA does (§4.2
 step 4).
 
-File location: ``<etc>/robots/<subclass>.yaml`` where ``<etc>`` is ``$POWERBOT_ETC`` if set,
-else the ``etc`` directory next to the ``arcos`` package (the repository root). The subclass is
+File location: ``robots/<subclass>.yaml`` found by :mod:`arcos.datafiles` (``$POWERBOT_ETC``
+if set, else the user directory ``~/.config/powerbot`` and then the shipped data). The subclass is
 matched case-insensitively (ARIA lowercases it). A missing or unknown subclass falls back to
 :data:`DEFAULT_SUBCLASS` with a structlog warning; a malformed file raises
 :class:`~arcos.errors.ParamsError` naming the file and key, what was expected and what was found.
@@ -25,7 +25,8 @@ from typing import Any
 import structlog
 import yaml
 
-from .errors import ParamsError
+from .datafiles import find_data_file, list_data_files, search_dirs
+from .errors import DataFileError, ParamsError
 
 __all__ = [
     "DEFAULT_SUBCLASS",
@@ -41,7 +42,6 @@ __all__ = [
 log = structlog.get_logger(__name__)
 
 DEFAULT_SUBCLASS = "powerbot"
-ENV_ETC = "POWERBOT_ETC"
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,24 +195,32 @@ def _check(path: pathlib.Path, key: str, kind: str, value: Any) -> Any:
 
 
 def etc_dir() -> pathlib.Path:
-    """The ``etc`` directory: ``$POWERBOT_ETC`` or ``<repo>/etc`` (parent of ``arcos/``)."""
-    env = os.environ.get(ENV_ETC)
-    if env:
-        return pathlib.Path(env)
-    return pathlib.Path(__file__).resolve().parent.parent / "etc"
+    """The base data directory: ``$POWERBOT_ETC`` or the shipped ``powerbot.etc``
+    (``arcos.datafiles``; the user directory is searched before it, see there)."""
+    return search_dirs()[-1][1]
 
 
 def available_subclasses(etc: str | os.PathLike[str] | None = None) -> list[str]:
-    """Subclass names that have a parameter file (lowercased file stems)."""
-    d = pathlib.Path(etc) if etc is not None else etc_dir()
-    return sorted(p.stem.lower() for p in (d / "robots").glob("*.yaml"))
+    """Subclass names that have a parameter file (lowercased file stems); without ``etc``,
+    across every directory :mod:`arcos.datafiles` searches."""
+    if etc is not None:
+        return sorted(p.stem.lower() for p in (pathlib.Path(etc) / "robots").glob("*.yaml"))
+    return sorted({stem.lower() for stem in list_data_files("robots")})
 
 
-def _find_file(subclass: str, etc: pathlib.Path) -> pathlib.Path | None:
-    robots = etc / "robots"
+def _find_file(subclass: str, etc: pathlib.Path | None) -> pathlib.Path | None:
     want = subclass.strip().lower()
-    if not want or "/" in want or "\\" in want:
+    if not want or "/" in want or "\\" in want or want.startswith("."):
         return None
+    if etc is None:
+        found = find_data_file(f"robots/{want}.yaml", required=False)
+        if found is not None:
+            return found.path
+        for stem, f in list_data_files("robots").items():
+            if stem.lower() == want:
+                return f.path
+        return None
+    robots = etc / "robots"
     exact = robots / f"{want}.yaml"
     if exact.is_file():
         return exact
@@ -231,17 +239,24 @@ def load_robot_params(
 ) -> RobotParams:
     """Parameters for a SYNC2 subclass (case-insensitive); falls back to ``default``.
 
-    A missing/empty or unknown subclass logs a ``robot_params_fallback`` warning and loads
-    ``default``. Raises :class:`ParamsError` if the chosen file is malformed, or if even the
-    default file is missing.
+    Files are found by :mod:`arcos.datafiles` (``$POWERBOT_ETC``, the user directory, the
+    shipped data) unless ``etc`` names a directory to use instead. A missing/empty or unknown
+    subclass logs a ``robot_params_fallback`` warning and loads ``default``. Raises
+    :class:`ParamsError` if the chosen file is malformed, :class:`DataFileError` (or
+    :class:`ParamsError` with ``etc``) if even the default file is missing.
     """
-    d = pathlib.Path(etc) if etc is not None else etc_dir()
+    d = pathlib.Path(etc) if etc is not None else None
     path = _find_file(subclass, d) if subclass else None
     if path is None:
         log.warning("robot_params_fallback", subclass=subclass, default=default,
-                    etc=str(d), available=available_subclasses(d))
+                    etc=str(d) if d is not None else etc_dir().as_posix(),
+                    available=available_subclasses(d))
         path = _find_file(default, d)
         if path is None:
+            if d is None:
+                raise DataFileError(f"robots/{default}.yaml",
+                                    "an existing parameter file in "
+                                    + ", ".join(str(x) for _, x in search_dirs()), "missing")
             raise ParamsError(d / "robots" / f"{default}.yaml", "<file>",
                               "an existing parameter file", "missing")
     return load_params_file(path)

@@ -24,13 +24,24 @@ from typing import Any
 
 import yaml
 
+from powerbot.arcos.datafiles import find_data_file
+from powerbot.arcos.errors import DataFileError
 from powerbot.control.errors import ControlError
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
 VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
-#: the packaged default (documented, every key commented)
-DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "etc" / "powerbot.yaml"
+#: the default config (documented, every key commented), found by powerbot.arcos.datafiles
+DEFAULT_CONFIG_NAME = "powerbot.yaml"
+
+
+def default_config_path() -> pathlib.Path:
+    """The default config: ``powerbot.yaml`` from ``$POWERBOT_ETC``, the user directory or the
+    shipped data (``powerbot.arcos.datafiles``); :class:`ConfigError` if there is none."""
+    try:
+        return find_data_file(DEFAULT_CONFIG_NAME).path
+    except DataFileError as exc:
+        raise ConfigError(DEFAULT_CONFIG_NAME, "<file>", str(exc.expected), exc.found) from exc
 
 
 class ConfigError(ControlError, ValueError):
@@ -278,7 +289,7 @@ def config_from_mapping(data: Any, src: str = "<mapping>") -> Config:
 
 def load_config(path: str | pathlib.Path | None = None,
                 overrides: Mapping[str, Any] | None = None) -> Config:
-    """Load ``path`` (default: the packaged ``etc/powerbot.yaml``), then apply CLI overrides.
+    """Load ``path`` (default: :func:`default_config_path`), then apply CLI overrides.
 
     Args:
         path: the YAML file; ``None`` loads the packaged default.
@@ -287,7 +298,7 @@ def load_config(path: str | pathlib.Path | None = None,
     Raises:
         ConfigError: unreadable file, bad YAML, or any invalid key/value.
     """
-    p = pathlib.Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    p = pathlib.Path(path) if path is not None else default_config_path()
     src = str(p)
     try:
         text = p.read_text(encoding="utf-8")

@@ -3,8 +3,9 @@
 Owns: :class:`RefSample` (the pinned contract of ``docs/interfaces.md``), the reference kinds
 (straight line, circle, figure eight, smooth path through waypoints), the seed scenarios as
 named presets with their initial poses (model.md §6) and loading references from YAML
-(``etc/trajectories/*.yaml``). Pure: no I/O except :func:`load_reference`, which reads one file.
-Imports numpy, pyyaml and the standard library only.
+(``etc/trajectories/*.yaml``). Pure: no I/O except :func:`load_reference`, which reads one file,
+and :func:`reference_by_name`, which finds one through ``powerbot.arcos.datafiles``.
+Imports numpy, pyyaml, the standard library and ``powerbot.arcos.datafiles`` only.
 
 What a reference describes: the planar trajectory of the *tracked point* -- its position,
 velocity and acceleration in the world frame (SI) -- plus the tangent heading ``th_rad``,
@@ -32,6 +33,7 @@ from typing import Any, Literal
 import numpy as np
 
 from powerbot.arcos.angles import wrap_angle as _wrap
+from powerbot.arcos.datafiles import find_data_file, list_data_files
 from powerbot.control.errors import ControlError
 
 __all__ = [
@@ -46,7 +48,9 @@ __all__ = [
     "ReferenceConfigError",
     "WaypointReference",
     "load_reference",
+    "preset_names",
     "preset_reference",
+    "reference_by_name",
     "reference_from_mapping",
     "seed000_circle",
     "seed000_circle_compact",
@@ -512,6 +516,29 @@ _PRESETS = {
     "seed001-line": seed001_line,
 }
 PRESET_NAMES = tuple(_PRESETS)
+
+
+#: where trajectory presets live in the data directory (``powerbot.arcos.datafiles``)
+TRAJECTORY_DIR = "trajectories"
+
+
+def preset_names() -> list[str]:
+    """Every reference name :func:`reference_by_name` accepts: the files of
+    ``etc/trajectories/`` (shipped, user directory or ``$POWERBOT_ETC``) and the coded seeds."""
+    return sorted(set(list_data_files(TRAJECTORY_DIR)) | set(_PRESETS))
+
+
+def reference_by_name(name: str) -> Reference:
+    """The reference called ``name``: ``trajectories/<name>.yaml`` found by the data locator
+    (a user's file wins over the shipped one), else a coded seed preset. Raises ``KeyError``
+    listing every name for an unknown one, :class:`ReferenceConfigError` for a bad file."""
+    files = list_data_files(TRAJECTORY_DIR)
+    if name in files:
+        return load_reference(find_data_file(files[name].relpath).path)
+    if name in _PRESETS:
+        return _PRESETS[name]()
+    raise KeyError(f"unknown reference preset {name!r}; expected one of "
+                   f"{', '.join(preset_names())}")
 
 
 def preset_reference(name: str) -> Reference:

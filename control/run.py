@@ -119,11 +119,13 @@ def build_reference(name: str) -> Any:
             raise ConfigError(name, "run.trajectory", "a readable reference YAML file",
                               str(exc)) from exc
     try:
-        return references.preset_reference(name)
+        return references.reference_by_name(name)
     except KeyError as exc:
         raise ConfigError("<command line/config>", "run.trajectory",
-                          "a preset (" + ", ".join(references.PRESET_NAMES) + ") or FILE.yaml",
+                          "a preset (" + ", ".join(references.preset_names()) + ") or FILE.yaml",
                           name) from exc
+    except ValueError as exc:  # a preset file that does not parse
+        raise ConfigError(name, "run.trajectory", "a valid reference preset", str(exc)) from exc
 
 
 def physical_params(cfg: Config) -> Any:

@@ -21,7 +21,7 @@ reconnect:
   backoff_max_s: 8.0         # the wait doubles per failure, capped here
 
 run:
-  trajectory: seed000-circle # a preset name (seed000-line, seed000-circle, seed001-line) or FILE.yaml
+  trajectory: seed000-circle # a preset name (any etc/trajectories/ file; `powerbot run --help` lists them) or FILE.yaml
   controller: linearizing    # linearizing | kanayama
   velocity_source: enn       # enn | kalman | finite-difference | sip
   duration_s: null           # stop after this long; null = the reference's own duration

@@ -105,11 +105,11 @@ def make_plant(physics: str | Any = "default", *,
     import pathlib
 
     from . import model
-    from .plant import SIM_CONFIG_DIR, Plant, PlantConfig, load_sim_config
+    from .plant import Plant, PlantConfig, load_sim_config, sim_config_names
 
     if isinstance(physics, str):
         path = pathlib.Path(physics)
-        if path.suffix in (".yaml", ".yml") or (SIM_CONFIG_DIR / f"{physics}.yaml").exists():
+        if path.suffix in (".yaml", ".yml") or physics in sim_config_names():
             sc = load_sim_config(physics)
             params, pcfg = sc.physical, sc.plant
         else:

@@ -57,6 +57,7 @@ from typing import Any
 import structlog
 
 from powerbot.arcos.angles import wrap_angle as _wrap
+from powerbot.arcos.datafiles import find_data_file, list_data_files
 from powerbot.sim.model import (
     DynamicModel,
     PhysicalParams,
@@ -66,6 +67,7 @@ from powerbot.sim.model import (
 
 __all__ = [
     "SIM_CONFIG_DIR",
+    "sim_config_names",
     "Odometry",
     "Plant",
     "PlantConfig",
@@ -78,7 +80,8 @@ __all__ = [
 
 log = structlog.get_logger(__name__)
 
-SIM_CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "etc" / "sim"
+#: where physics presets live in the data directory (``powerbot.arcos.datafiles``)
+SIM_CONFIG_DIR = "sim"
 
 _INT32 = 2**32
 
@@ -212,26 +215,37 @@ class SimConfig:
     plant: PlantConfig
 
 
+def sim_config_names() -> list[str]:
+    """Names of the physics presets in the data directories (``etc/sim/*.yaml``)."""
+    return list(list_data_files(SIM_CONFIG_DIR))
+
+
 def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, Any] | None = None,
                     ) -> SimConfig:
     """Read a simulator YAML (``preset:``, ``physical: {...}``, ``plant: {...}``).
 
     ``path`` may be a file or a bare name of a file in ``etc/sim/`` (``"default"``,
-    ``"seed-literal"``); ``data`` is an already-parsed mapping (then ``path`` only names the
+    ``"seed-literal"``, found through ``powerbot.arcos.datafiles``; a missing one raises
+    ``DataFileError``); ``data`` is an already-parsed mapping (then ``path`` only names the
     source in errors). Unknown keys raise an error naming the file and the key.
     """
     source = "<mapping>"
     if data is None:
         import yaml
 
-        p = pathlib.Path(path) if path is not None else SIM_CONFIG_DIR / "default.yaml"
-        if not p.suffix and not p.exists():
-            p = SIM_CONFIG_DIR / f"{p.name}.yaml"
-        source = str(p)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise PlantError(source, "<file>", "a readable YAML file", str(exc)) from None
+        p = pathlib.Path(path) if path is not None else None
+        if p is None or (not p.suffix and not p.exists() and len(p.parts) == 1):
+            # a preset name: found by the one data locator (user dir, $POWERBOT_ETC, shipped)
+            name = p.name if p is not None else "default"
+            found = find_data_file(f"{SIM_CONFIG_DIR}/{name}.yaml")
+            source = str(found.path)
+            text = found.read_text()
+        else:
+            source = str(p)
+            try:
+                text = p.read_text(encoding="utf-8")
+            except OSError as exc:
+                raise PlantError(source, "<file>", "a readable YAML file", str(exc)) from None
         data = yaml.safe_load(text) or {}
     elif path is not None:
         source = str(path)

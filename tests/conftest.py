@@ -27,3 +27,11 @@ settings.register_profile("explore", max_examples=2000, deadline=None)
 import os  # noqa: E402
 
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(autouse=True)
+def _isolate_data_dirs(tmp_path_factory, monkeypatch):
+    """A developer's own ~/.config/powerbot or $POWERBOT_ETC must not change test results:
+    every test sees an empty user directory and the shipped data (children inherit this)."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
+    monkeypatch.delenv("POWERBOT_ETC", raising=False)

@@ -9,6 +9,8 @@
 - ``control`` imports ``sim.model`` (the controller's internal model); only ``control.run``
   (the embedded robot) may import the rest of ``sim`` (lockstep, faults, truth log).
 - nothing imports ``control`` except ``control`` itself.
+- data files are found only by ``arcos.datafiles`` (``importlib.resources``): no other module
+  imports ``importlib.resources`` or builds paths from ``__file__``.
 """
 
 from __future__ import annotations
@@ -25,9 +27,12 @@ ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
     "arcos.clock", "arcos.angles",
+    "arcos.datafiles",
 }
 #: the one angle convention is shared by every package, observer included
 OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
+#: the one locator of shipped data (robot files, presets, default config)
+DATA_LOCATOR = "arcos.datafiles"
 #: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
 CONTROL_EMBEDS_SIM = {"control.run"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
@@ -93,12 +98,19 @@ def _is_submodule(name: str) -> bool:
 def _violations(modname: str, path: pathlib.Path) -> list[str]:
     top = modname.split(".")[0]
     bad = []
+    if modname != DATA_LOCATOR:
+        text = path.read_text(encoding="utf-8")
+        names = {n.id for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Name)}
+        if "__file__" in names:
+            bad.append(f"{modname} uses __file__ (find data with {DATA_LOCATOR})")
     for imp in sorted(_imports(modname, path)):
         if not imp:
             continue
         target = _project(imp)
         root = imp.split(".")[0]
         if target is None:
+            if imp.startswith("importlib.resources") and modname != DATA_LOCATOR:
+                bad.append(f"{modname} imports {imp} (only {DATA_LOCATOR} locates data)")
             if top == "observer" and root not in STDLIB and root != "numpy":
                 bad.append(f"{modname} imports {imp} (observer: numpy and stdlib only)")
             if top == "arcos" and root == "yaml" and modname != "arcos.params":
@@ -152,6 +164,10 @@ def test_checker_catches_violations(tmp_path):
                  "from powerbot.sim.model import preset\n")
     assert [v for v in _violations("control.loop", h) if "sim.lockstep" in v]
     assert _violations("control.run", h) == []
+    d = tmp_path / "d.py"
+    d.write_text("import importlib.resources\nROOT = __file__\n")
+    assert len(_violations("sim.plant", d)) == 2
+    assert _violations("arcos.datafiles", d) == []
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)

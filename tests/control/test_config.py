@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from powerbot.control.config import (
-    DEFAULT_CONFIG_PATH,
+    default_config_path,
     Config,
     ConfigError,
     apply_overrides,
@@ -23,14 +23,14 @@ def test_packaged_default_loads_and_equals_dataclass_defaults():
 
 
 def test_every_default_key_is_commented():
-    for line in DEFAULT_CONFIG_PATH.read_text().splitlines():
+    for line in default_config_path().read_text().splitlines():
         s = line.strip()
         if s and not s.startswith("#") and not s.endswith(":"):
             assert "#" in s, f"uncommented key in etc/powerbot.yaml: {s!r}"
 
 
 def test_default_file_covers_every_field():
-    data = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    data = yaml.safe_load(default_config_path().read_text())
 
     def keys(d, prefix=""):
         for k, v in d.items():
@@ -122,7 +122,7 @@ def test_systemd_unit_runs_the_daemon_with_a_file_log():
 
     from powerbot.control.daemon import EXIT_CONFIG
 
-    unit = DEFAULT_CONFIG_PATH.parent / "systemd" / "powerbot.service"
+    unit = default_config_path().parent / "systemd" / "powerbot.service"
     cp = configparser.ConfigParser(strict=False, interpolation=None)
     cp.read_string(unit.read_text())
     svc = cp["Service"]
