@@ -6,7 +6,7 @@ every way a link can die (EOF on a pty or socket, ``EIO``, connection reset) int
 :class:`arcos.errors.LinkLost`. Opening problems (bad URL, missing device, permission denied,
 connection refused) become :class:`arcos.errors.TransportError` with one clear line.
 
-URL schemes (one explicit table, no guessing; spec/style.md §2 item 5):
+URL schemes (one explicit table, no guessing: the project style rules):
 
 =====================  ==========================================================  =========
 URL                    opens                                                       serial?

@@ -1,4 +1,4 @@
-"""The daemon's configuration: frozen dataclasses loaded from one YAML file (style.md §2.16).
+"""The daemon's configuration: frozen dataclasses loaded from one YAML file (project style rules).
 
 Owns: the schema of ``etc/powerbot.yaml``, loading and validating it, and applying the short
 list of CLI overrides. Only the daemon reads this file; libraries receive plain objects.

@@ -4,7 +4,7 @@ Owns scheduling, the order of work inside a tick, timing statistics and the stop
 It does not own the controller, the reference, the estimator or the link: they are injected
 (``docs/interfaces.md``, "control.loop.ControlLoop").
 
-Scheduling (issue 4, "The fixed-rate loop"; style.md §2 rule 21):
+Scheduling (issue 4, "The fixed-rate loop"; project style rules):
 
 - Tick ``k`` is due at ``t_k = t0 + k*T``. Between ticks the loop *waits by polling the
   client* (``client.poll(t_k - now)``), so received bytes are decoded while it waits; the

@@ -77,7 +77,7 @@ def identity(cfg: FirmwareConfig) -> bytes:
 
 
 def config_packet(cfg: FirmwareConfig, s: _Session, conv: Conversions) -> bytes:
-    """CONFIG (0x20) in ARIA's read order with non-zero Top and Max values (§6.1, §9.6.4)."""
+    """CONFIG (0x20) in ARIA's read order with non-zero Top and Max values (§6.1, §9.6 item 4)."""
     deg = math.degrees
     return encode_config(ConfigPacket(
         robot_class=cfg.robot_class, subclass=cfg.subclass, serial=cfg.serial, four_mots=0,

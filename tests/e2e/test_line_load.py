@@ -1,4 +1,4 @@
-"""The wire budget (peers §5 rec. 5): a SIP stream that does not fit the serial line is
+"""The wire budget (the peer survey's recommendation): a SIP stream that does not fit the serial line is
 warned about. Over a real pty to the simulated PowerBot: staying at 9600 baud (no HOSTBAUD
 switch) the 10 Hz PowerBot SIPs need more than the line carries; at 38400 they fit."""
 
@@ -18,7 +18,7 @@ from powerbot.sim.serve import PtyEndpoint, Server
 
 
 def test_line_load_figures():
-    # spec/peers §4: 115200 baud carries about 84 full 137-byte PowerBot SIPs per second
+    # the peer survey: 115200 baud carries about 84 full 137-byte PowerBot SIPs per second
     assert 1.0 / line_load(115200, 137, 1.0) == pytest.approx(84.1, abs=0.1)
     assert line_load(9600, 137, 0.1) == pytest.approx(1.427, abs=1e-3)
     assert line_load(38400, 137, 0.1) == pytest.approx(0.357, abs=1e-3)
