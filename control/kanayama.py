@@ -254,6 +254,9 @@ class KanayamaController:
         self.finished = False
         self.last_error: Pose = (0.0, 0.0, 0.0)
         self.last_command: tuple[float, float] = (0.0, 0.0)
+        #: the last update's command before this controller's own clamp, and the clamps
+        self.last_request: tuple[float, float] = (0.0, 0.0)
+        self.last_clamps: tuple[str, ...] = ()
         self._warned_reverse = False
         self._warned_rest = False
 
@@ -293,6 +296,7 @@ class KanayamaController:
             if self._gate is not None:
                 self._gate.reset()
             self.last_command = (0.0, 0.0)
+            self.last_request, self.last_clamps = (0.0, 0.0), ()
             return (0.0, 0.0)
         if ref.v_m_s < 0:
             if self.on_reverse == "error":
@@ -306,9 +310,11 @@ class KanayamaController:
                      note="v_r = 0: lateral error is not corrected")
             self._warned_rest = True
         v, w = self.command(pose, ref)
+        self.last_request, self.last_clamps = (v, w), ()
         if self._gate is not None:
             res = self._gate.apply(v, w, dt_s)
             v, w = res.v, res.w
+            self.last_clamps = res.clamps
         self.last_command = (v, w)
         return (v, w)
 

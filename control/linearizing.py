@@ -167,6 +167,9 @@ class LinearizingController:
         self.finished = False
         self._xi: Vec2 = (0.0, 0.0)
         self.last_output_error: Vec2 = (0.0, 0.0)
+        #: the last update's command before this controller's own clamp, and the clamps
+        self.last_request: Vec2 = (0.0, 0.0)
+        self.last_clamps: tuple[str, ...] = ()
 
     # -- diagnostics ---------------------------------------------------------------------------
     @property
@@ -281,6 +284,7 @@ class LinearizingController:
                 log.info("reference_finished", controller=self.kind, t_s=t_s)
             self.finished = True
             self._xi = (0.0, 0.0)
+            self.last_request, self.last_clamps = (0.0, 0.0), ()
             if self._gate is not None:
                 self._gate.reset()
             return (0.0, 0.0)
@@ -288,8 +292,10 @@ class LinearizingController:
         u = self._raw_accelerations(pose, eta, ref)
         xi = (self._xi[0] + u[0] * dt_s, self._xi[1] + u[1] * dt_s)
         v, w = self.model.body_rates(*xi)
+        self.last_request, self.last_clamps = (v, w), ()
         if self._gate is not None:
             res = self._gate.apply(v, w, dt_s)
+            self.last_clamps = res.clamps
             if res.clamps:
                 v, w = res.v, res.w
                 xi = self.model.wheel_rates(v, w)  # back-calculation: no wind-up

@@ -54,7 +54,7 @@ from powerbot.arcos.clock import Clock
 from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
 from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord, TimingStats
-from powerbot.control.safety import CLAMP_KINDS, Limits, SafetyGate
+from powerbot.control.safety import CLAMP_KINDS, Limits, ReportsClamps, SafetyGate
 
 if TYPE_CHECKING:
     from powerbot.arcos.packets import ConfigPacket
@@ -411,9 +411,16 @@ class ControlLoop:
         ref = self.reference.sample(t)
         if first:
             self.controller.reset(t, pose, rates)
-        v_req, w_req = self.controller.update(t, dt, pose, rates, ref)
-        # (4) clamp and send
-        gated = self.gate.apply(float(v_req), float(w_req), dt)
+        v_out, w_out = self.controller.update(t, dt, pose, rates, ref)
+        # (4) clamp and send; the record keeps the request from before any clamp (the
+        # controller's own, with the limits it was given, and the gate's)
+        gated = self.gate.apply(float(v_out), float(w_out), dt)
+        if isinstance(self.controller, ReportsClamps):
+            v_req, w_req = self.controller.last_request
+            ctl = self.controller.last_clamps
+            clamps = ctl + tuple(k for k in gated.clamps if k not in ctl)
+        else:
+            v_req, w_req, clamps = v_out, w_out, gated.clamps
         self.client.set_velocity(gated.v, gated.w)
         sent = clock.now()
         # (5) the record
@@ -430,7 +437,7 @@ class ControlLoop:
             wr_meas=state.right_m_s / r, wl_meas=state.left_m_s / r,
             wr_est=rates[0], wl_est=rates[1], dt=dt, late=late, state_age=age,
             latency=latency, compute_s=compute, extrapolated=extrapolated, fresh=fresh,
-            clamps=gated.clamps,
+            clamps=clamps,
         )
         self.ticks += 1
         self._late.append(late)

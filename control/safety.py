@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import structlog
 
@@ -27,7 +27,7 @@ from powerbot.arcos.limits import CURRENT_FIELDS, Limits
 if TYPE_CHECKING:
     from powerbot.control.config import LimitsConfig
 
-__all__ = ["CLAMP_KINDS", "GateResult", "Limits", "SafetyGate", "limits_for"]
+__all__ = ["CLAMP_KINDS", "GateResult", "Limits", "ReportsClamps", "SafetyGate", "limits_for"]
 
 log = structlog.get_logger(__name__)
 
@@ -51,6 +51,16 @@ class GateResult:
     fault: bool = False
 
 
+@runtime_checkable
+class ReportsClamps(Protocol):
+    """A controller that clamps its own command (it was given limits) and reports, after each
+    ``update``, the command it computed before that clamp and the clamp kinds applied, so tick
+    records show the value before and after every clamp."""
+
+    last_request: tuple[float, float]
+    last_clamps: tuple[str, ...]
+
+
 def _rate_limit(target: float, prev: float, up: float, down: float, dt: float
                 ) -> tuple[float, str | None]:
     """Move from ``prev`` towards ``target`` by at most the trapezoid allows in ``dt``.
@@ -61,23 +71,24 @@ def _rate_limit(target: float, prev: float, up: float, down: float, dt: float
     """
     if target == prev:
         return target, None
+    slack = 1e-9 * (abs(target) + abs(prev)) + 1e-12  # rounding, not a clamp
     if prev == 0.0 or (target > 0.0) == (prev > 0.0) and abs(target) > abs(prev):
         # pure speed-up (possibly from rest)
         step = up * dt
-        if abs(target - prev) <= step:
+        if abs(target - prev) <= step + slack:
             return target, None
         return prev + math.copysign(step, target - prev), "up"
     # slowing down towards zero (and maybe past it)
     step = down * dt
     towards_zero = target if (target > 0.0) == (prev > 0.0) and target != 0.0 else 0.0
-    if abs(prev - towards_zero) > step:
+    if abs(prev - towards_zero) > step + slack:
         return prev + math.copysign(step, towards_zero - prev), "down"
     if towards_zero == target:
         return target, None
     # reached zero inside this step; spend the rest of dt speeding up the other way
     t_left = dt - abs(prev) / down
     step_up = up * t_left
-    if abs(target) <= step_up:
+    if abs(target) <= step_up + slack:
         return target, None
     return math.copysign(step_up, target), "up"
 
