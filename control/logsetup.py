@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from typing import TextIO
 
 import structlog
 
@@ -15,8 +16,47 @@ _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARN
            "error": logging.ERROR}
 
 
+_CLEAR = "\r\x1b[K"  # carriage return, erase to end of line
+
+
+class StatusLine:
+    """The one rewritten status line (``powerbot run``'s progress) at the bottom of stderr.
+
+    Every console log message clears it first and redraws it after, so a warning never lands
+    on the end of the progress text. ``stream=None`` means whatever ``sys.stderr`` is now.
+    """
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self._stream = stream
+        self.text: str | None = None
+
+    @property
+    def stream(self) -> TextIO:
+        return self._stream if self._stream is not None else sys.stderr
+
+    def show(self, text: str) -> None:
+        global _status
+        _status = self
+        self.text = text
+        self.stream.write(_CLEAR + text)
+        self.stream.flush()
+
+    def done(self) -> None:
+        """End the line (a newline after the last text) and stop redrawing it."""
+        global _status
+        if self.text is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+        self.text = None
+        if _status is self:
+            _status = None
+
+
+_status: StatusLine | None = None
+
+
 class _StderrLogger:
-    """Writes each rendered event to whatever ``sys.stderr`` is *now*.
+    """Writes each rendered event to whatever ``sys.stderr`` is *now*, around the status line.
 
     ``structlog.PrintLoggerFactory(file=sys.stderr)`` would bind the stream object at
     configuration time; under pytest's capture (or after a redirect) that object is later
@@ -24,7 +64,14 @@ class _StderrLogger:
     """
 
     def msg(self, message: str) -> None:
-        print(message, file=sys.stderr, flush=True)
+        stream = sys.stderr
+        status = _status if _status is not None and _status.stream is stream else None
+        if status is not None and status.text is not None:
+            stream.write(_CLEAR)
+        print(message, file=stream, flush=True)
+        if status is not None and status.text is not None:
+            stream.write(status.text)
+            stream.flush()
 
     log = debug = info = warning = warn = error = err = critical = fatal = exception = msg
 

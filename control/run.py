@@ -223,21 +223,21 @@ class StopFlag:
 
 
 class Progress:
-    """One rewritten status line on a TTY stderr."""
+    """One rewritten status line on a TTY stderr; console log messages clear and redraw it
+    (``control.logsetup.StatusLine``)."""
 
-    def __init__(self, stream: Any = sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream: Any = None) -> None:
+        from powerbot.control.logsetup import StatusLine
+
+        self.line = StatusLine(stream)
         self.used = False
 
     def __call__(self, text: str) -> None:
-        self.stream.write("\r\x1b[K" + text)
-        self.stream.flush()
+        self.line.show(text)
         self.used = True
 
     def done(self) -> None:
-        if self.used:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.line.done()
 
 
 # ------------------------------------------------------------------ connectors
