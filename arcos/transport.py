@@ -12,7 +12,8 @@ URL schemes (one explicit table, no guessing: the project style rules):
 URL                    opens                                                       serial?
 =====================  ==========================================================  =========
 ``/dev/ttyUSB0``       a device or pty path, 8N1, no flow control (spec §4.5)      yes
-``tcp://host:port``    a TCP stream (MobileSim/AMRISim, serial bridges; §9.1)      no
+``tcp://host:port``    a TCP stream (MobileSim/AMRISim, serial bridges; §9.1);     no
+                       no port means 8101, as in ARIA and MobileSim (§4.2, §9.1)
 ``socket://host:port`` the same (pyserial's own spelling)                          no
 ``loop://``            pyserial's in-memory loopback (tests)                       no
 =====================  ==========================================================  =========
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import select
 import urllib.parse
 from typing import Protocol, runtime_checkable
@@ -34,7 +36,8 @@ import structlog
 
 from .errors import LinkLost, TransportError
 
-__all__ = ["SCHEMES", "SerialTransport", "Transport", "open_transport"]
+__all__ = ["DEFAULT_TCP_PORT", "SCHEMES", "SerialTransport", "Transport", "open_transport",
+           "tcp_address"]
 
 log = structlog.get_logger(__name__)
 
@@ -45,6 +48,9 @@ SCHEMES: dict[str, str] = {
     "socket": "socket://host:port",
     "loop": "loop:// (in-memory loopback)",
 }
+
+#: the port of ``tcp://host`` without one: ARIA's and MobileSim's default (spec §9.1)
+DEFAULT_TCP_PORT = 8101
 
 _READ_CHUNK = 4096
 
@@ -163,12 +169,20 @@ class SerialTransport:
         return f"SerialTransport({self.url!r}, serial={self.is_serial})"
 
 
+def tcp_address(url: str) -> tuple[str, int]:
+    """``(host, port)`` of a ``tcp://`` / ``socket://`` URL; no port means
+    :data:`DEFAULT_TCP_PORT` (8101). Raises :class:`TransportError` for a malformed one."""
+    return _parse_host_port(url, urllib.parse.urlsplit(url))
+
+
 def _parse_host_port(url: str, parts: urllib.parse.SplitResult) -> tuple[str, int]:
     try:
         host, port = parts.hostname, parts.port
     except ValueError as exc:  # port not a number or out of range
         raise TransportError("bad TCP URL", expected="tcp://host:port with port 1-65535",
                              found=url) from exc
+    if port is None and not parts.netloc.endswith(":"):
+        port = DEFAULT_TCP_PORT
     if not host or port is None or not 0 < port < 65536 or parts.path not in ("", "/"):
         raise TransportError("bad TCP URL", expected="tcp://host:port with port 1-65535",
                              found=url)
@@ -207,7 +221,14 @@ def open_transport(url: str, baud: int = 9600) -> SerialTransport:
         raise TransportError(f"cannot open {url}: {_reason(exc)}") from exc
 
 
+#: ``host:port`` / ``[v6]:port`` written without ``tcp://`` (gets a hint, never guessed)
+_HOST_PORT = re.compile(r"(?:[A-Za-z0-9][A-Za-z0-9.-]*|\[[0-9A-Fa-f:.]+\]):\d{1,5}")
+
+
 def _open_device(path: str, baud: int) -> SerialTransport:
+    if not os.path.exists(path) and _HOST_PORT.fullmatch(path):
+        raise TransportError(f"no such device {path}; for a TCP robot write tcp://{path}",
+                             expected="a device path or tcp://host:port", found=path)
     if not os.path.exists(path):
         raise TransportError(f"no such device {path}",
                              expected="an existing serial device or pty path", found=path)

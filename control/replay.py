@@ -34,6 +34,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any
 
+from powerbot.control.config import VELOCITY_SOURCES
 from powerbot.control.errors import ControlError
 from powerbot.control.fieldlog import FieldLogError, LogContents, read_log
 
@@ -54,9 +55,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--as-robot", action="store_true",
                       help="serve the recorded robot-side packets to a client")
-    mode.add_argument("--estimate", metavar="KIND",
-                      choices=["enn", "kalman", "finite-difference", "sip"],
-                      help="re-run a velocity source offline over the logged SIPs")
+    mode.add_argument("--estimate", metavar="KIND", choices=VELOCITY_SOURCES,
+                      help="re-run a velocity source offline over the logged SIPs; KIND is one "
+                           f"of {', '.join(VELOCITY_SOURCES)}")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--link", metavar="PATH",
                        help="--as-robot on a new pty, with a symlink at PATH")

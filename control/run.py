@@ -40,7 +40,14 @@ from typing import TYPE_CHECKING, Any
 import structlog
 
 from powerbot.control.cli import package_version
-from powerbot.control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
+from powerbot.control.config import (
+    CONTROLLERS,
+    VELOCITY_SOURCES,
+    Config,
+    ConfigError,
+    RunConfig,
+    load_config,
+)
 from powerbot.control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
 from powerbot.control.fieldlog import FieldLog, FieldLogError
 
@@ -61,10 +68,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("url", nargs="?", metavar="URL", default=None,
                         help="robot: device or pty path, or tcp://host:port "
                              "(default: the embedded simulated PowerBot)")
+    defaults = RunConfig()
     parser.add_argument("--trajectory", metavar="NAME|FILE.yaml",
-                        help="reference preset name or YAML file (default seed000-circle)")
-    parser.add_argument("--controller", choices=CONTROLLERS)
-    parser.add_argument("--velocity-source", choices=VELOCITY_SOURCES)
+                        help="reference: a preset name or a YAML file (default: the config's "
+                             f"run.trajectory, {defaults.trajectory} as shipped); presets: "
+                             + ", ".join(_preset_names()))
+    parser.add_argument("--controller", choices=CONTROLLERS,
+                        help=f"tracking law: {', '.join(CONTROLLERS)} (default: the config's "
+                             f"run.controller, {defaults.controller} as shipped)")
+    parser.add_argument("--velocity-source", choices=VELOCITY_SOURCES,
+                        help="wheel-rate estimate fed to the controller: "
+                             f"{', '.join(VELOCITY_SOURCES)} (default: the config's "
+                             f"run.velocity_source, {defaults.velocity_source} as shipped)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--period", type=float, metavar="S", help="control period (s)")
     parser.add_argument("--log", metavar="PATH.jsonl", help="field log (docs/log-format.md)")
@@ -86,6 +101,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-fault", action="append", default=[], metavar="SPEC",
                         help="embedded simulator only: inject a fault, e.g. hangup@12 or "
                              "sip-blackout:3@10 (sim/faults.py syntax; repeatable)")
+
+
+def _preset_names() -> list[str]:
+    """The names ``--trajectory`` accepts (every etc/trajectories/ file and the coded seeds)."""
+    from powerbot.arcos.errors import DataFileError
+    from powerbot.control import references
+
+    try:
+        return references.preset_names()
+    except DataFileError:  # no data directory: the coded seeds still work
+        return list(references.PRESET_NAMES)
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:

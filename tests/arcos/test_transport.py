@@ -141,7 +141,7 @@ def test_socket_scheme_and_loop_scheme():
 
 @pytest.mark.parametrize("url, fragment", [
     ("ftp://robot:21", "unknown URL scheme 'ftp'"),
-    ("tcp://127.0.0.1", "bad TCP URL"),
+    ("tcp://127.0.0.1:", "bad TCP URL"),
     ("tcp://127.0.0.1:notaport", "bad TCP URL"),
     ("tcp://:8101", "bad TCP URL"),
     ("tcp://127.0.0.1:70000", "bad TCP URL"),
@@ -153,6 +153,24 @@ def test_bad_urls_are_one_line_transport_errors(url, fragment):
     msg = str(ei.value)
     assert fragment in msg and "\n" not in msg
     assert "expected" in msg
+
+
+def test_tcp_without_a_port_means_8101_as_in_aria_and_mobilesim():
+    from powerbot.arcos.transport import DEFAULT_TCP_PORT, tcp_address
+
+    assert DEFAULT_TCP_PORT == 8101
+    assert tcp_address("tcp://localhost") == ("localhost", 8101)
+    assert tcp_address("tcp://robot.lab/") == ("robot.lab", 8101)
+    assert tcp_address("tcp://localhost:8102") == ("localhost", 8102)
+    with pytest.raises(TransportError, match="bad TCP URL"):
+        tcp_address("tcp://localhost:0")
+
+
+@pytest.mark.parametrize("url", ["localhost:8101", "10.0.0.5:8101", "[::1]:8101"])
+def test_bare_host_port_gets_a_tcp_hint(url):
+    with pytest.raises(TransportError) as ei:
+        open_transport(url)
+    assert f"write tcp://{url}" in str(ei.value) and "\n" not in str(ei.value)
 
 
 def test_missing_device_is_a_clear_error(tmp_path):
