@@ -1,5 +1,5 @@
-"""Help texts and common options a new user meets first (issue 9 §5, §6): run --help shows
-the choices and defaults of --controller / --velocity-source and every trajectory preset,
+"""Help texts and common options a new user meets first (issue 9, sections 5 and 6):
+run --help shows the choices and defaults of --controller / --velocity-source and every trajectory preset,
 replay --help lists the --estimate choices, --log-level and --etc work after the subcommand
 too, and --trajectory accepts every file of etc/trajectories/ by name."""
 

@@ -1,5 +1,5 @@
 """Every ``§N.N`` the code and docs cite exists as a heading of the reference it names, in
-``docs/reference/`` (issue 9 §3).
+``docs/reference/`` (issue 9, section 3).
 
 A citation names its file: ``model.md §3.1`` / ``model §3.1`` -> ``model.md``; ``spec §4.2``,
 ``arcos-protocol.md §4.2``, ``protocol §4.2`` -> ``arcos-protocol.md``. A bare ``§N`` refers to
@@ -85,6 +85,7 @@ def _tracked() -> list[str]:
 
 SOURCES = sorted(f for f in _tracked()
                  if f.endswith((".py", ".md", ".yaml")) and (ROOT / f).is_file()
+                 and f != "tests/test_references_cited.py"  # its examples are not citations
                  and "§" in (ROOT / f).read_text(encoding="utf-8"))
 
 

@@ -1,5 +1,5 @@
-"""Clamp records carry the value before the clamp and the value after it (issue 9 §6): a
-"command clamped" warning never shows requested == sent."""
+"""Clamp records carry the value before the clamp and the value after it (issue 9, section
+6): a "command clamped" warning never shows requested == sent."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The progress line is cleared before every console log message and redrawn after it, so a
-warning never lands on the end of the progress text (issue 9 §6)."""
+warning never lands on the end of the progress text (issue 9, section 6)."""
 
 from __future__ import annotations
 
