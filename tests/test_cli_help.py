@@ -1,7 +1,7 @@
 """Help texts and common options a new user meets first (issue 9, sections 5 and 6):
-run --help shows the choices and defaults of --controller / --velocity-source and every trajectory preset,
-replay --help lists the --estimate choices, --log-level and --etc work after the subcommand
-too, and --trajectory accepts every file of etc/trajectories/ by name."""
+run --help shows the choices and defaults of --controller / --velocity-source and every
+trajectory preset, replay --help lists the --estimate choices, --log-level and --etc work
+after the subcommand too, and --trajectory accepts every file of etc/trajectories/ by name."""
 
 from __future__ import annotations
 

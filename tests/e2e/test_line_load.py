@@ -1,4 +1,4 @@
-"""The wire budget (the peer survey's recommendation): a SIP stream that does not fit the serial line is
+"""The wire budget (a peer-survey recommendation): a SIP stream that does not fit the serial line is
 warned about. Over a real pty to the simulated PowerBot: staying at 9600 baud (no HOSTBAUD
 switch) the 10 Hz PowerBot SIPs need more than the line carries; at 38400 they fit."""
 
