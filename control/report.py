@@ -160,6 +160,52 @@ def _truth_wheel_rates(path: pathlib.Path, t0_s: float = 0.0
     return (t, wr, wl) if t else None
 
 
+def unwrap_heading_deg(th_rad: list[float], th_ref_rad: list[float]
+                       ) -> tuple[list[float], list[float]]:
+    """Heading and reference heading in degrees, unwrapped (no jump at ±180°), the heading
+    shifted by whole turns so that it starts within half a turn of the reference."""
+
+    def unwrap(values: list[float]) -> list[float]:
+        out: list[float] = []
+        offset = 0.0
+        prev: float | None = None
+        for v in values:
+            if not math.isfinite(v):
+                out.append(math.nan)
+                continue
+            if prev is not None:
+                jump = v - prev
+                offset -= 2 * math.pi * round(jump / (2 * math.pi))
+            prev = v
+            out.append(v + offset)
+        return out
+
+    th, ref = unwrap(th_rad), unwrap(th_ref_rad)
+    first = next(((a, b) for a, b in zip(th, ref) if math.isfinite(a) and math.isfinite(b)),
+                 None)
+    if first is not None:
+        turns = round((first[1] - first[0]) / (2 * math.pi))
+        th = [v + 2 * math.pi * turns for v in th]
+    return [math.degrees(v) for v in th], [math.degrees(v) for v in ref]
+
+
+def path_frame_note(contents: LogContents) -> str:
+    """Which frame the path figure is drawn in (the field log's positions, docs/log-format.md)."""
+    frame = (contents.session or {}).get("frame") or {}
+    dx, dy, dth = (frame.get(k, 0.0) for k in ("dx", "dy", "dth"))
+    nums = [v for v in (dx, dy, dth) if isinstance(v, (int, float))]
+    shifted = any(abs(v) > 1e-12 for v in nums)
+    base = "drawn in the robot's odometry frame (x, y as the SIPs report them)"
+    if shifted:
+        return (f"{base}; reference moved into it by session.frame "
+                f"(dx {dx:.3f} m, dy {dy:.3f} m, dth {math.degrees(dth):.1f}°)")
+    return f"{base}; the reference's world frame coincides with it"
+
+
+#: floor of the log-scale error panel (mm): an exact zero cannot be drawn on a log axis
+_LOG_FLOOR_MM = 1e-3
+
+
 def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | None = None
          ) -> list[pathlib.Path]:
     """Write the figures; returns their paths.
@@ -192,30 +238,42 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     ax.plot(_col(ticks, "x"), _col(ticks, "y"), "C1:", lw=1.0, label="axle A (odometry)")
     if ticks:
         ax.plot([ticks[0].get("px", math.nan)], [ticks[0].get("py", math.nan)], "C0o", ms=5)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel("x (m), odometry frame")
+    ax.set_ylabel("y (m), odometry frame")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    ax.set_title("path against reference")
+    ax.set_title("path against reference\n" + path_frame_note(contents).replace("; ", ";\n"),
+                 fontsize=8)
     save(fig, "path.png")
 
-    # distance error against time (figs 7, 13)
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(t, [e * 100 for e in _col(ticks, "e_track")], "C3")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("distance error |P − P_ref| (cm)")
+    # distance error against time (figs 7, 13): linear in cm, and log-scale in mm so that a
+    # converged error of a millimetre is as visible as the metre-sized start
+    e_m = _col(ticks, "e_track")
+    settle = summarize(contents)["settle_s"]
+    fig, (ax, ax_log) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True,
+                                     gridspec_kw={"height_ratios": [1, 1.2]})
+    ax.plot(t, [e * 100 for e in e_m], "C3")
+    ax.set_ylabel("|P − P_ref| (cm)")
     ax.grid(True, alpha=0.3)
-    ax.set_title("tracking error")
+    ax.set_title("tracking error (top: linear; bottom: log scale)")
+    ax_log.semilogy(t, [max(e * 1000, _LOG_FLOOR_MM) if math.isfinite(e) else math.nan
+                        for e in e_m], "C3")
+    ax_log.axvline(settle, color="k", lw=0.8, ls=":",
+                   label=f"settle_s = {settle:g} s (statistics after it)")
+    ax_log.set_xlabel("t (s)")
+    ax_log.set_ylabel("|P − P_ref| (mm, log)")
+    ax_log.grid(True, which="both", alpha=0.3)
+    ax_log.legend(loc="best", fontsize=8)
     save(fig, "error.png")
 
-    # heading (figs 8, 14)
+    # heading (figs 8, 14), unwrapped: a turn past ±180° is a continuous line
+    th_deg, th_ref_deg = unwrap_heading_deg(_col(ticks, "th"), _col(ticks, "th_ref"))
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(t, [math.degrees(v) for v in _col(ticks, "th")], "C0", label="heading φ")
-    ax.plot(t, [math.degrees(v) for v in _col(ticks, "th_ref")], "k--", lw=1,
-            label="reference heading")
+    ax.plot(t, th_deg, "C0", label="heading φ")
+    ax.plot(t, th_ref_deg, "k--", lw=1, label="reference heading")
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("heading (deg)")
+    ax.set_ylabel("heading (deg, unwrapped)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title("heading")

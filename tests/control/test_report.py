@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import pathlib
 import subprocess
 import sys
 
@@ -37,9 +38,10 @@ def _circle_log(path, *, with_summary=True, n=300):
         t = 0.1 * k
         e = 0.3 * math.exp(-0.5 * t)
         a = w * t
-        log.tick(dict(t=t, x=R * math.cos(a), y=R * math.sin(a), th=a + math.pi / 2,
+        th = math.remainder(a + math.pi / 2, 2 * math.pi)  # wrapped, as the robot reports it
+        log.tick(dict(t=t, x=R * math.cos(a), y=R * math.sin(a), th=th,
                       px=(R + e) * math.cos(a), py=(R + e) * math.sin(a),
-                      px_ref=R * math.cos(a), py_ref=R * math.sin(a), th_ref=a + math.pi / 2,
+                      px_ref=R * math.cos(a), py_ref=R * math.sin(a), th_ref=th,
                       e_track=e, v_cmd=R * w, w_cmd=w, wr_meas=2.4, wl_meas=2.2,
                       wr_est=2.4 + 0.01, wl_est=2.2 - 0.01, dt=0.1, late=False))
     if with_summary:
@@ -103,3 +105,43 @@ def test_missing_matplotlib_gives_a_clear_message(tmp_path):
                        timeout=60)
     assert p.returncode == 2
     assert "powerbot[report]" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_error_has_a_log_panel_heading_is_unwrapped_and_the_path_frame_is_named(
+        tmp_path, monkeypatch):
+    """Issue 9, section 6: a 1 mm converged error is visible (log-scale panel), the heading
+    does not jump at ±180°, and the path figure says which frame it is drawn in."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    seen = {}
+    original = Figure.savefig
+
+    def spy(fig, fname, *a, **kw):
+        seen[pathlib.Path(str(fname)).name] = fig
+        return original(fig, fname, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    log = tmp_path / "run.jsonl"
+    _circle_log(log)
+    assert main(["report", str(log), "--out", str(tmp_path / "rep")]) == 0
+    scales = [ax.get_yscale() for ax in seen["error.png"].axes]
+    assert scales == ["linear", "log"]
+    path_fig = seen["path.png"]
+    assert "odometry frame" in path_fig.axes[0].get_title()
+    heading = seen["heading.png"].axes[0].lines[0].get_ydata()
+    steps = [abs(b - a) for a, b in zip(heading[:-1], heading[1:])]
+    assert max(steps) < 90  # the circle runs past 180° without a 360° jump
+    assert max(heading) > 200  # past +180° (wrapped data jumps to -180° there)
+
+
+def test_unwrap_heading_starts_near_the_reference():
+    from powerbot.control.report import unwrap_heading_deg
+
+    th = [math.radians(d) for d in (-179.0, 179.0, 170.0)]
+    ref = [math.radians(d) for d in (179.0, -179.0, -170.0)]
+    a, b = unwrap_heading_deg(th, ref)
+    assert b == pytest.approx([179.0, 181.0, 190.0])
+    assert a == pytest.approx([181.0, 179.0, 170.0])
