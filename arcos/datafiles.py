@@ -7,7 +7,8 @@ Where a file is looked for, first match wins:
    children): that directory *replaces* the lookup below, so a run is fully determined by it;
 2. the user's directory ``$XDG_CONFIG_HOME/powerbot`` (default ``~/.config/powerbot``), laid
    out like ``etc/`` (``robots/``, ``sim/``, ``trajectories/``, ``powerbot.yaml``); a file
-   found there wins over the shipped one and an ``etc_user_file`` info line says so;
+   found there wins over the shipped one and an ``etc_user_file`` line says so, once per
+   process (a warning when it shadows a shipped file of the same name, else info);
 3. the shipped data: the package ``powerbot.etc`` (the checkout's top-level ``etc/``, mapped in
    ``pyproject.toml`` and carried in the wheel as package data), found with
    :func:`importlib.resources.files`, so editable and wheel installs read the same tree.
@@ -117,6 +118,24 @@ def find_data_file(relpath: str, *, required: Literal[True]) -> DataFile: ...
 def find_data_file(relpath: str, *, required: bool) -> DataFile | None: ...
 
 
+_announced: set[pathlib.Path] = set()
+
+
+def _announce(relpath: str, path: pathlib.Path, dirs: list[tuple[str, pathlib.Path]]) -> None:
+    """Say once per process that a user file is used: a warning when it shadows a shipped
+    file of the same name (the run differs from the documented one), else info."""
+    if path in _announced:
+        return
+    _announced.add(path)
+    shadowed = [d.joinpath(relpath) for origin, d in dirs
+                if origin == "shipped" and d.joinpath(relpath).is_file()]
+    if shadowed:
+        log.warning("etc_user_file", file=str(path), relpath=relpath,
+                    shadows=str(shadowed[0]), note="your file wins over the shipped one")
+    else:
+        log.info("etc_user_file", file=str(path), relpath=relpath)
+
+
 def find_data_file(relpath: str, *, required: bool = True) -> DataFile | None:
     """Locate ``relpath`` (``"robots/p3dx.yaml"``, ``"powerbot.yaml"``); the first match in
     :func:`search_dirs` wins. Missing: :class:`DataFileError` if ``required``, else ``None``."""
@@ -126,8 +145,7 @@ def find_data_file(relpath: str, *, required: bool = True) -> DataFile | None:
         p = d.joinpath(*rel.parts)
         if p.is_file():
             if origin == "user":
-                log.info("etc_user_file", file=str(p), relpath=relpath,
-                         note="a user file wins over the shipped one")
+                _announce(relpath, p, dirs)
             return DataFile(relpath, origin, p)
     if not required:
         return None

@@ -78,9 +78,17 @@ def test_user_files_win_for_every_reader_with_a_log_line(
     assert cfg.run.trajectory == "my-loop" and ref.duration_s == 40.0
     assert "my-loop" in preset_names() and "mine" in sim_config_names()
     assert sc.physical is not None
-    lines = [e for e in logs if e["event"] == "etc_user_file"]
-    assert {e["relpath"] for e in lines} == {"robots/p3dx.yaml", "powerbot.yaml",
-                                            "trajectories/my-loop.yaml", "sim/mine.yaml"}
+    lines = {e["relpath"]: e for e in logs if e["event"] == "etc_user_file"}
+    assert set(lines) == {"robots/p3dx.yaml", "powerbot.yaml", "trajectories/my-loop.yaml",
+                          "sim/mine.yaml"}
+    # shadowing a shipped file is a warning naming both; a new file only an info line
+    assert lines["robots/p3dx.yaml"]["log_level"] == "warning"
+    assert lines["robots/p3dx.yaml"]["shadows"] == str(REPO_ETC / "robots" / "p3dx.yaml")
+    assert lines["powerbot.yaml"]["log_level"] == "warning"
+    assert lines["sim/mine.yaml"]["log_level"] == "info"
+    with capture_logs() as again:  # once per process
+        load_robot_params("p3dx")
+    assert [e for e in again if e["event"] == "etc_user_file"] == []
     # files the user does not override still come from the shipped data, without a log line
     with capture_logs() as logs:
         assert load_robot_params("powerbot").source == str(REPO_ETC / "robots" / "powerbot.yaml")
