@@ -3,8 +3,8 @@ fresh venv (dependencies from the package registry), and from a temporary direct
 ``--version``, a lockstep run, ``sim`` + ``probe`` and ``report``; python-control (``control``
 on PyPI) installs beside it and both import and work.
 
-The slow tests need the package registry (pip); they are the slowest of the suite and are
-marked ``slow``. ``test_package_data_covers_etc`` is fast and checks pyproject's globs.
+The slow tests need the package registry (pip; set ``POWERBOT_NO_REGISTRY=1`` to skip them
+where there is none); they are the slowest of the suite and are marked ``slow``. ``test_package_data_covers_etc`` is fast and checks pyproject's globs.
 """
 
 from __future__ import annotations
@@ -68,6 +68,8 @@ class Venv:
 
 @pytest.fixture(scope="module")
 def venv(tmp_path_factory: pytest.TempPathFactory) -> Venv:
+    if os.environ.get("POWERBOT_NO_REGISTRY"):
+        pytest.skip("POWERBOT_NO_REGISTRY is set: no package registry to install from")
     root = tmp_path_factory.mktemp("wheel")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(root / "dist"),
