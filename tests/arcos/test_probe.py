@@ -103,7 +103,7 @@ def test_probe_against_a_tcp_port_that_never_answers(capsys):
 
 @pytest.mark.parametrize("url, fragment", [
     ("/dev/ttyDOES_NOT_EXIST9", "no such device"),
-    ("tcp://127.0.0.1", "bad TCP URL"),
+    ("tcp://127.0.0.1:0", "bad TCP URL"),
     ("serial+weird://x", "unknown URL scheme"),
 ])
 def test_probe_bad_url_is_one_line_exit_2(url, fragment, capsys):
