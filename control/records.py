@@ -30,7 +30,8 @@ class TickRecord:
         px_ref, py_ref, th_ref: the reference for the controlled point at ``t`` (m, m, rad).
         e_track: distance from the controlled point to its reference, m.
         v_cmd, w_cmd: command actually sent, after the safety gate (m/s, rad/s).
-        v_req, w_req: command the controller asked for, before the gate (m/s, rad/s).
+        v_req, w_req: command the control law asked for, before any clamp (the controller's
+            own and the gate's; m/s, rad/s).
         wr_meas, wl_meas: wheel rates from the SIP's measured wheel speeds, rad/s.
         wr_est, wl_est: wheel rates from the velocity source (what the controller used), rad/s.
         dt: time since the previous tick's start, s (the period for the first tick).
@@ -40,7 +41,7 @@ class TickRecord:
         compute_s: from the start of the tick to the command's write, s.
         extrapolated: the pose was moved forward from the SIP's receive time to ``t``.
         fresh: a SIP newer than the previous tick's arrived for this tick.
-        clamps: kinds of safety clamp applied to this command (empty: none).
+        clamps: kinds of clamp applied between ``*_req`` and ``*_cmd`` (empty: none).
     """
 
     tick: int
