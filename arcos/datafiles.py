@@ -84,11 +84,16 @@ def shipped_dir() -> pathlib.Path:
     return root
 
 
-def user_dir() -> pathlib.Path:
-    """``$XDG_CONFIG_HOME/powerbot``, or ``~/.config/powerbot`` when that is unset or relative."""
+def user_dir() -> pathlib.Path | None:
+    """``$XDG_CONFIG_HOME/powerbot``, or ``~/.config/powerbot`` when that is unset or relative;
+    ``None`` when there is no home directory either (a bare service account)."""
     xdg = os.environ.get("XDG_CONFIG_HOME", "")
-    base = pathlib.Path(xdg) if xdg and os.path.isabs(xdg) else pathlib.Path.home() / ".config"
-    return base / "powerbot"
+    if xdg and os.path.isabs(xdg):
+        return pathlib.Path(xdg) / "powerbot"
+    try:
+        return pathlib.Path.home() / ".config" / "powerbot"
+    except RuntimeError:  # no $HOME and no passwd entry
+        return None
 
 
 def search_dirs() -> list[tuple[str, pathlib.Path]]:
@@ -96,7 +101,24 @@ def search_dirs() -> list[tuple[str, pathlib.Path]]:
     env = os.environ.get(ENV_ETC)
     if env:
         return [("etc", pathlib.Path(env))]
-    return [("user", user_dir()), ("shipped", shipped_dir())]
+    user = user_dir()
+    return ([("user", user)] if user is not None else []) + [("shipped", shipped_dir())]
+
+
+def _is_file(p: pathlib.Path) -> bool:
+    """``p.is_file()``, but an unreadable place (a service under ProtectHome=, a directory
+    without permission) counts as "not there" instead of raising."""
+    try:
+        return p.is_file()
+    except OSError:
+        return False
+
+
+def _entries(folder: pathlib.Path) -> list[pathlib.Path]:
+    try:
+        return sorted(folder.iterdir()) if folder.is_dir() else []
+    except OSError:
+        return []
 
 
 def _where() -> str:
@@ -128,7 +150,7 @@ def _announce(relpath: str, path: pathlib.Path, dirs: list[tuple[str, pathlib.Pa
         return
     _announced.add(path)
     shadowed = [d.joinpath(relpath) for origin, d in dirs
-                if origin == "shipped" and d.joinpath(relpath).is_file()]
+                if origin == "shipped" and _is_file(d.joinpath(relpath))]
     if shadowed:
         log.warning("etc_user_file", file=str(path), relpath=relpath,
                     shadows=str(shadowed[0]), note="your file wins over the shipped one")
@@ -143,7 +165,7 @@ def find_data_file(relpath: str, *, required: bool = True) -> DataFile | None:
     dirs = search_dirs()
     for origin, d in dirs:
         p = d.joinpath(*rel.parts)
-        if p.is_file():
+        if _is_file(p):
             if origin == "user":
                 _announce(relpath, p, dirs)
             return DataFile(relpath, origin, p)
@@ -157,10 +179,7 @@ def list_data_files(subdir: str, suffix: str = ".yaml") -> dict[str, DataFile]:
     rel = _check_rel(subdir)
     out: dict[str, DataFile] = {}
     for origin, d in search_dirs():
-        folder = d.joinpath(*rel.parts)
-        if not folder.is_dir():
-            continue
-        for p in sorted(folder.iterdir()):
-            if p.suffix == suffix and p.is_file() and p.stem not in out:
+        for p in _entries(d.joinpath(*rel.parts)):
+            if p.suffix == suffix and _is_file(p) and p.stem not in out:
                 out[p.stem] = DataFile(f"{subdir}/{p.name}", origin, p)
     return dict(sorted(out.items()))

@@ -153,3 +153,27 @@ def test_etc_flag_must_name_a_directory(tmp_path: pathlib.Path) -> None:
     p = _powerbot("--etc", str(tmp_path / "nope"), "run", "--lockstep", cwd=tmp_path)
     assert p.returncode == 2 and "expected a directory" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads any directory")
+def test_an_unreadable_user_dir_counts_as_absent(monkeypatch: pytest.MonkeyPatch,
+                                                 tmp_path: pathlib.Path) -> None:
+    user = _user(monkeypatch, tmp_path)
+    (user / "robots").mkdir()
+    user.chmod(0)
+    try:
+        assert load_robot_params("p3dx").source == str(REPO_ETC / "robots" / "p3dx.yaml")
+        assert "p3dx" in available_subclasses()
+    finally:
+        user.chmod(0o755)
+
+
+def test_a_user_dir_that_cannot_be_statted_counts_as_absent(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """stat() failing with an error pathlib does not swallow (here ENAMETOOLONG) must not
+    turn into a traceback: the shipped file is used."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", "/" + "a" * 300)
+    with pytest.raises(OSError):
+        (datafiles.user_dir() / "robots" / "p3dx.yaml").is_file()  # type: ignore[operator]
+    assert load_robot_params("p3dx").source == str(REPO_ETC / "robots" / "p3dx.yaml")
+    assert "p3dx" in available_subclasses()
