@@ -65,7 +65,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="nominal battery voltage (default 24.0)")
     p = parser.add_argument_group("physics and world")
     p.add_argument("--physics", default="default",
-                   help="physics preset or etc/sim YAML (default, seed-literal, PATH)")
+                   help="physics: a preset name (any etc/sim/ file, e.g. default, powerbot-hw, "
+                        "seed-literal) or a YAML PATH (default: default)")
     p.add_argument("--pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X_M,Y_M,TH_DEG",
                    help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
                         "negative x)")
@@ -89,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     from .faults import FaultError, FaultInjector
     from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params
     from .lockstep import make_plant
+    from .model import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units
@@ -106,8 +108,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot sim: {exc}", file=sys.stderr)
         return 2
     params = _load_params(cfg.subclass)
-    plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
-                       dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
+    try:
+        plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
+                           dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
+    except SimError as exc:  # an unknown preset, a missing or malformed physics file
+        print(f"powerbot sim: --physics: {exc}", file=sys.stderr)
+        return 2
     world = World(sonar=sonar_units(params, cfg.subclass),
                   bumpers=Bumpers.from_params(params)).with_walls(walls)
     try:

@@ -105,15 +105,19 @@ def make_plant(physics: str | Any = "default", *,
     import pathlib
 
     from . import model
-    from .plant import Plant, PlantConfig, load_sim_config, sim_config_names
+    from .plant import Plant, PlantConfig, PlantError, load_sim_config, sim_config_names
 
     if isinstance(physics, str):
         path = pathlib.Path(physics)
-        if path.suffix in (".yaml", ".yml") or physics in sim_config_names():
+        names = sim_config_names()
+        if path.suffix in (".yaml", ".yml") or physics in names:
             sc = load_sim_config(physics)
             params, pcfg = sc.physical, sc.plant
-        else:
+        elif physics in model.PRESETS:
             params, pcfg = model.preset(physics), PlantConfig()
+        else:
+            raise PlantError("physics", "name", "a preset (" + ", ".join(
+                sorted(set(names) | set(model.PRESETS))) + ") or FILE.yaml", physics)
     else:
         params, pcfg = physics, PlantConfig()
     over = dict(plant_config)
