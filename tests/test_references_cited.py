@@ -24,7 +24,8 @@ FILES = {"model": "model.md", "protocol": "arcos-protocol.md"}
 _NAME = {"model.md": "model", "model": "model", "spec": "protocol", "arcos-protocol.md": "protocol",
          "arcos-protocol": "protocol", "protocol": "protocol"}
 #: a reference name right before "§" (optionally "'s" / " ")
-_CITE = re.compile(r"(?:(?P<name>[A-Za-z][\w./-]*?)(?:'s)?\s+)?§(?P<sec>\d+(?:\.\d+)*)"
+_CITE = re.compile(r"(?:(?P<name>[A-Za-z][\w./-]*?)(?:'s)?(?:\s+reference)?\s+)?"
+                   r"§(?P<sec>\d+(?:\.\d+)*)"
                    r"(?P<more>(?:\s*(?:-|–|,|and|/)\s*§?\d+(?:\.\d+)*)*)")
 _MORE = re.compile(r"\d+(?:\.\d+)*")
 
@@ -58,21 +59,24 @@ HEADINGS = {k: _headings(REF / f) for k, f in FILES.items()}
 def citations(rel: str, text: str) -> list[tuple[int, str | None, str, str]]:
     """``(line, reference key or None, section, the name as written)`` for every citation."""
     out = []
-    for n, line in enumerate(text.splitlines(), 1):
-        last: str | None = None
-        for m in _CITE.finditer(line):
-            name = m.group("name")
-            key = _NAME.get(name.lower()) if name else None
-            if name and key is None and name.lower().endswith((".md", "peers", "style")):
-                key, written = None, name  # a file we do not carry
-                out.append((n, None, m.group("sec"), written))
-                continue
-            if key is None:
-                key = last or _default(rel)
-            last = key
-            secs = [m.group("sec"), *_MORE.findall(m.group("more") or "")]
-            for sec in secs:
-                out.append((n, key, sec, name or ""))
+    last: str | None = None
+    last_line = 0
+    for m in _CITE.finditer(text):  # a name may end the line before its "§"
+        n = text.count("\n", 0, m.start("sec")) + 1
+        if n != last_line:
+            last, last_line = None, n
+        name = m.group("name")
+        key = _NAME.get(name.lower()) if name else None
+        if name and key is None and name.lower().endswith((".md", "peers", "style")):
+            key, written = None, name  # a file we do not carry
+            out.append((n, None, m.group("sec"), written))
+            continue
+        if key is None:
+            key = last or _default(rel)
+        last = key
+        secs = [m.group("sec"), *_MORE.findall(m.group("more") or "")]
+        for sec in secs:
+            out.append((n, key, sec, name or ""))
     return out
 
 
@@ -113,4 +117,7 @@ def test_checker_can_fail() -> None:
     assert citations("arcos/x.py", "spec §4.2, model.md §4.2, §1.1")[2][1] == "model"
     assert citations("arcos/x.py", "§1-2")[1][2] == "2"
     assert citations("arcos/x.py", "style.md §2.16")[0][1] is None
+    assert citations("docs/x.md", "the protocol reference\n§6.1 and §7")[1][1:3] == ("protocol",
+                                                                                      "7")
+    assert citations("docs/x.md", "x\n§6.1")[0][1] == "model"
     assert "9.9" not in HEADINGS["model"]

@@ -11,7 +11,8 @@ from powerbot.control.safety import Limits, SafetyGate
 
 
 def test_a_second_gate_with_the_same_limits_reports_no_rounding_clamp() -> None:
-    lim = Limits(v_max=1.0, w_max=1.0, accel=0.3, decel=0.6, rot_accel=1.0, rot_decel=1.0)
+    lim = Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=0.3, decel_m_s2=0.6,
+                 rot_accel_rad_s2=1.0, rot_decel_rad_s2=1.0)
     first, second = SafetyGate(lim), SafetyGate(lim)
     dt = 0.1
     for k in range(40):  # accelerate hard: the first gate rate-limits every step
