@@ -1,6 +1,6 @@
 """``powerbot probe URL``: connect to a robot, print who it is and what it says, disconnect.
 
-This module owns the ``probe`` subcommand (the protocol of ``control/cli.py``: ``HELP``,
+This module owns the ``probe`` subcommand (the protocol of ``app/cli.py``: ``HELP``,
 ``configure(parser)``, ``run(args) -> int``). It connects with :class:`arcos.client.ArcosClient`,
 prints the SYNC2 identity, the parameters chosen, the CONFIG packet and ``--seconds`` of
 decoded SIPs in SI units (JSON lines with ``--json``), then closes the session cleanly (VEL 0 +

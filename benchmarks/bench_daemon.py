@@ -28,7 +28,7 @@ REPEATS = 3
 
 def _realtime(period_s: float, tmp: pathlib.Path) -> tuple[float, float, int]:
     log = tmp / f"rt_{period_s}.jsonl"
-    p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                         "--trajectory", "seed000-circle-compact", "--duration", str(RT_SECONDS),
                         "--period", str(period_s), "--log", str(log), "--force"],
                        capture_output=True, text=True, timeout=120, check=False)
@@ -39,11 +39,11 @@ def _realtime(period_s: float, tmp: pathlib.Path) -> tuple[float, float, int]:
 
 
 def _lockstep_cpu(period_s: float, log_path: pathlib.Path | None) -> tuple[float, int, int]:
-    from powerbot.control.config import apply_overrides, load_config
-    from powerbot.control.daemon import Daemon
-    from powerbot.control.fieldlog import FieldLog
-    from powerbot.control.run import build_reference, controller_factory, lockstep_connector
-    from powerbot.control.run import velocity_source_factory
+    from powerbot.app.config import apply_overrides, load_config
+    from powerbot.app.daemon import Daemon
+    from powerbot.app.fieldlog import FieldLog
+    from powerbot.app.run import build_reference, controller_factory, lockstep_connector
+    from powerbot.app.run import velocity_source_factory
 
     cfg = apply_overrides(load_config(), {"run.period_s": period_s,
                                           "run.trajectory": "seed000-circle-compact",

@@ -59,7 +59,7 @@ class _Hooks:
 
 
 def _start_sim(sip_cycle_s: float) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "powerbot.control.cli", "sim", "--sip-cycle", str(sip_cycle_s),
+    cmd = [sys.executable, "-m", "powerbot.app.cli", "sim", "--sip-cycle", str(sip_cycle_s),
            "--sonar-per-sip", "0", "--pose", "0.5,3.06,225"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     deadline = time.monotonic() + 20.0
@@ -106,7 +106,7 @@ def _run_one(label: str, period_s: float, sip_cycle_s: float, phase_s: float) ->
     from powerbot.control.loop import ControlLoop
     from powerbot.control.references import seed000_circle_compact
     from powerbot.control.velocity import make_velocity_source
-    from powerbot.sim.model import preset
+    from powerbot.model.robot import preset
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(40))  # errors only
     params = preset("default")

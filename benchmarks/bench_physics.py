@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from powerbot.sim.model import DynamicModel, PhysicalParams
+from powerbot.model.robot import DynamicModel, PhysicalParams
 from powerbot.sim.plant import Plant, PlantConfig
 
 CRITERION_M = 1e-6

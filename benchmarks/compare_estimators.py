@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._docs import write_between_markers
-from powerbot.control.paper import run_paper
+from powerbot.experiments.paper import run_paper
 from powerbot.control.references import (
     FigureEightReference,
     seed000_circle,
@@ -42,7 +42,7 @@ from powerbot.control.references import (
     seed000_line,
 )
 from powerbot.observer import LearningSchedule, make_estimator
-from powerbot.sim.model import PhysicalParams
+from powerbot.model.robot import PhysicalParams
 
 PLANT = PhysicalParams()
 DURATION_S = 40.0
@@ -268,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--write", metavar="PATH", help="also write the tables into PATH "
                         "between the <!-- table --> markers (whole file if absent)")
     args = parser.parse_args(argv)
-    from powerbot.control.logsetup import configure_logging
+    from powerbot.app.logsetup import configure_logging
 
     configure_logging("warning")  # the script is an application: keep stdout for the table
     text = build()

@@ -29,7 +29,7 @@ import time
 from collections.abc import Sequence
 
 from benchmarks._docs import write_between_markers
-from powerbot.control.tuning import (
+from powerbot.experiments.tuning import (
     GridPoint,
     Seed001Sweep,
     TrialSetup,
@@ -191,7 +191,7 @@ def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, flo
     from powerbot.control.references import LineReference
     from powerbot.control.velocity import make_velocity_source
     from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-    from powerbot.sim.model import preset
+    from powerbot.model.robot import preset
 
     params = preset("default")
     rng = np.random.default_rng(seed)
@@ -274,7 +274,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--wire", action="store_true", help="add the coarse sweep over the "
                         "ARCOS path (lockstep simulated PowerBot)")
     args = parser.parse_args([] if argv is None else list(argv))
-    from powerbot.control.logsetup import configure_logging
+    from powerbot.app.logsetup import configure_logging
 
     configure_logging("warning")  # an application: keep stdout for the figures
     text, _ = build(quick=args.quick)

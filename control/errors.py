@@ -3,14 +3,13 @@
 ::
 
     ControlError
-    ├── ConfigError            (also ValueError)   control.config: bad key/type/range, names file+key
     ├── ReferenceConfigError   (also ValueError)   control.references: bad reference YAML
     ├── ControllerError        (also ValueError)   control.kanayama / control.linearizing
     ├── VelocitySourceError    (also ValueError)   control.velocity: unknown kind, bad options
-    ├── LoopError              (also RuntimeError) control.loop: the loop cannot run
-    ├── DaemonError            (also RuntimeError) control.daemon: the run cannot go on
-    ├── FieldLogError                              control.fieldlog: unreadable/invalid log
-    └── ReplayError                                control.replay: log cannot be replayed
+    └── LoopError              (also RuntimeError) control.loop: the loop cannot run
+
+(The application's errors, config, daemon, field log and replay, are rooted in
+``powerbot.app.errors.AppError``.)
 
 Each keeps the builtin base it had, so ``except ValueError`` callers keep working; catch
 ``ControlError`` to handle anything from this package.

@@ -43,7 +43,7 @@ import structlog
 from powerbot.control.kanayama import ControllerError
 from powerbot.control.references import RefSample
 from powerbot.control.safety import Limits, SafetyGate
-from powerbot.sim.model import DynamicModel, PhysicalParams
+from powerbot.model.robot import DynamicModel, PhysicalParams
 
 __all__ = [
     "LinearizingController",

@@ -18,14 +18,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import structlog
 
 from powerbot.arcos.limits import CURRENT_FIELDS, Limits
-
-if TYPE_CHECKING:
-    from powerbot.control.config import LimitsConfig
 
 __all__ = ["CLAMP_KINDS", "GateResult", "Limits", "SafetyGate", "limits_for"]
 
@@ -158,7 +155,14 @@ class SafetyGate:
         return GateResult(v, w, tuple(kinds))
 
 
-def limits_for(limits_cfg: LimitsConfig | None, robot: Limits | None) -> Limits | None:
+class LimitsSettings(Protocol):
+    """The run's configured limits (``app.config.LimitsConfig``): each field or ``None``."""
+
+    def any_set(self) -> bool: ...
+    def values(self) -> dict[str, float | None]: ...
+
+
+def limits_for(limits_cfg: LimitsSettings | None, robot: Limits | None) -> Limits | None:
     """The run's limits: the robot's (``robot``, as the connected client derived them) with
     every field that ``limits_cfg`` sets, each capped at the robot's absolute top (a warning
     names the fields that were higher). ``None`` when the config sets nothing: the loop and

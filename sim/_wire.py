@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.packets import (
@@ -24,8 +24,41 @@ from powerbot.arcos.packets import (
     encode_sip,
 )
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .firmware import FirmwareConfig, _Session
+
+
+class FirmwareConfig(Protocol):
+    """What the packet builders read of the firmware's configuration
+    (``sim.firmware.FirmwareConfig`` satisfies it; declared here so that this module does
+    not import the firmware that imports it)."""
+
+    name: str
+    robot_class: str
+    subclass: str
+    serial: str
+    firmware_version: str
+    sip_cycle_s: float
+    watchdog_s: float
+    sip_tail: bool
+    sip_moving_type: bool
+    nominal_battery_v: float
+    trans_vel_top_m_s: float
+    rot_vel_top_rad_s: float
+    trans_accel_top_m_s2: float
+    rot_accel_top_rad_s2: float
+    autobaud: int
+    front_bumps: int
+    rear_bumps: int
+
+
+class _Session(Protocol):
+    """What CONFIG reports of a session's current limits (``sim.firmware._Session``)."""
+
+    trans_vel_max: float
+    rot_vel_max: float
+    trans_accel: float
+    trans_decel: float
+    rot_accel: float
+    rot_decel: float
 
 __all__ = ["Conversions", "PlantPort", "Sensed", "config_packet", "encoder", "identity", "sip"]
 

@@ -32,7 +32,7 @@ from typing import Protocol
 
 import structlog
 
-from powerbot.sim.model import SimError
+from powerbot.sim.errors import SimError
 
 __all__ = ["KINDS", "FaultError", "FaultInjector", "FaultSpec", "FaultTarget", "parse_fault"]
 

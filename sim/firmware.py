@@ -67,7 +67,7 @@ from powerbot.arcos.codec import Decoder, Packet, encode_packet
 from powerbot.arcos.commands import ClientCommand, decode_command, split_2bytes
 from powerbot.arcos.constants import Command
 from powerbot.arcos.params import load_robot_params
-from powerbot.sim.model import SimError
+from powerbot.sim.errors import SimError
 
 from . import _wire
 from .world import Bumpers, World, sonar_units

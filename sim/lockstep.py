@@ -104,7 +104,7 @@ def make_plant(physics: str | Any = "default", *,
     import dataclasses
     import pathlib
 
-    from . import model
+    from powerbot.model import robot as model
     from .plant import SIM_CONFIG_DIR, Plant, PlantConfig, load_sim_config
 
     if isinstance(physics, str):

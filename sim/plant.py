@@ -57,10 +57,10 @@ from typing import Any
 import structlog
 
 from powerbot.arcos.angles import wrap_angle as _wrap
-from powerbot.sim.model import (
+from powerbot.sim.errors import SimError
+from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
-    SimError,
     load_physical_params,
 )
 

@@ -37,7 +37,7 @@ from typing import Any
 
 import structlog
 
-from powerbot.sim.model import SimError
+from powerbot.sim.errors import SimError
 
 from .faults import FaultInjector
 from .firmware import Firmware

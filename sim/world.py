@@ -42,7 +42,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from powerbot.sim.model import SimError
+from powerbot.sim.errors import SimError
 
 __all__ = [
     "P3DX_SONAR",

@@ -8,11 +8,11 @@ from importlib.metadata import version
 
 import pytest
 
-from powerbot.control.cli import SUBCOMMANDS, main
+from powerbot.app.cli import SUBCOMMANDS, main
 
 
 def _powerbot(*args):
-    return subprocess.run([sys.executable, "-m", "powerbot.control.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "powerbot.app.cli", *args], capture_output=True,
                           text=True, timeout=30)
 
 
@@ -36,10 +36,10 @@ def test_unknown_subcommand_is_a_usage_error():
 
 
 def test_the_session_record_carries_the_same_version(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                         "--lockstep", "--duration", "0.5", "--log", str(tmp_path / "r.jsonl")],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
-    from powerbot.control.fieldlog import read_log
+    from powerbot.app.fieldlog import read_log
 
     assert read_log(tmp_path / "r.jsonl").session["version"] == version("powerbot")

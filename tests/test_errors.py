@@ -13,7 +13,10 @@ ROOTS = {
     "arcos": ("powerbot.arcos.errors", "ArcosError"),
     "control": ("powerbot.control.errors", "ControlError"),
     "observer": ("powerbot.observer.errors", "ObserverError"),
-    "sim": ("powerbot.sim.model", "SimError"),
+    "sim": ("powerbot.sim.errors", "SimError"),
+    "model": ("powerbot.model.errors", "ModelError"),
+    "app": ("powerbot.app.errors", "AppError"),
+    "experiments": ("powerbot.experiments.errors", "ExperimentError"),
 }
 
 

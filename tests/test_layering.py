@@ -2,13 +2,20 @@
 
 - ``arcos`` imports no other project package; only ``arcos.params`` may import yaml;
   its pure modules import no I/O (serial, socket, select, os-level pty, subprocess).
+- ``model`` (the robot model the simulator and the controllers share) imports numpy and the
+  standard library only.
 - ``observer`` imports numpy, the standard library and ``arcos.angles`` (the project's one
   angle wrap) only.
-- ``sim`` imports only ``arcos``'s pure modules (never client/transport/probe) and never
-  ``control`` or ``observer``; ``sim.model`` imports no project package at all.
-- ``control`` imports ``sim.model`` (the controller's internal model); only ``control.run``
-  (the embedded robot) may import the rest of ``sim`` (lockstep, faults, truth log).
-- nothing imports ``control`` except ``control`` itself.
+- ``sim`` imports ``arcos``'s pure modules and ``model``, never anything else of the project.
+- ``control`` (the algorithms and the loop) imports ``arcos``, ``observer`` and ``model``,
+  never ``sim``, ``app`` or ``experiments``.
+- ``experiments`` (paper mode, the gain sweep) may import every package except ``app``.
+- ``app`` (the daemon and the subcommands) may import anything, but ``sim`` only from
+  ``app.run`` (the embedded robot) and ``app.cli`` (the subcommand registry).
+- nothing outside ``app`` imports ``app``.
+- the subcommand registry's ``importlib`` table (``app.cli.SUBCOMMANDS``) counts as imports.
+- there are no import cycles between project modules (``TYPE_CHECKING`` and function-level
+  imports included: a cycle is a design knot whether or not it bites at run time).
 """
 
 from __future__ import annotations
@@ -20,20 +27,30 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-PROJECT = ("arcos", "control", "observer", "sim")
+PROJECT = ("arcos", "model", "observer", "sim", "control", "experiments", "app")
 ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
-    "arcos.clock", "arcos.angles",
+    "arcos.clock", "arcos.angles", "arcos.limits",
 }
 #: the one angle convention is shared by every package, observer included
 OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
-#: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
-CONTROL_EMBEDS_SIM = {"control.run"}
+#: ``app`` modules that may reach the simulator: the embedded robot and the registry
+APP_EMBEDS_SIM = {"app.run", "app.cli"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
 IO_MODULES = {"serial", "socket", "select", "selectors", "pty", "tty", "termios",
               "subprocess", "threading", "asyncio"}
 STDLIB = set(sys.stdlib_module_names)
+#: what each package may import of the project (besides itself)
+MAY_IMPORT = {
+    "arcos": set(),
+    "model": set(),
+    "observer": {"arcos"},   # arcos.angles only (checked below)
+    "sim": {"arcos", "model"},
+    "control": {"arcos", "observer", "model"},
+    "experiments": {"arcos", "observer", "model", "sim", "control"},
+    "app": {"arcos", "observer", "model", "sim", "control", "experiments"},
+}
 
 
 def _modules() -> list[tuple[str, pathlib.Path]]:
@@ -48,10 +65,25 @@ def _modules() -> list[tuple[str, pathlib.Path]]:
     return out
 
 
+def _registry(tree: ast.Module) -> set[str]:
+    """String values of a module-level ``SUBCOMMANDS = {...}`` table (importlib targets)."""
+    found: set[str] = set()
+    for node in tree.body:
+        target = node.target if isinstance(node, ast.AnnAssign) else (
+            node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1
+            else None)
+        if isinstance(target, ast.Name) and target.id == "SUBCOMMANDS" and isinstance(
+                node.value, ast.Dict):
+            for v in node.value.values:
+                if isinstance(v, ast.Constant) and isinstance(v.value, str):
+                    found.add(v.value)
+    return found
+
+
 def _imports(modname: str, path: pathlib.Path) -> set[str]:
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     pkg_parts = modname.split(".") if path.name == "__init__.py" else modname.split(".")[:-1]
-    found: set[str] = set()
+    found: set[str] = set(_registry(tree))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
@@ -77,6 +109,7 @@ def _unprefix(name: str) -> str:
 
 
 MODULES = _modules()
+MODULE_NAMES = {m for m, _ in MODULES}
 
 
 def _project(name: str) -> str | None:
@@ -99,40 +132,33 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
         target = _project(imp)
         root = imp.split(".")[0]
         if target is None:
-            if top == "observer" and root not in STDLIB and root != "numpy":
-                bad.append(f"{modname} imports {imp} (observer: numpy and stdlib only)")
+            if top in ("observer", "model") and root not in STDLIB and root != "numpy":
+                bad.append(f"{modname} imports {imp} ({top}: numpy and stdlib only)")
             if top == "arcos" and root == "yaml" and modname != "arcos.params":
                 bad.append(f"{modname} imports yaml (only arcos.params may)")
             if modname in ARCOS_PURE and root in IO_MODULES:
                 bad.append(f"{modname} is a pure arcos module but imports {imp}")
-            if modname == "sim.model" and root not in STDLIB and root != "numpy":
-                bad.append(f"{modname} imports {imp} (sim.model is pure)")
             continue
-        if top == "control" and target == "sim" and not imp.startswith("sim.model") and (
-                imp != "sim") and modname not in CONTROL_EMBEDS_SIM:
-            bad.append(f"{modname} imports {imp} (control uses sim.model only; the embedded "
-                       f"robot is reached from {sorted(CONTROL_EMBEDS_SIM)})")
-        if target == "control" and top != "control":
-            bad.append(f"{modname} imports {imp} (nothing imports control)")
-        if top == "arcos" and target != "arcos":
-            bad.append(f"{modname} imports {imp} (arcos imports no other project package)")
-        if top == "observer" and target != "observer" and imp not in OBSERVER_MAY:
+        if target == top:
+            continue
+        if target not in MAY_IMPORT[top]:
+            bad.append(f"{modname} imports {imp} ({top} may import "
+                       f"{sorted(MAY_IMPORT[top]) or 'no other project package'})")
+            continue
+        if top == "observer" and imp not in OBSERVER_MAY:
             bad.append(f"{modname} imports {imp} (observer imports no project package but "
                        f"{sorted(OBSERVER_MAY)})")
-        if top == "sim":
-            if target in ("observer", "control"):
-                bad.append(f"{modname} imports {imp} (sim may import only arcos' pure modules)")
-            if target == "arcos" and imp not in ARCOS_PURE and (
-                    imp in ARCOS_IO or _is_submodule(imp)):
-                bad.append(f"{modname} imports {imp} (not a pure arcos module)")
-            if modname == "sim.model" and target != "sim":
-                bad.append(f"{modname} imports {imp} (sim.model is pure)")
+        if top == "sim" and target == "arcos" and imp not in ARCOS_PURE and (
+                imp in ARCOS_IO or _is_submodule(imp)):
+            bad.append(f"{modname} imports {imp} (not a pure arcos module)")
+        if top == "app" and target == "sim" and modname not in APP_EMBEDS_SIM:
+            bad.append(f"{modname} imports {imp} (only {sorted(APP_EMBEDS_SIM)} reach the "
+                       f"simulator)")
     return bad
 
 
 def test_modules_found():
-    names = {m for m, _ in MODULES}
-    assert "control.cli" in names and "arcos" in names
+    assert {"app.cli", "arcos", "model.robot", "control.loop"} <= MODULE_NAMES
 
 
 @pytest.mark.parametrize("modname,path", MODULES, ids=[m for m, _ in MODULES])
@@ -143,20 +169,93 @@ def test_layering(modname, path):
 def test_checker_catches_violations(tmp_path):
     """The checker itself must be able to fail."""
     f = tmp_path / "x.py"
-    f.write_text("import powerbot.control.loop\nfrom powerbot.arcos import client\nimport serial\n")
-    assert any("nothing imports control" in v for v in _violations("sim.firmware", f))
+    f.write_text("import powerbot.app.daemon\nfrom powerbot.arcos import client\nimport serial\n")
+    assert any("sim may import" in v for v in _violations("sim.firmware", f))
     assert any("not a pure arcos module" in v for v in _violations("sim.firmware", f))
     assert any("pure arcos module" in v for v in _violations("arcos.codec", f))
     h = tmp_path / "z.py"
     h.write_text("from powerbot.sim.lockstep import VirtualClock\n"
-                 "from powerbot.sim.model import preset\n")
+                 "from powerbot.model.robot import preset\n")
     assert [v for v in _violations("control.loop", h) if "sim.lockstep" in v]
-    assert _violations("control.run", h) == []
+    assert [v for v in _violations("app.daemon", h) if "sim.lockstep" in v]
+    assert _violations("app.run", h) == []
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)
+    assert _violations("model.robot", g)
     a = tmp_path / "a.py"
     a.write_text("from powerbot.arcos.angles import wrap_angle\nfrom powerbot.arcos import units\n")
     bad = _violations("observer.enn", a)
     assert [v for v in bad if v.startswith("observer.enn imports arcos.units ")]
     assert not [v for v in bad if v.startswith("observer.enn imports arcos.angles")]
+
+
+def test_the_subcommand_registry_counts_as_imports(tmp_path):
+    f = tmp_path / "cli.py"
+    f.write_text('SUBCOMMANDS: dict[str, str] = {"sim": "powerbot.sim.cli"}\n')
+    assert "sim.cli" in _imports("control.cli", f)
+    assert [v for v in _violations("control.cli", f) if "sim.cli" in v]
+    real = ROOT / "app" / "cli.py"
+    assert {"arcos.probe", "sim.cli", "app.run"} <= _imports("app.cli", real)
+
+
+def _graph() -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {}
+    for modname, path in MODULES:
+        deps = set()
+        for imp in _imports(modname, path):
+            # an imported name resolves to the longest project module that prefixes it
+            parts = imp.split(".")
+            for n in range(len(parts), 0, -1):
+                cand = ".".join(parts[:n])
+                if cand in MODULE_NAMES:
+                    if cand != modname and not modname.startswith(cand + "."):
+                        deps.add(cand)
+                    break
+        graph[modname] = deps
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycles():
+    assert _cycles(_graph()) == []
+
+
+def test_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

@@ -14,7 +14,7 @@ import sys
 import pytest
 import structlog
 
-from powerbot.control.cli import main
+from powerbot.app.cli import main
 
 from .peers import PeerRunner, PeerScript, ScriptedPeer
 
@@ -118,7 +118,7 @@ def test_probe_connection_refused_from_the_real_command_line():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    proc = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "probe",
+    proc = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "probe",
                            f"tcp://127.0.0.1:{port}"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
@@ -139,7 +139,7 @@ def test_probe_link_lost_mid_stream_exit_3(pty_pair, capsys):
 # --- against the simulated PowerBot (powerbot sim, issue 3) -----------------------------------
 @pytest.fixture
 def sim_pty():
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim"],
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         r, _, _ = select.select([proc.stdout], [], [], 20)
@@ -171,7 +171,7 @@ def test_probe_reads_powerbot_sim_over_a_pty(sim_pty, capsys):
 def test_probe_piped_into_head_exits_cleanly(pty_pair):
     master, path = pty_pair
     with PeerRunner(ScriptedPeer(), fd=master) as runner:
-        cmd = (f"{sys.executable} -m control.cli probe {path} --seconds 3 --json | head -2")
+        cmd = (f"{sys.executable} -m powerbot.app.cli probe {path} --seconds 3 --json | head -2")
         proc = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=60,
                               check=False)
     assert [json.loads(line)["type"] for line in proc.stdout.splitlines()] == ["identity",

@@ -21,7 +21,7 @@ from powerbot.control.linearizing import (
 )
 from powerbot.control.references import RefSample, seed000_circle_compact, seed000_line
 from powerbot.arcos.limits import Limits
-from powerbot.sim.model import DynamicModel, PhysicalParams
+from powerbot.model.robot import DynamicModel, PhysicalParams
 
 P = PhysicalParams()
 C = P.wheel_radius_m / (2 * P.half_track_m)

@@ -25,7 +25,7 @@ from powerbot.control.references import (
     seed000_circle_compact,
     seed001_line,
 )
-from powerbot.sim.model import PhysicalParams
+from powerbot.model.robot import PhysicalParams
 
 ROOT = Path(__file__).resolve().parents[2]
 TRAJ = ROOT / "etc" / "trajectories"

@@ -104,14 +104,14 @@ def _robot_limits():
 
 
 def test_limits_for_unset_config_keeps_robot_limits():
-    from powerbot.control.config import LimitsConfig
+    from powerbot.app.config import LimitsConfig
     from powerbot.control.safety import limits_for
 
     assert limits_for(LimitsConfig(), _robot_limits()) is None
 
 
 def test_limits_for_overrides_and_caps_at_absolute():
-    from powerbot.control.config import LimitsConfig
+    from powerbot.app.config import LimitsConfig
     from powerbot.control.safety import limits_for
 
     robot = _robot_limits()

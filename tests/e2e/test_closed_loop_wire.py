@@ -37,7 +37,7 @@ from powerbot.control.references import (
 from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import make_velocity_source
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-from powerbot.sim.model import preset
+from powerbot.model.robot import preset
 
 CONV_S = 10.0
 LIMITS = os.environ.get("POWERBOT_TEST_LIMITS", "absolute")

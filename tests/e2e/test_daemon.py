@@ -12,14 +12,14 @@ import sys
 
 import pytest
 
-from powerbot.control.fieldlog import read_log, validate_log
+from powerbot.app.fieldlog import read_log, validate_log
 
 PY = sys.executable
 RMS_BOUND_M = 0.02  # issue 4: < 2 cm RMS on the circle after 10 s (linearizing controller)
 
 
 def powerbot(*args, cwd, timeout=60, **kw):
-    return subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", *map(str, args)],
+    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
                           cwd=cwd, capture_output=True, text=True, timeout=timeout, **kw)
 
 
@@ -156,7 +156,7 @@ def test_no_robot_answering_is_a_clear_error(tmp_path):
 def test_progress_line_only_on_a_tty(tmp_path):
     master, slave = os.openpty()
     try:
-        p = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+        p = subprocess.Popen([PY, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                               "--lockstep", "--trajectory", "seed000-line", "--duration", "5",
                               "--log", "p.jsonl"], cwd=tmp_path, stderr=slave,
                              stdout=subprocess.DEVNULL)
@@ -236,11 +236,11 @@ def test_seed_circle_needs_a_higher_speed_limit_and_says_so(tmp_path):
 def _short_run_against_sim(log, *sim_args):
     """A 0.5 s real-time run against a `powerbot sim` on a pty started with ``sim_args``;
     returns the validated field log."""
-    sim = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "sim", *sim_args],
+    sim = subprocess.Popen([PY, "-m", "powerbot.app.cli", "--log-level", "error", "sim", *sim_args],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         path = json.loads(sim.stdout.readline())["pty"]
-        p = subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run", path,
+        p = subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", "run", path,
                             "--trajectory", "seed000-circle-compact", "--duration", "0.5",
                             "--log", str(log)], capture_output=True, text=True, timeout=30)
         assert p.returncode == 0, p.stderr

@@ -3,10 +3,10 @@ and the run carries on on its grid (in-process, lockstep on the virtual clock)."
 
 from __future__ import annotations
 
-from powerbot.control.config import load_config
-from powerbot.control.daemon import Daemon
-from powerbot.control.fieldlog import FieldLog, read_log, validate_log
-from powerbot.control.run import (
+from powerbot.app.config import load_config
+from powerbot.app.daemon import Daemon
+from powerbot.app.fieldlog import FieldLog, read_log, validate_log
+from powerbot.app.run import (
     build_reference,
     controller_factory,
     lockstep_connector,

@@ -11,14 +11,14 @@ import sys
 
 import pytest
 
-from powerbot.control.fieldlog import read_log, validate_log
+from powerbot.app.fieldlog import read_log, validate_log
 
 PY = sys.executable
 ENABLE_1 = "fafb06043b0100053b"
 
 
 def powerbot(*args, cwd, timeout=60):
-    return subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", *map(str, args)],
+    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
                           cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -119,7 +119,7 @@ def test_realtime_tcp_reset_reconnects(tmp_path):
     """`powerbot sim --tcp` resets the daemon's TCP connection (3.5 s after the simulator
     starts, well after the daemon has connected); the daemon reconnects to the
     same tcp:// URL with a fresh handshake and the run goes on."""
-    sim = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "sim", "--tcp",
+    sim = subprocess.Popen([PY, "-m", "powerbot.app.cli", "--log-level", "error", "sim", "--tcp",
                             "127.0.0.1:0", "--fault", "hangup@3.5"],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:

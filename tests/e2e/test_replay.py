@@ -16,8 +16,8 @@ from powerbot.arcos.packets import (
     encode_sip,
     encode_sync_reply,
 )
-from powerbot.control.fieldlog import FieldLog, read_log
-from powerbot.control.replay import RecordedRobot, ReplayError, recording_from_log
+from powerbot.app.fieldlog import FieldLog, read_log
+from powerbot.app.replay import RecordedRobot, ReplayError, recording_from_log
 
 
 def _synthetic_log(path, n_sips=20):
@@ -98,7 +98,7 @@ PY = sys.executable
 
 
 def _powerbot(*args, cwd, timeout=60):
-    return subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", *map(str, args)],
+    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
                           cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -113,7 +113,7 @@ def recorded(tmp_path_factory):
 
 
 def _serve(recorded, *where):
-    proc = subprocess.Popen([PY, "-m", "powerbot.control.cli", "replay", str(recorded), "--as-robot",
+    proc = subprocess.Popen([PY, "-m", "powerbot.app.cli", "replay", str(recorded), "--as-robot",
                              *where], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     ready = json.loads(proc.stdout.readline())
@@ -128,7 +128,7 @@ def _probe(url, cwd):
 
 
 def _logged_poses(recorded):
-    from powerbot.control.replay import states_from_log
+    from powerbot.app.replay import states_from_log
 
     return [(round(s.x_m, 4), round(s.y_m, 4)) for s in states_from_log(read_log(recorded))]
 

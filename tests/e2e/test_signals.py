@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from powerbot.control.fieldlog import read_log, validate_log
-from powerbot.control.report import summarize
+from powerbot.app.fieldlog import read_log, validate_log
+from powerbot.app.report import summarize
 
 PY = sys.executable
 STOPPED_RAD_S = 0.05      # |wheel rate| below this counts as stopped (7 mm/s at the rim;
@@ -28,7 +28,7 @@ class Sim:
     def __init__(self, tmp_path):
         self.truth = tmp_path / "truth.jsonl"
         self.proc = subprocess.Popen(
-            [PY, "-m", "powerbot.control.cli", "--log-level", "error", "sim", "--truth-log",
+            [PY, "-m", "powerbot.app.cli", "--log-level", "error", "sim", "--truth-log",
              str(self.truth), "--truth-period", "0.02"],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         line = self.proc.stdout.readline()
@@ -60,7 +60,7 @@ def sim(tmp_path):
 def _start_run(sim, tmp_path, *extra):
     log = tmp_path / "run.jsonl"
     proc = subprocess.Popen(
-        [PY, "-m", "powerbot.control.cli", "--log-level", "error", "run", sim.path, "--trajectory",
+        [PY, "-m", "powerbot.app.cli", "--log-level", "error", "run", sim.path, "--trajectory",
          "seed000-circle-compact", "--duration", "30", "--log", str(log), *extra],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     return proc, log

@@ -19,8 +19,8 @@ import sys
 
 import pytest
 
-from powerbot.control.cli import main
-from powerbot.control.fieldlog import read_log, validate_log
+from powerbot.app.cli import main
+from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.control.velocity import VELOCITY_KINDS
 
 CONTROLLERS = ("linearizing", "kanayama")
@@ -56,7 +56,7 @@ def test_lockstep_ticks_are_complete(tmp_path, controller, source):
 
 
 def _sim(args: list[str], link: pathlib.Path) -> subprocess.Popen[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "--log-level",
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "--log-level",
                              "error", "sim", "--link", str(link), *args],
                             stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
@@ -75,7 +75,7 @@ def test_pty_ticks_are_complete(tmp_path, robot, controller):
     try:
         for source in ("kalman", "sip"):
             log = tmp_path / f"{controller}-{source}.jsonl"
-            p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level",
+            p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level",
                                 "error", "run", str(link), "--controller", controller,
                                 "--velocity-source", source, "--trajectory",
                                 "seed000-circle-compact", "--duration", "1.5", "--log",

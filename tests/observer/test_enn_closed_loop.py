@@ -17,10 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from powerbot.control.paper import run_paper
+from powerbot.experiments.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_line
 from powerbot.observer import EnnObserver
-from powerbot.sim.model import PhysicalParams
+from powerbot.model.robot import PhysicalParams
 
 PLANT = PhysicalParams()
 

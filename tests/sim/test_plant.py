@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from powerbot.sim.model import DynamicModel, PhysicalParams, preset
+from powerbot.model.robot import DynamicModel, PhysicalParams, preset
 from powerbot.sim.plant import (
     Plant,
     PlantConfig,

@@ -19,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 def _start(*args: str) -> tuple[subprocess.Popen, dict]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "powerbot.control.cli", "sim", *args], cwd=ROOT,
+        [sys.executable, "-m", "powerbot.app.cli", "sim", *args], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     assert line, proc.stderr.read()
@@ -95,7 +95,7 @@ def test_pty_with_link_and_sigint(tmp_path):
 
 
 def test_bad_fault_spec_exits_2():
-    r = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "sim", "--fault", "explode@1"],
+    r = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "sim", "--fault", "explode@1"],
                        cwd=ROOT, capture_output=True, text=True, timeout=20)
     assert r.returncode == 2
     assert "expected one of" in r.stderr and r.stdout == ""

@@ -7,7 +7,7 @@ import pathlib
 import pytest
 import yaml
 
-from powerbot.control.config import (
+from powerbot.app.config import (
     DEFAULT_CONFIG_PATH,
     Config,
     ConfigError,
@@ -120,7 +120,7 @@ def test_config_is_frozen():
 def test_systemd_unit_runs_the_daemon_with_a_file_log():
     import configparser
 
-    from powerbot.control.daemon import EXIT_CONFIG
+    from powerbot.app.daemon import EXIT_CONFIG
 
     unit = DEFAULT_CONFIG_PATH.parent / "systemd" / "powerbot.service"
     cp = configparser.ConfigParser(strict=False, interpolation=None)

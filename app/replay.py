@@ -34,8 +34,8 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any
 
-from powerbot.control.errors import ControlError
-from powerbot.control.fieldlog import FieldLogError, LogContents, read_log
+from powerbot.app.errors import AppError
+from powerbot.app.fieldlog import FieldLogError, LogContents, read_log
 
 HELP = "replay a field log: serve it as a recorded robot, or re-run a velocity estimator on it"
 
@@ -45,7 +45,7 @@ _CMD_SYNC0, _CMD_SYNC1, _CMD_SYNC2 = 0, 1, 2
 _CMD_OPEN, _CMD_CLOSE, _CMD_CONFIG = 1, 2, 18
 
 
-class ReplayError(ControlError):
+class ReplayError(AppError):
     """The log cannot be replayed (no packets recorded, no handshake, ...)."""
 
 
@@ -330,7 +330,7 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     logged estimates (nearest tick at or after the SIP), and against the truth.
     """
     from powerbot.control.velocity import make_velocity_source
-    from powerbot.sim.model import PhysicalParams
+    from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()
     src = make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
@@ -347,7 +347,7 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     session = contents.session or {}
     truth = None
     if truth_path is not None and truth_path.exists():
-        from powerbot.control.report import _truth_wheel_rates
+        from powerbot.app.report import _truth_wheel_rates
 
         t0 = session.get("truth_t0_s")
         truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float))
@@ -411,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot replay: {log_path}: skipped a torn last line", file=sys.stderr)
     try:
         if args.estimate:
-            from powerbot.control.report import truth_path_for
+            from powerbot.app.report import truth_path_for
 
             tp = pathlib.Path(args.truth) if args.truth else truth_path_for(log_path)
             res = estimate(contents, args.estimate, tp)

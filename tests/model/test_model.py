@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from powerbot.sim.model import (
+from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
     PhysicalParamsError,
@@ -181,7 +181,7 @@ def test_item6_identification_numbers():
 
 
 def test_identification_literal_radius():
-    from powerbot.sim.model import SeedData
+    from powerbot.model.robot import SeedData
     ident = identify_from_seed(SeedData(wheel_radius_m=0.27))
     assert ident.wheel_spin_inertia_kg_m2 == pytest.approx(0.2187, abs=1e-4)
     assert ident.wheel_spin_inertia_kg_m2 + ident.reflected_rotor_literal_kg_m2 == pytest.approx(

@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from powerbot.model.errors import ModelError
+
 __all__ = [
     "INERTIAL_FIELDS",
     "KINEMATIC_FIELDS",
@@ -40,7 +42,6 @@ __all__ = [
     "PhysicalParams",
     "PhysicalParamsError",
     "SeedData",
-    "SimError",
     "State",
     "axle_from_com",
     "body_rates",
@@ -56,11 +57,7 @@ __all__ = [
 State = tuple[float, float, float, float, float, float, float]
 
 
-class SimError(Exception):
-    """Base of every error raised by the ``sim`` package."""
-
-
-class PhysicalParamsError(SimError, ValueError):
+class PhysicalParamsError(ModelError, ValueError):
     """A physical-parameter source holds something unexpected.
 
     ``source`` names the file (or mapping) and ``key`` the offending entry.

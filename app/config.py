@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from powerbot.control.errors import ControlError
+from powerbot.app.errors import AppError
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
@@ -33,7 +33,7 @@ VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
 DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "etc" / "powerbot.yaml"
 
 
-class ConfigError(ControlError, ValueError):
+class ConfigError(AppError, ValueError):
     """A config value is unknown, of the wrong type, or out of range.
 
     Attributes:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from powerbot.control.kanayama import ControllerError
-from powerbot.control.paper import run_paper
+from powerbot.experiments.paper import run_paper
 from powerbot.control.references import (
     FigureEightReference,
     LineReference,
@@ -22,7 +22,7 @@ from powerbot.control.references import (
     seed000_line,
 )
 from powerbot.observer import EnnObserver, FiniteDifferenceEstimator
-from powerbot.sim.model import PhysicalParams, preset
+from powerbot.model.robot import PhysicalParams, preset
 
 P = PhysicalParams()
 S1, S2 = -0.458619, -6.541381  # roots of s^2 + 7 s + 3
@@ -308,7 +308,7 @@ def test_limits_in_paper_mode_bound_the_plant():
 
 
 def test_figures_table():
-    from powerbot.control.paper import figures
+    from powerbot.experiments.paper import figures
 
     rows = figures(t_from=10.0, duration_s=15.0, with_enn=False)
     assert len(rows) == 4 * 2 * 3

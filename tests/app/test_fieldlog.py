@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from powerbot.control.fieldlog import (
+from powerbot.app.fieldlog import (
     LOG_SCHEMA_VERSION,
     FieldLog,
     FieldLogError,
@@ -163,7 +163,7 @@ def test_validate_log_order_rules(tmp_path):
 def test_sigkill_leaves_a_valid_prefix(tmp_path):
     p = tmp_path / "k.jsonl"
     code = (
-        "import sys; from control.fieldlog import FieldLog\n"
+        "import sys; from powerbot.app.fieldlog import FieldLog\n"
         "log = FieldLog(sys.argv[1])\n"
         "log.session(version='0', config={}, identity=None, robot_config=None)\n"
         "print('ready', flush=True)\n"

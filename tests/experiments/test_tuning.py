@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from powerbot.control.errors import ControlError
+from powerbot.experiments.errors import ExperimentError
 from powerbot.control.kanayama import KanayamaGains, rmse
-from powerbot.control.tuning import (
+from powerbot.experiments.tuning import (
     GridPoint,
     TrialSetup,
     TuningError,
@@ -132,4 +132,4 @@ def test_errors_name_what_was_expected():
         run_setting(SEED, runs=1, from_s=20.0)
     with pytest.raises(TuningError, match="metric"):
         run_setting(SEED, runs=1).metric("speed")
-    assert issubclass(TuningError, ControlError)
+    assert issubclass(TuningError, ExperimentError)

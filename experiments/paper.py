@@ -38,7 +38,7 @@ from powerbot.control.kanayama import ControllerError, KanayamaController, Kanay
 from powerbot.control.linearizing import LinearizingController, LinearizingGains
 from powerbot.control.references import InitialPose, Reference
 from powerbot.control.safety import Limits
-from powerbot.sim.model import DynamicModel, PhysicalParams
+from powerbot.model.robot import DynamicModel, PhysicalParams
 
 __all__ = ["PaperRun", "run_paper"]
 
@@ -336,10 +336,10 @@ def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m control.paper``: print :func:`figures` as a Markdown table."""
+    """``python -m powerbot.experiments.paper``: print :func:`figures` as a Markdown table."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m control.paper", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m powerbot.experiments.paper", description=main.__doc__)
     ap.add_argument("--t-from", type=float, default=10.0)
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--no-enn", action="store_true")

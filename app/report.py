@@ -18,7 +18,7 @@ import pathlib
 import sys
 from typing import Any
 
-from powerbot.control.fieldlog import FieldLogError, LogContents, TrackStats, read_log
+from powerbot.app.fieldlog import FieldLogError, LogContents, TrackStats, read_log
 
 HELP = "plot a field log (path, error, heading, velocity, wheel speeds) and summarise it"
 

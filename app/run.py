@@ -39,10 +39,10 @@ from typing import TYPE_CHECKING, Any
 
 import structlog
 
-from powerbot.control.cli import package_version
-from powerbot.control.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
-from powerbot.control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
-from powerbot.control.fieldlog import FieldLog, FieldLogError
+from powerbot.app.version import package_version
+from powerbot.app.config import CONTROLLERS, VELOCITY_SOURCES, Config, ConfigError, load_config
+from powerbot.app.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
+from powerbot.app.fieldlog import FieldLog, FieldLogError
 
 if TYPE_CHECKING:
     from powerbot.arcos.client import ArcosClient
@@ -128,7 +128,7 @@ def build_reference(name: str) -> Any:
 
 def physical_params(cfg: Config) -> Any:
     """The controller's internal model: the PowerBot defaults, perturbed if configured."""
-    from powerbot.sim.model import PhysicalParams
+    from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()
     err = cfg.controller.linearizing.param_error
@@ -169,7 +169,7 @@ def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller
 
 def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
     from powerbot.control.velocity import make_velocity_source
-    from powerbot.sim.model import PhysicalParams
+    from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
     kind = cfg.run.velocity_source
@@ -182,7 +182,7 @@ def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
 
 
 def truth_log_path(log_path: str) -> pathlib.Path:
-    from powerbot.control.report import truth_path_for
+    from powerbot.app.report import truth_path_for
 
     return truth_path_for(log_path)
 
@@ -306,7 +306,7 @@ class ChildSim:
         # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
         self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
         link = os.path.join(self._dir, "robot")
-        cmd = [sys.executable, "-m", "powerbot.control.cli", "sim", "--seed", str(cfg.sim.seed),
+        cmd = [sys.executable, "-m", "powerbot.app.cli", "sim", "--seed", str(cfg.sim.seed),
                "--link", link]
         if truth is not None:
             cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]

@@ -10,9 +10,9 @@ import sys
 import pytest
 import structlog
 
-from powerbot.control.cli import main
-from powerbot.control.fieldlog import FieldLog, read_log
-from powerbot.control.report import FIGURES, summarize
+from powerbot.app.cli import main
+from powerbot.app.fieldlog import FieldLog, read_log
+from powerbot.app.report import FIGURES, summarize
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -98,7 +98,7 @@ def test_missing_matplotlib_gives_a_clear_message(tmp_path):
     log = tmp_path / "run.jsonl"
     _circle_log(log, n=20)
     code = ("import sys; sys.modules['matplotlib'] = None\n"
-            "from control.cli import main; sys.exit(main(['report', sys.argv[1]]))")
+            "from powerbot.app.cli import main; sys.exit(main(['report', sys.argv[1]]))")
     p = subprocess.run([sys.executable, "-c", code, str(log)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2

@@ -26,7 +26,7 @@ from typing import Any
 
 import structlog
 
-from powerbot.control.errors import ControlError
+from powerbot.app.errors import AppError
 
 LOG_SCHEMA = "powerbot.fieldlog"
 LOG_SCHEMA_VERSION = 1
@@ -34,7 +34,7 @@ LOG_SCHEMA_VERSION = 1
 _console = structlog.get_logger("powerbot.fieldlog")
 
 
-class FieldLogError(ControlError):
+class FieldLogError(AppError):
     """A field log cannot be written (exists, unwritable) or read (bad line, bad header)."""
 
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import structlog
 
-from powerbot.control.errors import ControlError
+from powerbot.experiments.errors import ExperimentError
 from powerbot.control.kanayama import (
     KanayamaGains,
     arc_update,
@@ -76,7 +76,7 @@ log = structlog.get_logger(__name__)
 METRICS = ("wheel", "wheel_r", "wheel_l", "omega", "u")
 
 
-class TuningError(ControlError, ValueError):
+class TuningError(ExperimentError, ValueError):
     """A sweep or trial was asked for outside its conditions (what was expected, found)."""
 
 

@@ -35,9 +35,9 @@ from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.client import LINE_LOAD_WARN
 from powerbot.arcos.constants import Command, PacketType, command_names
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
-from powerbot.control.config import Config
-from powerbot.control.errors import ControlError
-from powerbot.control.fieldlog import FieldLog, TrackStats
+from powerbot.app.config import Config
+from powerbot.app.errors import AppError
+from powerbot.app.fieldlog import FieldLog, TrackStats
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
 from powerbot.control.safety import limits_for
@@ -65,7 +65,7 @@ _REST_W_RAD_S = 0.01
 MODELLED_SUBCLASSES = ("powerbot", "powerbot-sh")
 
 
-class DaemonError(ControlError, RuntimeError):
+class DaemonError(AppError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
 

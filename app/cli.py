@@ -17,28 +17,20 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from powerbot.app.version import package_version
+
 #: subcommand name -> module implementing it (see module docstring for the protocol)
 SUBCOMMANDS: dict[str, str] = {
     "probe": "powerbot.arcos.probe",
     "sim": "powerbot.sim.cli",
-    "run": "powerbot.control.run",
-    "report": "powerbot.control.report",
-    "replay": "powerbot.control.replay",
+    "run": "powerbot.app.run",
+    "report": "powerbot.app.report",
+    "replay": "powerbot.app.replay",
 }
 
 
 def _load(name: str):
     return importlib.import_module(SUBCOMMANDS[name])
-
-
-def package_version() -> str:
-    """The installed ``powerbot`` version (``--version`` and the field log's session record)."""
-    try:
-        from importlib.metadata import version
-
-        return version("powerbot")
-    except Exception:  # noqa: BLE001 - running from a checkout that is not installed
-        return "0+unknown"
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -75,7 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = next((a for a in argv if a in SUBCOMMANDS), None)
     parser = build_parser(only=command)
     args = parser.parse_args(argv)
-    from powerbot.control.logsetup import configure_logging
+    from powerbot.app.logsetup import configure_logging
 
     configure_logging(args.log_level)
     if getattr(args, "_unavailable", None):
