@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     from .faults import FaultError, FaultInjector
     from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params
     from .lockstep import make_plant
-    from .model import SimError
+    from .errors import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units

@@ -58,10 +58,10 @@ import structlog
 
 from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.arcos.datafiles import find_data_file, list_data_files
-from powerbot.sim.model import (
+from powerbot.sim.errors import SimError
+from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
-    SimError,
     load_physical_params,
 )
 

@@ -9,9 +9,9 @@ import pathlib
 
 import pytest
 
-from powerbot.control.cli import build_parser, main
-from powerbot.control.config import CONTROLLERS, VELOCITY_SOURCES, ConfigError
-from powerbot.control.run import build_reference
+from powerbot.app.cli import build_parser, main
+from powerbot.app.config import CONTROLLERS, VELOCITY_SOURCES, ConfigError
+from powerbot.app.run import build_reference
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PRESET_FILES = sorted(p.stem for p in (ROOT / "etc" / "trajectories").glob("*.yaml"))

@@ -5,8 +5,9 @@ A citation names its file: ``model.md §3.1`` / ``model §3.1`` -> ``model.md``;
 ``arcos-protocol.md §4.2``, ``protocol §4.2`` -> ``arcos-protocol.md``. A bare ``§N`` refers to
 the reference named last before it on the same line, else to the file's own default: the
 protocol reference for ``arcos/``, the simulator's robot side (``sim/`` except the physics) and
-the robot files; the model reference for ``control/``, ``observer/``, ``sim/model.py``,
-``sim/plant.py`` and the docs of results. A citation of a file that is not in the repository
+the robot files; the model reference for ``control/``, ``app/`` (as when it was part of
+``control/``), ``observer/``, ``model/``, ``experiments/``, ``sim/plant.py`` and the docs of
+results. A citation of a file that is not in the repository
 (or a default that is unknown) fails the test.
 """
 
@@ -33,10 +34,11 @@ _MORE = re.compile(r"\d+(?:\.\d+)*")
 def _default(rel: str) -> str | None:
     if rel.startswith("docs/reference/"):
         return "protocol" if rel.endswith("arcos-protocol.md") else "model"
-    if rel in ("sim/model.py", "sim/plant.py", "tests/sim/test_model.py",
-               "tests/sim/test_plant.py") or rel.startswith(("control/", "observer/",
-                                                            "tests/control/", "tests/observer/",
-                                                            "docs/", "benchmarks/kanayama")):
+    if rel in ("sim/plant.py", "tests/sim/test_plant.py") or rel.startswith((
+            "control/", "app/", "observer/", "model/", "experiments/", "tests/control/",
+            "tests/app/",
+            "tests/observer/", "tests/model/", "tests/experiments/", "docs/",
+            "benchmarks/kanayama")):
         return "model"
     if rel.startswith(("arcos/", "sim/", "etc/robots/", "tests/arcos/", "tests/sim/",
                        "tests/e2e/", "tests/peers/", "benchmarks/")):

@@ -16,7 +16,7 @@ from structlog.testing import capture_logs
 from powerbot.arcos import datafiles
 from powerbot.arcos.errors import DataFileError
 from powerbot.arcos.params import available_subclasses, load_robot_params
-from powerbot.control.config import default_config_path, load_config
+from powerbot.app.config import default_config_path, load_config
 from powerbot.control.references import preset_names, reference_by_name
 from powerbot.sim.plant import load_sim_config, sim_config_names
 
@@ -123,7 +123,7 @@ def test_bad_relative_paths_are_refused() -> None:
 
 
 def _powerbot(*args: str, cwd: pathlib.Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "powerbot.control.cli", *args],
+    return subprocess.run([sys.executable, "-m", "powerbot.app.cli", *args],
                           capture_output=True, text=True, timeout=60, cwd=cwd,
                           env={**os.environ})
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import pathlib
 
-from powerbot.control.cli import main
+from powerbot.app.cli import main
 from powerbot.control.safety import Limits, SafetyGate
 
 

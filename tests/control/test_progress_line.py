@@ -10,8 +10,8 @@ import sys
 import pytest
 import structlog
 
-from powerbot.control.logsetup import configure_logging
-from powerbot.control.run import Progress
+from powerbot.app.logsetup import configure_logging
+from powerbot.app.run import Progress
 
 
 def test_log_messages_clear_and_redraw_the_progress_line(monkeypatch: pytest.MonkeyPatch) -> None:

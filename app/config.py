@@ -26,7 +26,7 @@ import yaml
 
 from powerbot.arcos.datafiles import find_data_file
 from powerbot.arcos.errors import DataFileError
-from powerbot.control.errors import ControlError
+from powerbot.app.errors import AppError
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
@@ -44,7 +44,7 @@ def default_config_path() -> pathlib.Path:
         raise ConfigError(DEFAULT_CONFIG_NAME, "<file>", str(exc.expected), exc.found) from exc
 
 
-class ConfigError(ControlError, ValueError):
+class ConfigError(AppError, ValueError):
     """A config value is unknown, of the wrong type, or out of range.
 
     Attributes:

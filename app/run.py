@@ -39,8 +39,8 @@ from typing import TYPE_CHECKING, Any
 
 import structlog
 
-from powerbot.control.cli import package_version
-from powerbot.control.config import (
+from powerbot.app.version import package_version
+from powerbot.app.config import (
     CONTROLLERS,
     VELOCITY_SOURCES,
     Config,
@@ -48,8 +48,8 @@ from powerbot.control.config import (
     RunConfig,
     load_config,
 )
-from powerbot.control.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
-from powerbot.control.fieldlog import FieldLog, FieldLogError
+from powerbot.app.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
+from powerbot.app.fieldlog import FieldLog, FieldLogError
 
 if TYPE_CHECKING:
     from powerbot.arcos.client import ArcosClient
@@ -156,7 +156,7 @@ def build_reference(name: str) -> Any:
 
 def physical_params(cfg: Config) -> Any:
     """The controller's internal model: the PowerBot defaults, perturbed if configured."""
-    from powerbot.sim.model import PhysicalParams
+    from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()
     err = cfg.controller.linearizing.param_error
@@ -197,7 +197,7 @@ def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller
 
 def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
     from powerbot.control.velocity import make_velocity_source
-    from powerbot.sim.model import PhysicalParams
+    from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
     kind = cfg.run.velocity_source
@@ -210,7 +210,7 @@ def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
 
 
 def truth_log_path(log_path: str) -> pathlib.Path:
-    from powerbot.control.report import truth_path_for
+    from powerbot.app.report import truth_path_for
 
     return truth_path_for(log_path)
 
@@ -253,7 +253,7 @@ class Progress:
     (``control.logsetup.StatusLine``)."""
 
     def __init__(self, stream: Any = None) -> None:
-        from powerbot.control.logsetup import StatusLine
+        from powerbot.app.logsetup import StatusLine
 
         self.line = StatusLine(stream)
         self.used = False
@@ -334,7 +334,7 @@ class ChildSim:
         # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
         self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
         link = os.path.join(self._dir, "robot")
-        cmd = [sys.executable, "-m", "powerbot.control.cli", "sim", "--seed", str(cfg.sim.seed),
+        cmd = [sys.executable, "-m", "powerbot.app.cli", "sim", "--seed", str(cfg.sim.seed),
                "--link", link]
         if truth is not None:
             cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]

@@ -11,9 +11,9 @@ import sys
 import pytest
 import structlog
 
-from powerbot.control.cli import main
-from powerbot.control.fieldlog import FieldLog, read_log
-from powerbot.control.report import FIGURES, summarize
+from powerbot.app.cli import main
+from powerbot.app.fieldlog import FieldLog, read_log
+from powerbot.app.report import FIGURES, summarize
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -100,7 +100,7 @@ def test_missing_matplotlib_gives_a_clear_message(tmp_path):
     log = tmp_path / "run.jsonl"
     _circle_log(log, n=20)
     code = ("import sys; sys.modules['matplotlib'] = None\n"
-            "from control.cli import main; sys.exit(main(['report', sys.argv[1]]))")
+            "from powerbot.app.cli import main; sys.exit(main(['report', sys.argv[1]]))")
     p = subprocess.run([sys.executable, "-c", code, str(log)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2
@@ -138,7 +138,7 @@ def test_error_has_a_log_panel_heading_is_unwrapped_and_the_path_frame_is_named(
 
 
 def test_unwrap_heading_starts_near_the_reference():
-    from powerbot.control.report import unwrap_heading_deg
+    from powerbot.app.report import unwrap_heading_deg
 
     th = [math.radians(d) for d in (-179.0, 179.0, 170.0)]
     ref = [math.radians(d) for d in (179.0, -179.0, -170.0)]
