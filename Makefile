@@ -18,7 +18,7 @@ demo: venv
 	$(BIN)/powerbot report out/demo.jsonl --out out/report
 
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/pytest -q
 
 bench: venv
 	$(BIN)/python -m benchmarks
