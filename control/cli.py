@@ -20,6 +20,7 @@ from collections.abc import Sequence
 #: subcommand name -> module implementing it (see module docstring for the protocol)
 SUBCOMMANDS: dict[str, str] = {
     "probe": "powerbot.arcos.probe",
+    "conform": "powerbot.control.conform",
     "sim": "powerbot.sim.cli",
     "run": "powerbot.control.run",
     "report": "powerbot.control.report",

@@ -346,6 +346,7 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
         "wr_meas": _OPT_NUM, "wl_meas": _OPT_NUM, "wr_est": _OPT_NUM, "wl_est": _OPT_NUM,
         "dt": _OPT_NUM, "late": (int, float, bool, type(None)),
     },
+    "check": {"id": (str,), "t": _NUM, "result": (str, type(None))},  # powerbot conform
     "warning": {"kind": (str,), "message": (str,), "t": _OPT_NUM},
     "fault": {"kind": (str,), "message": (str,), "t": _OPT_NUM},
     "summary": {

@@ -63,6 +63,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="sonar readings per SIP, 0..32 (default 32)")
     r.add_argument("--battery", type=float, default=24.0, metavar="V",
                    help="nominal battery voltage (default 24.0)")
+    r.add_argument("--firmware-quirks", metavar="NAME,...", default="",
+                   help="deliberate deviations, for proving `powerbot conform` can fail: "
+                        "moves-without-enable, watchdog-warns-only (both as MobileSim), "
+                        "accepts-bad-checksum, ignores-bare-open, ignores-setv, ignores-estop "
+                        "(docs/sim.md)")
     p = parser.add_argument_group("physics and world")
     p.add_argument("--physics", default="default",
                    help="physics: a preset name (any etc/sim/ file, e.g. default, powerbot-hw, "
@@ -88,7 +93,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ._wire import Conversions
     from .faults import FaultError, FaultInjector
-    from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params
+    from .firmware import Firmware, FirmwareConfig, FirmwareError, _load_params, parse_quirks
     from .lockstep import make_plant
     from .model import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
@@ -100,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
                              subclass=args.subclass, serial=args.serial,
                              sip_cycle_s=args.sip_cycle, watchdog_s=args.watchdog,
                              sip_tail=not args.no_sip_tail, sonar_per_sip=args.sonar_per_sip,
-                             nominal_battery_v=args.battery)
+                             nominal_battery_v=args.battery,
+                             quirks=parse_quirks(args.firmware_quirks))
         walls = [parse_wall(w) for w in args.wall]
         faults = FaultInjector(args.fault, seed=args.seed)
         clock = ScaledClock(args.speed)
@@ -140,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
-             "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed}
+             "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed,
+             "quirks": sorted(cfg.quirks)}
     print(json.dumps(ready), flush=True)
     log.info("sim_ready", **{k: v for k, v in ready.items() if k != "event"})
     try:

@@ -72,7 +72,8 @@ from powerbot.sim.model import SimError
 from . import _wire
 from .world import Bumpers, World, sonar_units
 
-__all__ = ["HOSTBAUD_RATES", "Firmware", "FirmwareConfig", "FirmwareError", "SessionState"]
+__all__ = ["HOSTBAUD_RATES", "QUIRKS", "Firmware", "FirmwareConfig", "FirmwareError",
+           "SessionState", "parse_quirks"]
 
 log = structlog.get_logger(__name__)
 
@@ -86,6 +87,30 @@ _ESTOP_NUMBERS = frozenset({55, 57})
 
 class FirmwareError(SimError, ValueError):
     """An unusable firmware configuration (names the field, expected and found)."""
+
+
+#: deliberate deviations (``--firmware-quirks``), each breaking what ``powerbot conform``
+#: checks; the first two are what MobileSim/AMRISim do (spec §9.3). docs/sim.md lists them.
+QUIRKS: dict[str, str] = {
+    "moves-without-enable": "motion commands drive the wheels with the motors disabled "
+                            "(MobileSim); FLAGS bit 0 still follows ENABLE",
+    "watchdog-warns-only": "the watchdog logs a warning but does not stop the robot "
+                           "(MobileSim)",
+    "accepts-bad-checksum": "packets with a wrong checksum are obeyed",
+    "ignores-bare-open": "OPEN without an argument is ignored (only ARIA's OPEN(1) works)",
+    "ignores-setv": "SETV is accepted but has no effect",
+    "ignores-estop": "E_STOP (55, 57) is treated as an unknown command",
+}
+
+
+def parse_quirks(text: str | None) -> frozenset[str]:
+    """``"a,b"`` -> ``{"a", "b"}``; raises :class:`FirmwareError` naming an unknown quirk."""
+    names = frozenset(n.strip() for n in (text or "").split(",") if n.strip())
+    bad = sorted(names - QUIRKS.keys())
+    if bad:
+        raise FirmwareError(f"--firmware-quirks: unknown quirk {bad[0]!r}, expected one of "
+                            f"{', '.join(QUIRKS)}")
+    return names
 
 
 class SessionState(Enum):
@@ -129,8 +154,10 @@ class FirmwareConfig:
     rear_bumps: int = 5
     heading_tolerance_rad: float = math.radians(0.5)
     move_tolerance_m: float = 0.002
+    quirks: frozenset[str] = frozenset()   # names from QUIRKS (deliberate deviations)
 
     def __post_init__(self) -> None:
+        parse_quirks(",".join(self.quirks))
         for f in ("sip_cycle_s", "tick_s", "watchdog_s", "trans_vel_top_m_s", "rot_vel_top_rad_s",
                   "trans_accel_top_m_s2", "rot_accel_top_rad_s2", "trans_vel_max_m_s",
                   "rot_vel_max_rad_s", "trans_accel_m_s2", "trans_decel_m_s2",
@@ -217,7 +244,8 @@ class Firmware:
                                                            bumpers=Bumpers.from_params(params))
         self.on_tick = on_tick
         self.stats = FirmwareStats()
-        self.decoder = Decoder()
+        self.decoder: Decoder | _LenientDecoder = (
+            _LenientDecoder() if "accepts-bad-checksum" in cfg.quirks else Decoder())
         self._t = float(start)
         self._state = SessionState.WAIT_SYNC
         self._session = self._fresh_session()
@@ -390,7 +418,8 @@ class Firmware:
             if n == Command.SYNC0:
                 self._reply_sync(0)
                 self._state = SessionState.WAIT_SYNC
-            elif n == Command.OPEN:
+            elif n == Command.OPEN and (pkt.payload or
+                                        "ignores-bare-open" not in self.config.quirks):
                 self._open()
             elif n == Command.CLOSE:
                 self._state = SessionState.WAIT_SYNC
@@ -459,7 +488,7 @@ class Firmware:
         c = self.config
         iv = val if isinstance(val, int) else None
         self._count(cmd)
-        if n in _ESTOP_NUMBERS:
+        if n in _ESTOP_NUMBERS and "ignores-estop" not in c.quirks:
             s.estop_cmd = True
             s.v_set = s.w_set = 0.0
             s.wheels_set = s.head_target = s.move_start = None
@@ -526,6 +555,8 @@ class Firmware:
             s.wheels_set = s.head_target = s.move_start = None
             return
         if n == Command.SETV:
+            if "ignores-setv" in c.quirks:
+                return
             s.trans_vel_max = min(abs(iv or 0) / 1000.0, c.trans_vel_top_m_s) or s.trans_vel_max
             self._apply_limits()
             return
@@ -613,9 +644,9 @@ class Firmware:
             cmd: tuple[Any, ...] = ("off",) if self.plant.at_rest() else ("estop",)
         elif s.estop_cmd:
             cmd = ("estop",)
-        elif not self.is_open or not s.motors:
+        elif not self.is_open or not (s.motors or "moves-without-enable" in self.config.quirks):
             cmd = ("off",)
-        elif self._watchdog:
+        elif self._watchdog and "watchdog-warns-only" not in self.config.quirks:
             cmd = ("vel", 0.0, 0.0)
         elif s.wheels_set is not None:
             cmd = ("wheels", *s.wheels_set)
@@ -694,3 +725,39 @@ class Firmware:
             self._out.append(_wire.encoder(sense.enc_left, sense.enc_right))
             if s.encoder_mode == 1:
                 s.encoder_mode = 0
+
+
+class _LenientDecoder:
+    """Framing without the checksum test (quirk ``accepts-bad-checksum``): ``FA FB``, count,
+    body; a partial packet older than 100 ms is dropped, as ``arcos.codec.Decoder`` does."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._last: float | None = None
+        self.rejected: dict[str, int] = {"bad_header": 0, "bad_checksum": 0, "bad_length": 0,
+                                         "truncated": 0}
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def feed(self, data: bytes, now: float | None = None) -> list[Packet]:
+        if now is not None and self._last is not None and self._buf and now - self._last > 0.1:
+            self._buf.clear()
+            self.rejected["truncated"] += 1
+        self._last = now
+        self._buf += data
+        out: list[Packet] = []
+        while True:
+            j = self._buf.find(b"\xfa\xfb")
+            if j < 0 or j + 3 > len(self._buf):
+                break
+            n = self._buf[j + 2]
+            if n < 3:
+                del self._buf[:j + 2]
+                continue
+            if j + 3 + n > len(self._buf):
+                break
+            raw = bytes(self._buf[j:j + 3 + n])
+            del self._buf[:j + 3 + n]
+            out.append(Packet(raw[3], raw[4:-2], raw))
+        return out
