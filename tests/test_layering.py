@@ -11,6 +11,9 @@
 - nothing imports ``control`` except ``control`` itself.
 - data files are found only by ``arcos.datafiles`` (``importlib.resources``): no other module
   imports ``importlib.resources`` or builds paths from ``__file__``.
+- ``arcos.conform``: the checks and their core reach the wire only through the bench
+  (``arcos.conform.bench``): they import no I/O module, no transport and no ``time``; the bench
+  is an I/O module (``sim`` may not import it).
 """
 
 from __future__ import annotations
@@ -35,7 +38,9 @@ OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
 DATA_LOCATOR = "arcos.datafiles"
 #: the embedded-robot path (``powerbot run`` with no URL) may import the lockstep simulator
 CONTROL_EMBEDS_SIM = {"control.run"}
-ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
+ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe", "arcos.conform.bench"}
+#: conformance checks: sans-IO logic that drives bytes through the bench only
+CONFORM_PURE = {"arcos.conform", "arcos.conform.core", "arcos.conform.checks"}
 IO_MODULES = {"serial", "socket", "select", "selectors", "pty", "tty", "termios",
               "subprocess", "threading", "asyncio"}
 STDLIB = set(sys.stdlib_module_names)
@@ -117,6 +122,9 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
                 bad.append(f"{modname} imports yaml (only arcos.params may)")
             if modname in ARCOS_PURE and root in IO_MODULES:
                 bad.append(f"{modname} is a pure arcos module but imports {imp}")
+            if modname in CONFORM_PURE and (root in IO_MODULES or root == "time"):
+                bad.append(f"{modname} is conformance logic but imports {imp} (I/O and "
+                           "time go through arcos.conform.bench)")
             if modname == "sim.model" and root not in STDLIB and root != "numpy":
                 bad.append(f"{modname} imports {imp} (sim.model is pure)")
             continue
@@ -126,6 +134,8 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
                        f"robot is reached from {sorted(CONTROL_EMBEDS_SIM)})")
         if target == "control" and top != "control":
             bad.append(f"{modname} imports {imp} (nothing imports control)")
+        if modname in CONFORM_PURE and imp in ("arcos.transport", "arcos.client"):
+            bad.append(f"{modname} imports {imp} (checks reach links through the bench)")
         if top == "arcos" and target != "arcos":
             bad.append(f"{modname} imports {imp} (arcos imports no other project package)")
         if top == "observer" and target != "observer" and imp not in OBSERVER_MAY:
@@ -168,6 +178,10 @@ def test_checker_catches_violations(tmp_path):
     d.write_text("import importlib.resources\nROOT = __file__\n")
     assert len(_violations("sim.plant", d)) == 2
     assert _violations("arcos.datafiles", d) == []
+    c = tmp_path / "c.py"
+    c.write_text("import time\nfrom powerbot.arcos.transport import open_transport\n")
+    assert len(_violations("arcos.conform.checks", c)) == 2
+    assert _violations("arcos.conform.bench", c) == []
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)

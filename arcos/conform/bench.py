@@ -105,6 +105,7 @@ class RawLink:
         self.eof = False
         self.opened = False     # OPEN was sent: the stop path must run at the end
         self.closed = False     # CLOSE was sent after the last OPEN
+        self.synced = False     # an identity answered SYNC2 and neither OPEN nor CLOSE followed
         self.received: list[Rx] = []
 
     def send(self, data: bytes, what: str = "raw") -> float:
@@ -119,9 +120,9 @@ class RawLink:
             return t
         self.bench.records.append(WireRecord("tx", t, bytes(data), what))
         if what == "OPEN":
-            self.opened, self.closed = True, False
+            self.opened, self.closed, self.synced = True, False, False
         elif what == "CLOSE":
-            self.closed = True
+            self.closed, self.synced = True, False
         return t
 
     def collect(self, duration_s: float,
@@ -156,6 +157,8 @@ class RawLink:
         """Send bare SYNCn; the first packet back within ``timeout_s`` and the send time."""
         t = self.send(cmds.encode_command(n), f"SYNC{n}")
         got = self.collect(timeout_s, until=lambda rx: True)
+        if n == 2 and got and got[0].type == 2:
+            self.synced = True
         return (got[0] if got else None), t
 
     def handshake(self) -> Identity | None:
@@ -174,7 +177,8 @@ class RawLink:
         return None
 
     def finish(self) -> None:
-        """The stop path for a raw session the check left open, then release the link."""
+        """The stop path for a raw session the check left open (or CLOSE(1) after a bare
+        identity exchange), then release the link."""
         try:
             if self.opened and not self.closed and not self.eof:
                 vel_conv = self.bench.params.vel_conv if self.bench.params else 1.0
@@ -190,6 +194,11 @@ class RawLink:
                 self.collect(0.1)
                 self.send(cmds.close(1), "CLOSE")
                 self.collect(0.2)
+            elif self.synced and not self.eof:
+                # identity given, no OPEN: back to the sync wait as ARIA does when it gives
+                # up after SYNC2 (CLOSE(1); a bare 2 would be SYNC2 again)
+                self.send(cmds.close(1), "CLOSE")
+                self.collect(0.1)
         finally:
             self.transport.close()
 
@@ -247,6 +256,20 @@ class Session:
         self.send(cmds.enable(True), "ENABLE 1")
         return self.wait_state(lambda s: s.motors_enabled, 0.5) is not None
 
+    def settle(self) -> None:
+        """Before the client's own stop path: if the motors are on or a wheel turns, send
+        VEL 0 + RVEL 0 and wait (≤ 5 s) for three SIPs in a row at rest, so that ENABLE 0
+        never lets a slowly creeping robot coast (wheel speeds jitter near zero)."""
+        st = self.state
+        if st is None or not (st.motors_enabled or _moving(st)):
+            return
+        self.send(cmds.vel(0.0) + cmds.rvel(0.0), "stop")
+        run = 0
+        end = self.bench.clock.now() + STOP_WAIT_S
+        while run < 3 and self.bench.clock.now() < end:
+            for x in self.sips(min(0.2, max(0.0, end - self.bench.clock.now()))):
+                run = 0 if _moving(x) else run + 1
+
     def _on_rx(self, packet: Packet, t: float) -> None:
         self.bench.records.append(WireRecord("rx", t, packet.raw))
         self.received.append(Rx(t, packet, decode_packet(packet)))
@@ -257,6 +280,10 @@ class Session:
 
     def _on_tx(self, data: bytes, t: float) -> None:
         self.bench.records.append(WireRecord("tx", t, bytes(data)))
+
+
+def _moving(st: RobotState) -> bool:
+    return max(abs(st.left_m_s), abs(st.right_m_s)) >= REST_M_S or abs(st.w_rad_s) >= 0.01
 
 
 class Bench:
@@ -347,6 +374,7 @@ class Bench:
                 raise ConformError("ENABLE 1 was not answered by FLAGS bit 0 within 0.5 s",
                                    expected="motors enabled", found="motors off")
             yield sess
+            sess.settle()
 
     def _learn(self, client: ArcosClient, transport: Transport) -> None:
         self.identity = client.identity

@@ -829,7 +829,9 @@ def _heading_check(b: Bench, name: str, relative: bool) -> Outcome:
         end = sts[-1] if sts else st0
         err = normalize_angle(_th_raw(end, b) - target)
     ok = abs(err) <= HEADING_TOL_RAD and lat is not None and lat <= LATENCY_LIMIT_CYCLES
-    return Outcome.judge(ok, f"{name} {deg:+d} deg: " +
+    what = f"DHEAD {deg:+d} deg" if relative else \
+        f"HEAD {deg} deg (a {math.degrees(m.turn_rad):.0f} deg turn)"
+    return Outcome.judge(ok, f"{what}: " +
                          ("no response" if lat is None else f"response after {lat:.1f} cycles")
                          + f", final error {math.degrees(err):+.2f} deg after "
                            f"{end.t_s - t0:.2f} s",
