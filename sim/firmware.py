@@ -54,6 +54,7 @@ wire input never raises.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -100,6 +101,8 @@ QUIRKS: dict[str, str] = {
     "ignores-bare-open": "OPEN without an argument is ignored (only ARIA's OPEN(1) works)",
     "ignores-setv": "SETV is accepted but has no effect",
     "ignores-estop": "E_STOP (55, 57) is treated as an unknown command",
+    "wrong-dist-conv": "XPOS/YPOS are encoded in 1 mm counts whatever DistConvFactor the "
+                       "subclass's parameter file says (a firmware claiming the wrong subclass)",
 }
 
 
@@ -239,6 +242,8 @@ class Firmware:
             params = _load_params(cfg.subclass)
         self.params = params
         self.conv = _wire.Conversions.from_params(params)
+        if "wrong-dist-conv" in cfg.quirks:
+            self.conv = dataclasses.replace(self.conv, dist_conv_mm=1.0)
         self.plant = _wire.PlantPort(plant)
         self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass),
                                                            bumpers=Bumpers.from_params(params))

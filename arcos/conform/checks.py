@@ -287,6 +287,18 @@ def config(b: Bench) -> Outcome:
                               f"{cfg.rot_vel_top} deg/s" + note, **figs)
 
 
+@check("handshake.config-bare", "CONFIG without argument (manual form) is answered too",
+       "§3 (18), §2", SHOULD)
+def config_bare(b: Bench) -> Outcome:
+    with b.session() as s:
+        t = s.send(cmds.config_request(None), "CONFIG")
+        got = s.collect(1.0, until=lambda rx: rx.type == PacketType.CONFIG)
+        cfg = [rx for rx in got if rx.type == PacketType.CONFIG]
+        return Outcome.judge(bool(cfg), f"answered in {_ms(cfg[0].t - t):g} ms" if cfg else
+                             "no CONFIG (0x20) within 1 s of a bare CONFIG",
+                             latency_ms=_ms(cfg[0].t - t) if cfg else None)
+
+
 @check("handshake.hostbaud", "HOSTBAUD switches the serial line after CONFIG", "§4.2, §4.5",
        SHOULD, serial_only=True)
 def hostbaud(b: Bench) -> Outcome:
@@ -479,6 +491,47 @@ def _judge_wrap(got: Sequence[Rx], dist_mm: float) -> Outcome:
     return Outcome.judge(ok, f"{wraps} wrap(s) over {counted:.2f} m (speeds integrate to "
                              f"{integ:.2f} m), largest step {big} counts",
                          wraps=wraps, distance_m=counted, integrated_m=integ, max_step=big)
+
+
+ODOMETRY_TOL = 0.05        # counted distance / turn within 5 % of the integrated speeds
+
+
+def _integral(states: Sequence[RobotState], key: Callable[[RobotState], float]) -> float:
+    return sum(0.5 * (key(x) + key(y)) * (y.t_s - x.t_s)
+               for x, y in zip(states, states[1:], strict=False))
+
+
+@check("sip.odometry-scale", "XPOS/YPOS and THPOS agree with the reported wheel speeds",
+       "§5.2, §5.3, §7", SHOULD, motion="drives 0.10 m/s for 1.5 s, then turns 15 deg/s for "
+                                        "1.5 s")
+def odometry_scale(b: Bench) -> Outcome:
+    """The conversion factors of the claimed subclass must fit both the position counters and
+    the speeds: a firmware that encodes with another DistConvFactor fails here."""
+    m = _need_motion(b)
+    with b.session(enable=True) as s:
+        s.send(cmds.vel(m.v_m_s) + cmds.rvel(0.0), "VEL+RVEL")
+        drive = s.sips(1.5)
+        s.send(cmds.vel(0.0), "VEL")
+        s.wait_state(lambda x: _wheel(x) < _rest(m), 3.0)
+        s.send(cmds.rvel(m.w_rad_s), "RVEL")
+        turn = s.sips(1.5)
+        s.send(cmds.rvel(0.0), "RVEL")
+    if len(drive) < 5 or len(turn) < 5:
+        return Outcome.failed("too few SIPs while moving")
+    counted = sum(math.hypot(y.x_m - x.x_m, y.y_m - x.y_m)
+                  for x, y in zip(drive, drive[1:], strict=False))
+    integ = _integral(drive, lambda x: x.v_m_s)
+    turned = turn[-1].th_unwrapped_rad - turn[0].th_unwrapped_rad
+    w_integ = _integral(turn, lambda x: x.w_rad_s)
+    ok_d = abs(counted - integ) <= ODOMETRY_TOL * abs(integ) + 0.005
+    ok_t = abs(turned - w_integ) <= ODOMETRY_TOL * abs(w_integ) + math.radians(0.5)
+    return Outcome.judge(ok_d and ok_t,
+                         f"counters {counted * 1000:.0f} mm vs speeds {integ * 1000:.0f} mm; "
+                         f"THPOS {math.degrees(turned):.1f} deg vs ROTVEL "
+                         f"{math.degrees(w_integ):.1f} deg",
+                         counted_mm=round(counted * 1000, 1), integrated_mm=round(integ * 1000, 1),
+                         turned_deg=round(math.degrees(turned), 2),
+                         integrated_deg=round(math.degrees(w_integ), 2))
 
 
 # ============================================================================ robustness §1

@@ -30,6 +30,7 @@ QUIRK_BREAKS = {
     "ignores-bare-open": {"handshake.open-bare"},
     "ignores-setv": {"cmd.setv"},
     "ignores-estop": {"safety.estop"},
+    "wrong-dist-conv": {"sip.odometry-scale", "sip.position-wrap", "cmd.move"},
 }
 #: skips the plain simulator may show (no serial line in lockstep; optional IO packets)
 ALLOWED_SKIPS = {"handshake.hostbaud", "opt.io"}
