@@ -755,9 +755,10 @@ def close_stops(b: Bench) -> Outcome:
         rx, _ = link.sync(0)
         if rx is None or rx.type != 0:
             return Outcome.failed("SYNC0 was not echoed after CLOSE (not back in sync wait)")
-        last = max((rx.t for rx in after if rx.is_sip), default=tc)
-        return Outcome.passed(f"last SIP {_ms(last - tc):g} ms after CLOSE(1); SYNC0 echoed",
-                              last_sip_ms=_ms(last - tc))
+        last = [rx.t - tc for rx in after if rx.is_sip]
+        return Outcome.passed((f"last SIP {_ms(max(last)):g} ms after CLOSE(1)" if last else
+                               "no SIP after CLOSE(1)") + "; SYNC0 echoed",
+                              last_sip_ms=_ms(max(last)) if last else None)
 
 
 @check("session.second-after-close", "a second session works after CLOSE", "§4.1, §4.3", MUST)
