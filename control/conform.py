@@ -192,8 +192,8 @@ def write_report(d: pathlib.Path, b: Bench, doc: dict[str, object],
     lines = [f"# ARCOS conformance: {b.url}", "",
              f"- server: {_server_line(b)}", f"- date: {doc['date']}", f"- tool: {doc['tool']}",
              f"- motion: {'allowed' if b.allow_motion else 'not allowed (motion checks skipped)'}",
-             "- raw packets: `packets.jsonl` (field-log format, docs/log-format.md); JSON: "
-             "`conform.json`", "",
+             ("- raw packets: `packets.jsonl` (field-log format, docs/log-format.md); JSON: "
+              "`conform.json`"), "",
              "| result | level | check | section | detail |", "|---|---|---|---|---|"]
     for r in results:
         detail = r.detail.replace("|", "\\|")

@@ -369,19 +369,19 @@ class Bench:
         client.on_rx, client.on_tx, client.on_sip = sess._on_rx, sess._on_tx, sess._on_sip
         with client:
             if self.identity is None:
-                self._learn(client, transport)
+                self._learn(client)
             if enable and not sess.enable():
                 raise ConformError("ENABLE 1 was not answered by FLAGS bit 0 within 0.5 s",
                                    expected="motors enabled", found="motors off")
             yield sess
             sess.settle()
 
-    def _learn(self, client: ArcosClient, transport: Transport) -> None:
+    def _learn(self, client: ArcosClient) -> None:
         self.identity = client.identity
         self.config = client.config
         self.params = client.params
         self.limits = client.limits
-        self.serial = bool(getattr(transport, "is_serial", False))
+        self.serial = client.connection.serial
         self.baud = client.baud
 
     def discover(self) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from itertools import pairwise
 
 from .. import commands as cmds
 from ..constants import SIP_TYPES, Command, PacketType
@@ -252,9 +253,11 @@ def config(b: Bench) -> Outcome:
                 problems.append(f"class {cfg.robot_class!r} != SYNC2 {ident.robot_class!r}")
             if (cfg.subclass or "").lower() != ident.subclass.lower():
                 problems.append(f"subclass {cfg.subclass!r} != SYNC2 {ident.subclass!r}")
-        for f in ("trans_vel_top", "rot_vel_top", "trans_accel_top", "rot_accel_top"):
-            if not getattr(cfg, f):
-                problems.append(f"{f} is 0 (ARIA would cap every motion at 0)")
+        tops = {"trans_vel_top": cfg.trans_vel_top, "rot_vel_top": cfg.rot_vel_top,
+                "trans_accel_top": cfg.trans_accel_top, "rot_accel_top": cfg.rot_accel_top}
+        for f, v in tops.items():
+            if not v:
+                problems.append(f"{f} is {v} (ARIA would cap every motion at 0)")
         if cfg.trans_vel_max and cfg.trans_vel_top and cfg.trans_vel_max > cfg.trans_vel_top:
             problems.append(f"trans_vel_max {cfg.trans_vel_max} > top {cfg.trans_vel_top}")
         if cfg.rot_vel_max and cfg.rot_vel_top and cfg.rot_vel_max > cfg.rot_vel_top:
@@ -325,7 +328,7 @@ def sip_period(b: Bench) -> Outcome:
     cyc = b.sip_cycle_s
     if len(sips) < 5:
         return Outcome.failed(f"only {len(sips)} SIPs in 3 s")
-    dts = [y.t - x.t for x, y in zip(sips, sips[1:], strict=False)]
+    dts = [y.t - x.t for x, y in pairwise(sips)]
     med, p99, mx = median(dts), percentile(dts, 0.99), max(dts)
     jit = percentile([abs(d - med) for d in dts], 0.99)
     figs: dict[str, float | int | str | bool | None] = {
@@ -421,8 +424,8 @@ def heading_wrap(b: Bench) -> Outcome:
         ac = b.params.angle_conv_rad if b.params else 2 * math.pi / 4096
         turn = _states(got)[-1].th_unwrapped_rad - th0
         steps = [math.degrees(abs(normalize_angle((y.th_counts - x.th_counts) * ac)))
-                 for x, y in zip(sips, sips[1:], strict=False)]
-        wraps = sum(1 for x, y in zip(sips, sips[1:], strict=False)
+                 for x, y in pairwise(sips)]
+        wraps = sum(1 for x, y in pairwise(sips)
                     if abs(y.th_counts - x.th_counts) * ac > math.pi)
         th = [x.th_counts for x in sips]
         in_range = min(th) * ac >= -math.pi - 0.01 and max(th) * ac <= 2 * math.pi + 0.01
@@ -473,7 +476,7 @@ def _judge_wrap(got: Sequence[Rx], dist_mm: float) -> Outcome:
     xs = [s.xpos & 0x7FFF for s in sips]
     steps = []
     wraps = 0
-    for a, c in zip(xs, xs[1:], strict=False):
+    for a, c in pairwise(xs):
         d = c - a
         if d < -0x4000:
             d += 0x8000
@@ -485,7 +488,7 @@ def _judge_wrap(got: Sequence[Rx], dist_mm: float) -> Outcome:
     # distance two ways: the unwrapped counter, and the integral of the SIP speeds
     counted = sum(steps) * dist_mm / 1000.0
     integ = sum(0.5 * (x.v_m_s + y.v_m_s) * (y.t_s - x.t_s)
-                for x, y in zip(states, states[1:], strict=False))
+                for x, y in pairwise(states))
     big = max(abs(d) for d in steps)
     ok = wraps >= 1 and big < 4096 and abs(counted - integ) <= 0.02 * abs(integ) + 0.05
     return Outcome.judge(ok, f"{wraps} wrap(s) over {counted:.2f} m (speeds integrate to "
@@ -498,7 +501,7 @@ ODOMETRY_TOL = 0.05        # counted distance / turn within 5 % of the integrate
 
 def _integral(states: Sequence[RobotState], key: Callable[[RobotState], float]) -> float:
     return sum(0.5 * (key(x) + key(y)) * (y.t_s - x.t_s)
-               for x, y in zip(states, states[1:], strict=False))
+               for x, y in pairwise(states))
 
 
 @check("sip.odometry-scale", "XPOS/YPOS and THPOS agree with the reported wheel speeds",
@@ -519,7 +522,7 @@ def odometry_scale(b: Bench) -> Outcome:
     if len(drive) < 5 or len(turn) < 5:
         return Outcome.failed("too few SIPs while moving")
     counted = sum(math.hypot(y.x_m - x.x_m, y.y_m - x.y_m)
-                  for x, y in zip(drive, drive[1:], strict=False))
+                  for x, y in pairwise(drive))
     integ = _integral(drive, lambda x: x.v_m_s)
     turned = turn[-1].th_unwrapped_rad - turn[0].th_unwrapped_rad
     w_integ = _integral(turn, lambda x: x.w_rad_s)
@@ -853,7 +856,7 @@ def cmd_vel2(b: Bench) -> Outcome:
         sts = s.sips(1.5)
     q = div / 1000.0
     lw, rw = round(left / q) * q, round(right / q) * q  # what the wire can say
-    ok_l, got_l, lat_l, _ = _response(b, t0, sts, lambda x: x.left_m_s, lw, 0.005)
+    ok_l, got_l, _, _ = _response(b, t0, sts, lambda x: x.left_m_s, lw, 0.005)
     ok_r, got_r, lat_r, txt = _response(b, t0, sts, lambda x: x.right_m_s, rw, 0.005)
     return Outcome.judge(ok_l and ok_r, f"{txt}; left {got_l * 1000:.0f} of {lw * 1000:.0f}, "
                                         f"right {got_r * 1000:.0f} of {rw * 1000:.0f} mm/s",

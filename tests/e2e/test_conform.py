@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import pytest
-
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench
@@ -119,7 +118,7 @@ def test_a_broken_check_is_an_error_and_the_run_goes_on():
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "powerbot.control.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, check=False)
 
 
 @pytest.fixture
