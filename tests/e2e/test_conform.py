@@ -4,6 +4,7 @@ subprocess, exit codes, --json and --report)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pty
@@ -11,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+from powerbot.arcos import commands as cmds
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench
@@ -198,3 +200,34 @@ def test_cli_list_names_every_check():
 def test_sim_rejects_an_unknown_quirk():
     p = _cli("sim", "--firmware-quirks", "moves-without-enable,flies")
     assert p.returncode == 2 and "unknown quirk 'flies'" in p.stderr
+
+
+def test_ctrl_c_in_the_middle_of_a_motion_leaves_the_robot_stopped_and_disabled():
+    bench, robot = _lockstep()
+
+    def interrupted(b: Bench) -> Outcome:
+        with b.session(enable=True) as s:
+            s.send(cmds.vel(0.3), "VEL")
+            s.collect(2.0)
+            assert robot.truth()["v_m_s"] > 0.25
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        bench.run([Check("x.move", "t", "§0", Level.MUST, interrupted, motion="drives")])
+    truth = robot.truth()
+    assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
+    assert robot.firmware.state is SessionState.WAIT_SYNC
+
+
+def test_motions_are_sized_from_the_robot_limits():
+    bench, _ = _lockstep()
+    m = bench.motion_limits()
+    assert m is not None and m.v_m_s == pytest.approx(0.1) and m.move_m == pytest.approx(0.1)
+    assert bench.limits is not None
+    bench.limits = dataclasses.replace(bench.limits, v_max_m_s=0.12)
+    m = bench.motion_limits()
+    assert m is not None and m.v_m_s == pytest.approx(0.06)
+    bench.limits = dataclasses.replace(bench.limits, v_max_m_s=0.0)
+    assert bench.motion_limits() is None
+    (r,) = bench.run([c for c in CHECKS if c.id == "cmd.vel"])
+    assert r.result is Result.SKIP and "limits are unknown or 0" in r.detail
