@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import TextIO
 
-from powerbot.arcos.client import MonotonicClock
+from powerbot.arcos.clock import MonotonicClock
 from powerbot.arcos.conform import CHECKS, CheckResult, Result, Summary, summarize
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench, WireRecord

@@ -26,10 +26,10 @@ import math
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Protocol
 
 from .. import commands as cmds
 from ..client import ArcosClient, Limits
+from ..clock import Clock
 from ..codec import Decoder, Packet
 from ..constants import SIP_TYPES
 from ..errors import ArcosError, ConnectError, LinkLost, TransportError
@@ -44,10 +44,6 @@ __all__ = ["Bench", "Clock", "MotionLimits", "RawLink", "Rx", "Session", "WireRe
 SYNC_REPLY_TIMEOUT_S = 1.0   # ARIA waits this long for each SYNC reply (spec §4.2 step 2)
 REST_M_S = 0.005             # below this both wheels count as standing still
 STOP_WAIT_S = 5.0            # longest wait for the robot to come to rest before ENABLE 0
-
-
-class Clock(Protocol):
-    def now(self) -> float: ...
 
 
 @dataclass(slots=True)

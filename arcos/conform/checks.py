@@ -12,9 +12,10 @@ from collections.abc import Callable, Sequence
 from itertools import pairwise
 
 from .. import commands as cmds
+from ..angles import wrap_angle
 from ..constants import SIP_TYPES, Command, PacketType
 from ..packets import ConfigPacket, Identity
-from ..units import RobotState, normalize_angle
+from ..units import RobotState
 from .bench import Bench, MotionLimits, Rx, Session
 from .core import ConformError, Level, Outcome, check, median, percentile
 
@@ -86,7 +87,7 @@ def _th_raw(st: RobotState, b: Bench) -> float:
     """Heading in the robot's own THPOS frame (rad): what HEAD is interpreted in (§5.3)."""
     sip = st.sip
     ac = b.params.angle_conv_rad if b.params else 2 * math.pi / 4096
-    return normalize_angle((sip.th_counts if sip else 0) * ac)
+    return wrap_angle((sip.th_counts if sip else 0) * ac)
 
 
 def _speed_ok(reached: float, target: float, floor: float) -> bool:
@@ -423,7 +424,7 @@ def heading_wrap(b: Bench) -> Outcome:
             return Outcome.failed("too few SIPs while turning")
         ac = b.params.angle_conv_rad if b.params else 2 * math.pi / 4096
         turn = _states(got)[-1].th_unwrapped_rad - th0
-        steps = [math.degrees(abs(normalize_angle((y.th_counts - x.th_counts) * ac)))
+        steps = [math.degrees(abs(wrap_angle((y.th_counts - x.th_counts) * ac)))
                  for x, y in pairwise(sips)]
         wraps = sum(1 for x, y in pairwise(sips)
                     if abs(y.th_counts - x.th_counts) * ac > math.pi)
@@ -872,19 +873,19 @@ def _heading_check(b: Bench, name: str, relative: bool) -> Outcome:
         if st0 is None:
             return Outcome.errored("no SIP")
         th0 = _th_raw(st0, b)
-        target = normalize_angle(th0 + m.turn_rad)
+        target = wrap_angle(th0 + m.turn_rad)
         deg = round(math.degrees(target if not relative else m.turn_rad))
-        target = normalize_angle(math.radians(deg) if not relative else th0 + math.radians(deg))
+        target = wrap_angle(math.radians(deg) if not relative else th0 + math.radians(deg))
         data = cmds.encode_command(Command.DHEAD if relative else Command.HEAD, deg)
         t0 = s.send(data, name)
         got = s.collect(6.0, until=lambda rx: rx.state is not None
-                        and abs(normalize_angle(_th_raw(rx.state, b) - target)) < HEADING_TOL_RAD
+                        and abs(wrap_angle(_th_raw(rx.state, b) - target)) < HEADING_TOL_RAD
                         and abs(rx.state.w_rad_s) < math.radians(0.5))
         sts = _states(got)
         first = _first(sts, lambda x: x.w_rad_s > math.radians(1.0))
         lat = (first.t_s - t0) / cyc if first else None
         end = sts[-1] if sts else st0
-        err = normalize_angle(_th_raw(end, b) - target)
+        err = wrap_angle(_th_raw(end, b) - target)
     ok = abs(err) <= HEADING_TOL_RAD and lat is not None and lat <= LATENCY_LIMIT_CYCLES
     what = f"DHEAD {deg:+d} deg" if relative else \
         f"HEAD {deg} deg (a {math.degrees(m.turn_rad):.0f} deg turn)"
