@@ -97,3 +97,24 @@ def test_client_drives_amrisim(amrisim):
     assert "Starting new session" in text
     assert "Got CLOSE command" in text  # our close() ended the session the ARCOS way
     assert "watchdog" not in text.lower()  # keep-alive kept AMRISim's watchdog quiet
+
+
+def test_conform_against_amrisim(amrisim, tmp_path):
+    """``powerbot conform`` judges AMRISim; the table goes to ``$POWERBOT_CONFORM_OUT`` (for
+    the README) when set. AMRISim moves without ENABLE and only warns on a watchdog timeout
+    (spec §9.3): those two musts fail, so the exit status is 1."""
+    import json
+    import sys
+
+    url, _log = amrisim
+    rep = pathlib.Path(os.environ.get("POWERBOT_CONFORM_OUT") or tmp_path / "conform")
+    p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "conform", url,
+                        "--allow-motion", "--json", "--report", str(rep)],
+                       capture_output=True, text=True, timeout=300, check=False)
+    doc = json.loads(p.stdout)
+    assert doc["server"]["name"] == "AMRISim"
+    results = {c["id"]: c["result"] for c in doc["checks"]}
+    assert results["session.motors-gated"] == "fail"
+    assert results["safety.watchdog-stops"] == "fail"
+    assert p.returncode == 1
+    assert (rep / "report.md").exists()
