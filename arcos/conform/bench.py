@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -395,10 +394,9 @@ class Bench:
         results = []
         for c in checks:
             t0 = self.clock.now()
-            w0 = time.monotonic()
             self.records.append(WireRecord("check", t0, note=c.id))
             out = self._run_one(c)
-            dur = self.clock.now() - t0 if self.clock.now() > t0 else time.monotonic() - w0
+            dur = self.clock.now() - t0
             res = CheckResult(c.id, c.title, c.level, c.section, out.result, out.detail,
                               dict(out.figures), dur)
             self.records.append(WireRecord("result", self.clock.now(),

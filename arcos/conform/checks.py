@@ -604,6 +604,48 @@ def overlong(b: Bench) -> Outcome:
         return _still_alive(s, "an FA FB FF header", retry_s=0.15, limit_s=2.0, t0=t)
 
 
+@check("robust.split-packet", "a packet arriving one byte at a time is read", "§1.4", MUST)
+def split_packet(b: Bench) -> Outcome:
+    """Serial bytes arrive one by one: 9 writes of one byte, 10 ms apart (under ARIA's
+    100 ms inter-byte limit), must make one CONFIG request."""
+    with b.session() as s:
+        pkt = cmds.config_request(1)
+        t = b.clock.now()
+        i0 = len(s.received)
+        for i in range(len(pkt)):
+            s.send(pkt[i:i + 1], "CONFIG byte")
+            s.collect(0.01)
+        if not any(rx.type == PacketType.CONFIG for rx in s.received[i0:]):
+            s.collect(1.0, until=lambda rx: rx.type == PacketType.CONFIG)
+        cfg = [rx for rx in s.received[i0:] if rx.type == PacketType.CONFIG]
+        return Outcome.judge(bool(cfg), f"CONFIG answered {_ms(cfg[0].t - t):g} ms after the "
+                                        "first of 9 single-byte writes" if cfg else
+                             "no CONFIG within 1 s of a CONFIG(1) written byte by byte",
+                             latency_ms=_ms(cfg[0].t - t) if cfg else None)
+
+
+@check("robust.back-to-back", "eight packets in one write are all read", "§8", MUST)
+def back_to_back(b: Bench) -> Outcome:
+    """ARIA can send 6-8 packets back to back in one cycle (§8): SONAR 0, six PULSEs and a
+    CONFIG(1) in one write must give a CONFIG and switch the sonar off."""
+    cyc = b.sip_cycle_s
+    with b.session() as s:
+        t = s.send(cmds.sonar(False) + cmds.pulse() * 6 + cmds.config_request(1),
+                   "SONAR 0 + 6 PULSE + CONFIG")
+        got = s.collect(1.0, until=lambda rx: rx.type == PacketType.CONFIG)
+        cfg = [rx for rx in got if rx.type == PacketType.CONFIG]
+        off = s.wait_state(lambda x: not x.sonar_enabled, 5 * cyc)
+        s.send(cmds.sonar(True), "SONAR 1")
+        s.wait_state(lambda x: x.sonar_enabled, 5 * cyc)
+    if not cfg:
+        return Outcome.failed("no CONFIG within 1 s: the last of 8 packets in one write was lost")
+    if off is None:
+        return Outcome.failed("CONFIG answered but SONAR 0, the first packet of the write, "
+                              "had no effect (FLAGS bits 1-4 still set)")
+    return Outcome.passed(f"CONFIG answered in {_ms(cfg[0].t - t):g} ms and SONAR 0 obeyed",
+                          latency_ms=_ms(cfg[0].t - t))
+
+
 @check("robust.unknown-command", "unknown command numbers are ignored", "§3, §9.6", MUST)
 def unknown_command(b: Bench) -> Outcome:
     junk = (cmds.encode_command(14) + cmds.encode_command(16, 1)
@@ -619,6 +661,12 @@ def unknown_command(b: Bench) -> Outcome:
 @check("session.motors-off-after-open", "motors are disabled after OPEN (FLAGS bit 0)",
        "§3, §4.1", MUST)
 def motors_off_after_open(b: Bench) -> Outcome:
+    """The first session enables the motors (no motion commanded) and ends with CLOSE; the
+    next one must start with them off (CLOSE disables, OPEN starts disabled)."""
+    with b.session() as s:
+        if s.state is not None and s.state.estop:
+            return Outcome.skipped("the e-stop button is pressed (FLAGS bit 5)")
+        s.enable()
     with b.session() as s:
         sts = s.sips(0.5)
         on = [x for x in sts if x.motors_enabled]
