@@ -17,7 +17,7 @@ from ..constants import SIP_TYPES, Command, PacketType
 from ..packets import ConfigPacket, Identity
 from ..units import RobotState
 from .bench import Bench, MotionLimits, Rx, Session
-from .core import ConformError, Level, Outcome, check, median, percentile
+from .core import ConformError, Figure, Level, Outcome, check, median, percentile
 
 MUST, SHOULD, MAY = Level.MUST, Level.SHOULD, Level.MAY
 
@@ -278,7 +278,7 @@ def config(b: Bench) -> Outcome:
             if p.rear_bumpers and cfg.rear_bumps and cfg.rear_bumps != p.num_rear_bumpers:
                 problems.append(f"rear_bumps {cfg.rear_bumps} != param file "
                                 f"{p.num_rear_bumpers}")
-        figs: dict[str, float | int | str | bool | None] = {
+        figs: dict[str, Figure] = {
             "latency_ms": _ms(lat), "sip_cycle_ms": cfg.sip_cycle_ms,
             "watchdog_ms": cfg.watchdog_ms, "trans_vel_top": cfg.trans_vel_top,
             "rot_vel_top": cfg.rot_vel_top, "trans_vel_max": cfg.trans_vel_max,
@@ -332,7 +332,7 @@ def sip_period(b: Bench) -> Outcome:
     dts = [y.t - x.t for x, y in pairwise(sips)]
     med, p99, mx = median(dts), percentile(dts, 0.99), max(dts)
     jit = percentile([abs(d - med) for d in dts], 0.99)
-    figs: dict[str, float | int | str | bool | None] = {
+    figs: dict[str, Figure] = {
         "sips": len(sips), "cycle_ms": _ms(cyc), "median_ms": _ms(med), "p99_ms": _ms(p99),
         "max_ms": _ms(mx), "jitter_p99_ms": _ms(jit)}
     ok = abs(med - cyc) <= PERIOD_TOL * cyc and p99 <= P99_LIMIT_CYCLES * cyc \
@@ -968,10 +968,12 @@ def cmd_move(b: Bench) -> Outcome:
         if st0 is None:
             return Outcome.errored("no SIP")
         t0 = s.send(cmds.move(m.move_m), "MOVE")
-        sts = s.sips(6.0)
 
         def dist(x: RobotState) -> float:
             return math.hypot(x.x_m - st0.x_m, x.y_m - st0.y_m)
+        got = s.collect(6.0, until=lambda rx: rx.state is not None and
+                        dist(rx.state) > 0.5 * m.move_m and _wheel(rx.state) < _rest(m))
+        sts = _states(got) + s.sips(3 * cyc)   # and it stays there
         first = _first(sts, lambda x: x.v_m_s > 0.005)
         rest = _first([x for x in sts if dist(x) > 0.5 * m.move_m],
                       lambda x: _wheel(x) < _rest(m))
