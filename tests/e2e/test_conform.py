@@ -161,11 +161,13 @@ def test_cli_json_and_report_against_powerbot_sim(sim_pty, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("sim_pty", [("--firmware-quirks", "ignores-setv")], indirect=True)
 def test_cli_fails_a_quirky_simulator_with_exit_1(sim_pty):
-    p = _cli("conform", sim_pty, "--allow-motion", "--only", "cmd.setv,cmd.vel")
+    # no latency-judged check here: real-time results must not depend on the machine's load
+    p = _cli("conform", sim_pty, "--allow-motion", "--only",
+             "cmd.setv,session.motors-off-after-open")
     assert p.returncode == 1, p.stdout + p.stderr
     rows = {ln.split()[2]: ln.split()[0] for ln in p.stdout.splitlines()
             if ln.startswith(("PASS", "FAIL"))}
-    assert rows == {"cmd.setv": "FAIL", "cmd.vel": "PASS"}
+    assert rows == {"cmd.setv": "FAIL", "session.motors-off-after-open": "PASS"}
     assert "WARNING: moving the robot" in p.stderr and p.stderr.count("WARNING: moving") == 1
     assert "verdict: does not conform" in p.stdout
 
