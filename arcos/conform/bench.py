@@ -27,11 +27,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 from .. import commands as cmds
-from ..client import ArcosClient, Limits
+from ..client import ArcosClient
 from ..clock import Clock
 from ..codec import Decoder, Packet
 from ..constants import SIP_TYPES
 from ..errors import ArcosError, ConnectError, LinkLost, TransportError
+from ..limits import Limits
 from ..packets import ConfigPacket, Identity, ServerPacket, Sip, decode_packet
 from ..params import RobotParams
 from ..transport import Transport

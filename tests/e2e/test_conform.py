@@ -229,7 +229,7 @@ def test_motions_are_sized_from_the_robot_limits():
     bench.limits = dataclasses.replace(bench.limits, v_max_m_s=0.12)
     m = bench.motion_limits()
     assert m is not None and m.v_m_s == pytest.approx(0.06)
-    bench.limits = dataclasses.replace(bench.limits, v_max_m_s=0.0)
+    bench.limits = None            # no limits known (arcos.limits.Limits are always > 0)
     assert bench.motion_limits() is None
     (r,) = bench.run([c for c in CHECKS if c.id == "cmd.vel"])
     assert r.result is Result.SKIP and "limits are unknown or 0" in r.detail
