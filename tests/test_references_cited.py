@@ -33,6 +33,8 @@ _MORE = re.compile(r"\d+(?:\.\d+)*")
 def _default(rel: str) -> str | None:
     if rel.startswith("docs/reference/"):
         return "protocol" if rel.endswith("arcos-protocol.md") else "model"
+    if rel == "docs/conform.md":  # the conformance suite tests the protocol reference
+        return "protocol"
     if rel in ("sim/model.py", "sim/plant.py", "tests/sim/test_model.py",
                "tests/sim/test_plant.py") or rel.startswith(("control/", "observer/",
                                                             "tests/control/", "tests/observer/",

@@ -108,8 +108,8 @@ def test_a_broken_check_is_an_error_and_the_run_goes_on():
     def fine(b: Bench) -> Outcome:
         return Outcome.passed("ok")
 
-    res = bench.run([Check("x.boom", "t", "§0", Level.MUST, boom),
-                     Check("x.fine", "t", "§0", Level.MAY, fine)])
+    res = bench.run([Check("x.boom", "t", "§8", Level.MUST, boom),
+                     Check("x.fine", "t", "§8", Level.MAY, fine)])
     assert [r.result for r in res] == [Result.ERROR, Result.PASS]
     assert "ValueError: bug in a check" in res[0].detail
     assert not robot.firmware.motors_enabled
@@ -215,7 +215,7 @@ def test_ctrl_c_in_the_middle_of_a_motion_leaves_the_robot_stopped_and_disabled(
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        bench.run([Check("x.move", "t", "§0", Level.MUST, interrupted, motion="drives")])
+        bench.run([Check("x.move", "t", "§8", Level.MUST, interrupted, motion="drives")])
     truth = robot.truth()
     assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
     assert robot.firmware.state is SessionState.WAIT_SYNC
