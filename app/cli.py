@@ -22,6 +22,7 @@ from powerbot.app.version import package_version
 #: subcommand name -> module implementing it (see module docstring for the protocol)
 SUBCOMMANDS: dict[str, str] = {
     "probe": "powerbot.arcos.probe",
+    "conform": "powerbot.app.conform",
     "sim": "powerbot.sim.cli",
     "run": "powerbot.app.run",
     "report": "powerbot.app.report",

@@ -348,10 +348,10 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     session = contents.session or {}
     truth = None
     if truth_path is not None and truth_path.exists():
-        from powerbot.app.report import _truth_wheel_rates
+        from powerbot.app.report import truth_wheel_rates
 
         t0 = session.get("truth_t0_s")
-        truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float))
+        truth = truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float))
                                    else 0.0)
     r_wheel = p.wheel_radius_m
     errs: dict[str, list[float]] = {k: [] for k in (

@@ -134,7 +134,7 @@ def write_summary(summary: dict[str, Any], out: pathlib.Path) -> None:
     (out / "summary.md").write_text("\n".join(lines))
 
 
-def _truth_wheel_rates(path: pathlib.Path, t0_s: float = 0.0
+def truth_wheel_rates(path: pathlib.Path, t0_s: float = 0.0
                        ) -> tuple[list[float], list[float], list[float]] | None:
     """(t, w_r, w_l) from the simulator's truth log (``sim.truthlog``), if it is there and
     readable; ``t`` moved to log time (``t_s + t0_s``, ``t0_s`` = the session's
@@ -296,7 +296,7 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
 
     # estimated against measured wheel speeds (figs 10-11, 16-17)
     t0 = (contents.session or {}).get("truth_t0_s")
-    truth = _truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float)) else 0.0) \
+    truth = truth_wheel_rates(truth_path, float(t0) if isinstance(t0, (int, float)) else 0.0) \
         if truth_path is not None else None
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for ax, side, name, idx in ((axes[0], "r", "right", 1), (axes[1], "l", "left", 2)):

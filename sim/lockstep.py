@@ -32,7 +32,7 @@ from powerbot.arcos.errors import LinkLost
 
 from ._wire import Conversions
 from .faults import FaultInjector, FaultSpec
-from .firmware import Firmware, FirmwareConfig, _load_params
+from .firmware import Firmware, FirmwareConfig, load_firmware_params
 from .truthlog import truth_snapshot
 from .world import World
 
@@ -240,7 +240,7 @@ class LockstepRobot:
         if firmware is None:
             config = config or FirmwareConfig()
             if params is None:
-                params = _load_params(config.subclass)
+                params = load_firmware_params(config.subclass)
             if plant is None:
                 plant = make_plant(physics, initial_pose=initial_pose, seed=seed,
                                    dist_conv_mm=Conversions.from_params(params).dist_conv_mm,

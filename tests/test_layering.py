@@ -16,8 +16,14 @@
 - the subcommand registry's ``importlib`` table (``app.cli.SUBCOMMANDS``) counts as imports.
 - data files are found only by ``arcos.datafiles`` (``importlib.resources``): no other module
   imports ``importlib.resources`` or builds paths from ``__file__``.
-- there are no import cycles between project modules (``TYPE_CHECKING`` and function-level
-  imports included: a cycle is a design knot whether or not it bites at run time).
+- ``arcos.conform``: the checks and their core reach the wire only through the bench
+  (``arcos.conform.bench``): they import no I/O module, no transport and no ``time``; the bench
+  is an I/O module (``sim`` may not import it).
+- there are no import cycles between project modules (function-level imports included: a
+  cycle is a design knot whether or not it bites at run time). Imports under
+  ``if TYPE_CHECKING:`` never run and are left out; annotations may name a type of a module
+  that imports this one.
+- no module imports another module's private name (``from .firmware import _Session``).
 """
 
 from __future__ import annotations
@@ -41,7 +47,9 @@ DATA_LOCATOR = "arcos.datafiles"
 OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
 #: ``app`` modules that may reach the simulator: the embedded robot and the registry
 APP_EMBEDS_SIM = {"app.run", "app.cli"}
-ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe"}
+ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe", "arcos.conform.bench"}
+#: conformance checks: sans-IO logic that drives bytes through the bench only
+CONFORM_PURE = {"arcos.conform", "arcos.conform.core", "arcos.conform.checks"}
 IO_MODULES = {"serial", "socket", "select", "selectors", "pty", "tty", "termios",
               "subprocess", "threading", "asyncio"}
 STDLIB = set(sys.stdlib_module_names)
@@ -84,11 +92,26 @@ def _registry(tree: ast.Module) -> set[str]:
     return found
 
 
-def _imports(modname: str, path: pathlib.Path) -> set[str]:
+def _type_checking_nodes(tree: ast.Module) -> set[int]:
+    """ids of the nodes inside ``if TYPE_CHECKING:`` blocks."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and (
+                (isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING") or
+                (isinstance(node.test, ast.Attribute) and node.test.attr == "TYPE_CHECKING")):
+            for stmt in node.body:
+                out.update(id(n) for n in ast.walk(stmt))
+    return out
+
+
+def _imports(modname: str, path: pathlib.Path, *, runtime_only: bool = False) -> set[str]:
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     pkg_parts = modname.split(".") if path.name == "__init__.py" else modname.split(".")[:-1]
     found: set[str] = set(_registry(tree))
+    skip = _type_checking_nodes(tree) if runtime_only else set()
     for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -149,7 +172,12 @@ def _violations(modname: str, path: pathlib.Path) -> list[str]:
                 bad.append(f"{modname} imports yaml (only arcos.params may)")
             if modname in ARCOS_PURE and root in IO_MODULES:
                 bad.append(f"{modname} is a pure arcos module but imports {imp}")
+            if modname in CONFORM_PURE and (root in IO_MODULES or root == "time"):
+                bad.append(f"{modname} is conformance logic but imports {imp} (I/O and "
+                           "time go through arcos.conform.bench)")
             continue
+        if modname in CONFORM_PURE and imp in ("arcos.transport", "arcos.client"):
+            bad.append(f"{modname} imports {imp} (checks reach links through the bench)")
         if target == top:
             continue
         if target not in MAY_IMPORT[top]:
@@ -194,6 +222,10 @@ def test_checker_catches_violations(tmp_path):
     d.write_text("import importlib.resources\nROOT = __file__\n")
     assert len(_violations("sim.plant", d)) == 2
     assert _violations("arcos.datafiles", d) == []
+    c = tmp_path / "c.py"
+    c.write_text("import time\nfrom powerbot.arcos.transport import open_transport\n")
+    assert len(_violations("arcos.conform.checks", c)) == 2
+    assert _violations("arcos.conform.bench", c) == []
     g = tmp_path / "y.py"
     g.write_text("import structlog\n")
     assert _violations("observer.enn", g)
@@ -218,7 +250,7 @@ def _graph() -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {}
     for modname, path in MODULES:
         deps = set()
-        for imp in _imports(modname, path):
+        for imp in _imports(modname, path, runtime_only=True):
             # an imported name resolves to the longest project module that prefixes it
             parts = imp.split(".")
             for n in range(len(parts), 0, -1):
@@ -274,3 +306,27 @@ def test_no_import_cycles():
 
 def test_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def _private_imports(modname: str, path: pathlib.Path) -> list[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    bad = []
+    for node in ast.walk(tree):
+        # ``from . import _wire`` (a package's private module, imported inside it) is fine
+        if isinstance(node, ast.ImportFrom) and node.module and (
+                node.level or node.module.startswith("powerbot.")):
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    bad.append(f"{modname} imports the private {node.module}.{alias.name}")
+    return bad
+
+
+def test_no_module_imports_a_private_name_of_another():
+    bad = [v for modname, path in MODULES for v in _private_imports(modname, path)]
+    assert bad == []
+
+
+def test_private_import_finder(tmp_path):
+    f = tmp_path / "x.py"
+    f.write_text("from .firmware import FirmwareConfig, _Session\n")
+    assert _private_imports("sim._wire", f) == ["sim._wire imports the private firmware._Session"]
