@@ -1,14 +1,39 @@
 """Suite-wide fixtures.
 
-``control.cli.main`` configures structlog for the whole process (as a CLI should). Tests that
+``app.cli.main`` configures structlog for the whole process (as a CLI should). Tests that
 call it in-process would otherwise leak that configuration (level filter, renderer) into every
 later test, e.g. breaking ``structlog.testing.capture_logs`` assertions elsewhere.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import pathlib
+import sys
+
 import pytest
 import structlog
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+#: the repository's package directories, importable only as ``powerbot.<name>``
+_BARE = {"arcos", "model", "observer", "sim", "control", "experiments", "app"}
+
+
+class _BareProjectNames(importlib.abc.MetaPathFinder):
+    """Refuse ``import control`` & co.: the repository root is on ``sys.path`` (for
+    ``benchmarks/``, which is not installed), and without this a test could import a second,
+    checkout copy of a package under its bare name and pass while the installed one is broken."""
+
+    def find_spec(self, name, path=None, target=None):  # noqa: ANN001, ANN201 - finder API
+        if name in _BARE:
+            raise ModuleNotFoundError(f"import powerbot.{name}, not the checkout's bare "
+                                      f"{name!r}", name=name)
+        return None
+
+
+sys.meta_path.insert(0, _BareProjectNames())
+if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an installed package
+    sys.path.insert(0, str(ROOT))
 
 
 @pytest.fixture(autouse=True)

@@ -22,3 +22,13 @@ def test_every_package_directory_is_in_the_wheel():
     assert listed - found == set(), "listed packages with no directory"
     tops = {n.split(".")[0] for n in listed}
     assert tops == {"powerbot"}
+
+
+def test_the_checkout_bare_package_names_are_refused_in_tests():
+    import importlib
+
+    import pytest
+
+    for name in ("control", "sim", "arcos", "app"):
+        with pytest.raises(ModuleNotFoundError, match=f"powerbot.{name}"):
+            importlib.import_module(name)
