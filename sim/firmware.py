@@ -22,11 +22,15 @@ Deliberate choices (each one a place where the sources leave room, spec §9.6/§
   Reason: ARIA's reconnect path (§4.2 step 2) sends CLOSE only on a 0x32 reply to SYNC0; a
   robot still moving when a client comes back would answer 0x33 and never be closed.
   ``FirmwareConfig(sip_moving_type=True)`` sends 0x33 while a wheel turns (>= 20 mm/s).
-* **Unsynced packets.** Before the handshake completes every packet numbered 0 or 1 is a
-  SYNC0/SYNC1 (echoed; the robot adopts the client's number, as MobileSim does), a *bare*
-  packet 2 is SYNC2 (identity reply); ``CLOSE(1)`` (packet 2 *with* an argument, which ARIA
-  sends to a robot it thinks still open, §4.2 step 2) is ignored, and other numbers are
-  ignored and counted.
+* **Handshake** (``sim.handshake``, docs/sim.md): strict SYNC0 -> SYNC1 -> SYNC2
+  progression; only a bare packet 2 right after an echoed SYNC1 is answered with the
+  identity; any other packet 2 during the handshake is a client's CLOSE (no reply, the
+  handshake starts over). Once synced (identity sent, not yet open) packet 0 restarts the
+  handshake (echo), packet 1 with or without an argument is OPEN, CLOSE with an argument
+  returns to the wait state and a bare packet 2 (a SYNC2 retry whose reply was in flight, or
+  a bare CLOSE) is ignored. While open, 0 is PULSE, 1 is OPEN (ignored) and 2 is CLOSE, bare
+  or not. ``FirmwareConfig.handshake`` (:class:`sim.handshake.HandshakeRules`) selects the
+  rules (MobileSim's lenient reading for a quirk option).
 * **Watchdog** (default 2 s without any valid client packet while open): the robot stops
   (plant setpoints 0, decelerating at the session decel) and
   :attr:`Firmware.watchdog_tripped` is set; the SIPs show zero wheel speeds, which is the state
@@ -70,6 +74,7 @@ from powerbot.arcos.params import load_robot_params
 from powerbot.sim.errors import SimError
 
 from . import _wire
+from .handshake import HandshakeRules, SyncHandshake, SyncReplyKind
 from .world import Bumpers, World, sonar_units
 
 __all__ = ["HOSTBAUD_RATES", "Firmware", "FirmwareConfig", "FirmwareError", "SessionState"]
@@ -129,6 +134,7 @@ class FirmwareConfig:
     rear_bumps: int = 5
     heading_tolerance_rad: float = math.radians(0.5)
     move_tolerance_m: float = 0.002
+    handshake: HandshakeRules = HandshakeRules()
 
     def __post_init__(self) -> None:
         for f in ("sip_cycle_s", "tick_s", "watchdog_s", "trans_vel_top_m_s", "rot_vel_top_rad_s",
@@ -220,6 +226,7 @@ class Firmware:
         self.decoder = Decoder()
         self._t = float(start)
         self._state = SessionState.WAIT_SYNC
+        self._sync = SyncHandshake(cfg.handshake)
         self._session = self._fresh_session()
         self._out: list[bytes] = []
         self._next_sip = math.inf
@@ -353,6 +360,9 @@ class Firmware:
         a partial packet is dropped.
         """
         self.decoder.reset()
+        self._sync.reset()             # a half-done handshake belongs to the lost client
+        if self._state is SessionState.SYNCED:
+            self._state = SessionState.WAIT_SYNC
         log.info("client_gone", state=self._state.value, t_s=round(self._t, 4))
 
     def advance(self, now: float) -> None:
@@ -387,15 +397,7 @@ class Firmware:
         cmd = decode_command(pkt)
         n = cmd.cmd
         if self._state is SessionState.SYNCED:
-            if n == Command.SYNC0:
-                self._reply_sync(0)
-                self._state = SessionState.WAIT_SYNC
-            elif n == Command.OPEN:
-                self._open()
-            elif n == Command.CLOSE:
-                self._state = SessionState.WAIT_SYNC
-            else:
-                self._ignore("before_open", pkt)
+            self._handle_synced(pkt, n)
             return
         # OPEN
         self._last_rx = self._t
@@ -406,16 +408,35 @@ class Firmware:
         self._command(cmd, pkt)
 
     def _handle_unsynced(self, pkt: Packet) -> None:
-        n = pkt.type
-        if n in (0, 1):
-            self._reply_sync(n)
-        elif n == 2 and not pkt.payload:
+        kind = self._sync.receive(pkt.type, not pkt.payload, self._t)
+        if kind is SyncReplyKind.ECHO0:
+            self._reply_sync(0)
+        elif kind is SyncReplyKind.ECHO1:
+            self._reply_sync(1)
+        elif kind is SyncReplyKind.IDENTITY:
             self._out.append(_wire.identity(self.config))
             self._state = SessionState.SYNCED
             log.info("synced", name=self.config.name, subclass=self.config.subclass,
                      t_s=round(self._t, 4))
+        elif kind is SyncReplyKind.CLOSE:
+            self._ignore("close_while_unsynced", pkt)
         else:
             self._ignore("unsynced", pkt)
+
+    def _handle_synced(self, pkt: Packet, n: int) -> None:
+        """Identity sent, not open yet (see the module docstring, "Handshake")."""
+        if n == Command.SYNC0:       # the client restarts its handshake: always answered
+            self._state = SessionState.WAIT_SYNC
+            self._handle_unsynced(pkt)
+        elif n == Command.OPEN:
+            self._open()
+        elif n == Command.CLOSE and pkt.payload:
+            self._state = SessionState.WAIT_SYNC
+            self._sync.reset()
+        elif n == Command.CLOSE:
+            self._ignore("synced_bare_2", pkt)   # SYNC2 retry or bare CLOSE: both harmless
+        else:
+            self._ignore("before_open", pkt)
 
     def _reply_sync(self, n: int) -> None:
         self._out.append(encode_packet(bytes((n,))))
@@ -437,6 +458,7 @@ class Firmware:
             self._host_baud = HOSTBAUD_RATES[0]
             self._baud_request = self._host_baud
         self._state = SessionState.WAIT_SYNC
+        self._sync.reset()
         self._session = self._fresh_session()
         self._apply_limits(force=True)
         self._next_sip = math.inf

@@ -15,6 +15,7 @@ from powerbot.arcos.codec import encode_packet
 from powerbot.arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
 from powerbot.arcos.params import load_robot_params
 from powerbot.sim.firmware import FirmwareConfig, SessionState
+from powerbot.sim.handshake import HandshakeRules
 from powerbot.sim.lockstep import make_plant
 from powerbot.sim.world import Wall, World
 
@@ -38,8 +39,10 @@ def test_identity_configurable():
     assert h.send(C.sync2()) == [Identity("MobileSim", "Pioneer", "p3dx")]
 
 
-def test_unsynced_adopts_client_number_and_ignores_others():
-    h = Harness()
+def test_lenient_handshake_rules_adopt_client_number_and_ignore_others():
+    """MobileSim's reading (HandshakeRules(strict=False), kept for a quirk option); the
+    default strict rules are tested in test_handshake.py."""
+    h = Harness(FirmwareConfig(watchdog_s=1e6, handshake=HandshakeRules(strict=False)))
     assert h.send(C.sync1()) == [SyncReply(1)]          # out of order: adopted
     assert h.send(C.sync1()) == [SyncReply(1)]
     assert h.send(C.close(1)) == []                     # CLOSE(1) while closed: ignored
