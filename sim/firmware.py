@@ -430,7 +430,7 @@ class Firmware:
             self._handle_unsynced(pkt)
         elif n == Command.OPEN:
             self._open()
-        elif n == Command.CLOSE and pkt.payload:
+        elif n == Command.CLOSE and (pkt.payload or not self._sync.rules.strict):
             self._state = SessionState.WAIT_SYNC
             self._sync.reset()
         elif n == Command.CLOSE:

@@ -28,8 +28,11 @@ phase apart (issue 12). So the progression is strict (:attr:`HandshakeRules.stri
   is gone), as is progress at a lost connection (:meth:`SyncHandshake.reset`).
 
 ``HandshakeRules(strict=False)`` is MobileSim's lenient reading (§9.2: every unsynced packet is
-a SYNC, the robot adopts the client's number, any bare packet 2 is a SYNC2), kept for a quirk
-option; it is the behaviour issue 12 traced the third-party client failure to.
+a SYNC, the robot adopts the client's number, any bare packet 2 is a SYNC2, and a bare
+packet 2 once synced is a CLOSE), kept for a quirk option; it is the behaviour issue 12 traced
+the third-party client failure to. Under the strict rules a bare packet 2 once synced (but
+not open) is ignored: it is a SYNC2 retry whose reply was in flight, or a bare CLOSE that the
+client follows with SYNC0, which restarts the handshake anyway.
 """
 
 from __future__ import annotations

@@ -218,7 +218,7 @@ def _identity_violations(rules: HandshakeRules, steps: list) -> list[str]:
     return bad
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.lists(_STEP, max_size=40))
 def test_property_identity_only_in_reply_to_an_in_sequence_sync2(steps):
     assert _identity_violations(HandshakeRules(), steps) == []

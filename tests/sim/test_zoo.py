@@ -1,0 +1,75 @@
+"""The client zoo (tests/sim/_zoo.py): every client connects 20 times in a row, 20 successes.
+
+Success = the client's own handshake, then SIPs flow and VEL after ENABLE moves the robot,
+then the client's own way of leaving. Three ways to reach the robot:
+
+* lockstep (in process, virtual time);
+* the real ``sim.serve.Server`` over a real pty and over a real TCP socket, stepped on a
+  virtual clock from the client's thread (real kernel bytes, no sleeping);
+* the same server in real time in its own thread (``slow``; one connection per client; the
+  CLOSE-first client's PULSEs come from a real second thread there).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from powerbot.sim.firmware import FirmwareConfig, SessionState
+from powerbot.sim.handshake import HandshakeRules
+
+from . import _zoo
+from ._zoo import LockstepLink, RealTimeLink, ServedLink, connect_n
+
+CLIENTS = sorted(_zoo.ZOO)
+
+
+def _check(link, name: str, n: int) -> None:
+    results = connect_n(link, name, n)
+    failures = [(i, r.why) for i, r in enumerate(results) if not r.ok]
+    assert failures == [], f"{name} over {link.kind}: {n - len(failures)}/{n}: {failures[:3]}"
+    assert all(r.sips >= 3 and r.moved_mm >= 20 for r in results)
+    fw = link.firmware
+    assert fw.stats.sessions == n, "one session per connection"
+    assert fw.state is SessionState.WAIT_SYNC, "every client left the robot closed"
+
+
+@pytest.mark.parametrize("name", CLIENTS)
+def test_zoo_lockstep_20_of_20(name):
+    link = LockstepLink()
+    try:
+        _check(link, name, 20)
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+@pytest.mark.parametrize("name", CLIENTS)
+def test_zoo_served_20_of_20(name, kind):
+    link = ServedLink(kind)
+    try:
+        _check(link, name, 20)
+    finally:
+        link.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+@pytest.mark.parametrize("name", CLIENTS)
+def test_zoo_real_time(name, kind):
+    link = RealTimeLink(kind)
+    try:
+        _check(link, name, 1)
+    finally:
+        link.close()
+
+
+def test_zoo_catches_the_lenient_handshake():
+    """The zoo is not vacuous: with MobileSim's lenient reading (the firmware before issue 12)
+    the CLOSE-first client's bare CLOSE is answered with an identity, the late replies put it
+    one phase out, its bare OPEN is echoed as a SYNC1 and no SIP ever comes."""
+    link = LockstepLink(FirmwareConfig(handshake=HandshakeRules(strict=False)))
+    try:
+        results = connect_n(link, "close_first", 3)
+    finally:
+        link.close()
+    assert [r.why for r in results] == ["Failed to receive SIPs"] * 3
