@@ -481,8 +481,10 @@ def aria_sync(link: Link, *, try_harder: bool = True) -> Packet:
         link.sleep(0.08)
 
 
-def aria(link: Link, *, send_config: bool = True, drive_s: float = 1.5) -> Result:
-    """ARIA's whole connection, a short drive and its disconnect (spec §4.2, §4.3, §8)."""
+def aria(link: Link, *, send_config: bool = True, drive_s: float = 1.5,
+         vanish: bool = False) -> Result:
+    """ARIA's whole connection, a short drive and its disconnect (spec §4.2, §4.3, §8);
+    ``vanish``: the process dies after the drive (no ENABLE 0, no CLOSE, port closed)."""
     aria_sync(link)
     link.sleep(0.1)
     link.write(C.open_(1))
@@ -529,6 +531,9 @@ def aria(link: Link, *, send_config: bool = True, drive_s: float = 1.5) -> Resul
             link.write(pkt)
     # the state reflector refreshes VEL/RVEL every 500 ms
     drv = _drive(link, keepalive=_every(0.5, C.vel(0.3), C.rvel(0.0)), seconds=drive_s)
+    if vanish:
+        link.reopen(9600)
+        return Result(True, sips=drv.sips, moved_mm=drv.moved_mm)
     link.write(C.enable(False))
     link.sleep(0.1)
     link.write(C.close(1))

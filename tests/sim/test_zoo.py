@@ -73,3 +73,61 @@ def test_zoo_catches_the_lenient_handshake():
     finally:
         link.close()
     assert [r.why for r in results] == ["Failed to receive SIPs"] * 3
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+@pytest.mark.parametrize("name", CLIENTS)
+def test_zoo_client_after_a_client_that_vanished_leaving_the_robot_open(name, kind):
+    """An ARIA dies mid-drive (no CLOSE): the robot stays open and streaming (spec §4.4);
+    every zoo client still connects (ARIA and p2os by their CLOSE on a SIP reply, the
+    CLOSE-first client by its first CLOSE, the others by ARIA's sync loop)."""
+    link = ServedLink(kind)
+    try:
+        for _ in range(3):
+            assert _zoo.aria(link, vanish=True).ok
+            assert link.firmware.is_open
+            results = connect_n(link, name, 1)
+            assert results[0].ok, results[0].why
+        assert link.firmware.stats.sessions == 6
+    finally:
+        link.close()
+
+
+def test_pty_hangup_mid_handshake_then_reconnect(tmp_path):
+    """The cable is pulled after SYNC1 (pty hangup fault: a new pty behind the same link):
+    the half-done handshake is gone, a SYNC2 now is not answered, and a client that re-opens
+    the link connects."""
+    link = ServedLink("pty", link_path=str(tmp_path / "robot"))
+    try:
+        link.write(_zoo.bare(0))
+        assert link.read_one(1.0).type == 0
+        link.write(_zoo.bare(1))
+        assert link.read_one(1.0).type == 1
+        link.endpoint.hangup()              # what Server.step does on a hangup fault
+        link.firmware.connection_lost()
+        link.reopen(9600)
+        link.write(_zoo.bare(2))
+        assert link.read_one(1.0) is None   # no identity for a SYNC2 of a lost handshake
+        assert _zoo.close_first(link).ok
+        assert _zoo.aria(link).ok
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+def test_port_closed_and_reopened_mid_handshake(kind):
+    """The client closes the port before reading the echo of its SYNC0 and re-opens it (pty:
+    the stale echo is still in the queue; TCP: a new connection)."""
+    link = ServedLink(kind)
+    try:
+        for _ in range(5):
+            link.write(_zoo.bare(0))
+            link.reopen(115200)
+            assert _zoo.close_first(link).ok
+            link.write(_zoo.bare(0))
+            link.write(_zoo.bare(1))
+            link.reopen(9600)
+            assert _zoo.aria(link).ok
+        assert link.firmware.stats.sessions == 10
+    finally:
+        link.close()
