@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from powerbot.arcos.angles import wrap_angle
+from powerbot.arcos.codec import encode_packet
 from powerbot.arcos.packets import (
     ConfigPacket,
     EncoderPacket,
@@ -139,7 +140,8 @@ def config_packet(cfg: FirmwareConfig, s: _Session, conv: Conversions) -> bytes:
 
 def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float, left: float,
         right: float, w: float, battery_v: float, stall_left: bool, stall_right: bool,
-        flags: int, sonar: list[tuple[int, float]], bumpers: int = 0) -> bytes:
+        flags: int, sonar: list[tuple[int, float]], bumpers: int = 0, digin: int = 0xFF,
+        digout: int = 0xFF) -> bytes:
     """One standard SIP (§5.2) from SI values; counters are wrapped by the encoder."""
     left_raw = _clip16(left * 1000.0 / conv.vel_conv)
     right_raw = _clip16(right * 1000.0 / conv.vel_conv)
@@ -157,11 +159,27 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
         stall_bumpers=stall, control=th_counts, flags=flags, compass=0, sonar=pairs)
     if cfg.sip_tail:
         soc = max(0, min(100, round(100 * (batt / cfg.nominal_battery_v - 0.8) / 0.2)))
-        fields.update(grip_state=0, anport=0, analog=0, digin=0xFF, digout=0xFF,
+        fields.update(grip_state=0, anport=0, analog=0, digin=digin, digout=digout,
                       battery_x10=min(65535, round(batt * 10)), charge_state=0,
                       rotvel_ddeg_s=_clip16(math.degrees(w) * 10), fault_flags=0, latvel=0,
                       temperature=-127, state_of_charge=soc)
     return encode_sip(Sip(**fields))
+
+
+IO_PACKET_TYPE = 0xF0
+
+
+def io_packet(digin: bytes, digout: bytes, analog: tuple[int, ...]) -> bytes:
+    """IO packet (0xF0) in ARIA's ``processIOPacket`` layout (§6.3): u8 count + digital input
+    bytes, u8 count + digital output bytes, u8 count + analog channels as u16 LE."""
+    body = bytearray((IO_PACKET_TYPE, len(digin)))
+    body += digin
+    body.append(len(digout))
+    body += digout
+    body.append(len(analog))
+    for a in analog:
+        body += int(a).to_bytes(2, "little")
+    return encode_packet(bytes(body))
 
 
 def encoder(left: int, right: int) -> bytes:

@@ -48,6 +48,24 @@ Deliberate choices (each one a place where the sources leave room, spec §9.6/§
   reconnecting ARIA sees a 0x32 reply to its SYNC0 and sends CLOSE (§4.4). CLOSE at any time
   disables the motors, stops the SIPs and returns to the sync wait. After CLOSE the session
   limits return to their defaults (§3, "FLASH defaults").
+* **IO packets** (IOREQUEST 40: 0 stop, 1 one, >= 2 a stream): a 0xF0 packet right after the
+  SIP in ARIA's layout (§6.3): 1 digital-input byte, 1 digital-output byte, 8 analog channels
+  (u16, 10-bit counts of 0-5 V). Inputs and analog values come from the robot's state
+  (:meth:`Firmware.set_digital_inputs`, :meth:`Firmware.set_analog_input`; idle inputs read
+  0xFF, pulled up); DIGOUT (30: high byte = mask, low byte = values) sets the outputs, which
+  the IO packet and the SIP's DIGOUT byte report. Outputs are hardware state: they keep their
+  value across sessions.
+* **Sonar arrays.** SONAR (28): bit 0 = on/off, bits 1-4 = the arrays to change (none = all),
+  the same bits as FLAGS bits 1-4 (the manual's "array bit masks", §3; SONAR 0/1 are all
+  off/on on every reading). Array k holds transducers 8(k-1) .. 8k-1. FLAGS shows the new
+  state in the next SIP, and only enabled arrays' readings are sent. Every OPEN turns all
+  arrays on (ARIA assumes sonar on after connecting, §5.4).
+* **Bump stall.** BUMPSTALL (44: 0 none, 1 front, 2 rear, 3 both; session default
+  ``FirmwareConfig.bump_stall``): when a configured bumper ring touches while the drive pushes
+  towards it (commanded or measured), the motors brake at the torque limit, the setpoints are
+  dropped and motion commands are ignored until at rest (as E_STOP); both stall bits are set
+  in the SIP until the ring is clear or a motion command is accepted (re-checked next tick:
+  pushing on stalls again, backing off or turning away is free).
 * **HOSTBAUD** is a request to the I/O layer (:meth:`Firmware.take_baud_request`), taken
   after the reply bytes already due were written (§4.2 step 6: ARIA switches 10 ms later).
   CLOSE requests the default 9600 again (a new client starts at 9600, §4.5).
@@ -87,6 +105,11 @@ HOSTBAUD_RATES = {0: 9600, 1: 19200, 2: 38400, 3: 57600, 4: 115200}
 _MOTION = frozenset({Command.VEL, Command.RVEL, Command.VEL2, Command.HEAD, Command.DHEAD,
                      Command.MOVE, Command.ROTATE})
 _ESTOP_NUMBERS = frozenset({55, 57})
+
+#: all four sonar arrays (bits 0-3 here, FLAGS bits 1-4 on the wire)
+SONAR_ALL = 0x0F
+#: analog channels in the IO packet
+IO_ANALOG_CHANNELS = 8
 
 
 class FirmwareError(SimError, ValueError):
@@ -135,6 +158,7 @@ class FirmwareConfig:
     heading_tolerance_rad: float = math.radians(0.5)
     move_tolerance_m: float = 0.002
     handshake: HandshakeRules = HandshakeRules()
+    bump_stall: int = 0
 
     def __post_init__(self) -> None:
         for f in ("sip_cycle_s", "tick_s", "watchdog_s", "trans_vel_top_m_s", "rot_vel_top_rad_s",
@@ -151,6 +175,9 @@ class FirmwareConfig:
         if self.tick_s > self.sip_cycle_s:
             raise FirmwareError(f"FirmwareConfig.tick_s: expected <= sip_cycle_s "
                                 f"({self.sip_cycle_s}), found {self.tick_s!r}")
+        if self.bump_stall not in (0, 1, 2, 3):
+            raise FirmwareError(f"FirmwareConfig.bump_stall: expected 0 none, 1 front, 2 rear or "
+                                f"3 both, found {self.bump_stall!r}")
         if not 0 <= self.sonar_per_sip <= 32:
             raise FirmwareError(f"FirmwareConfig.sonar_per_sip: expected 0..32, found "
                                 f"{self.sonar_per_sip!r}")
@@ -167,8 +194,10 @@ class _Session:
     rot_accel: float
     rot_decel: float
     motors: bool = False
-    sonar: bool = True
+    sonar_arrays: int = SONAR_ALL    # bit k-1 = sonar array k enabled (FLAGS bits 1-4 >> 1)
     encoder_mode: int = 0
+    io_mode: int = 0                 # IOREQUEST: 0 stop, 1 one, >= 2 stream
+    bump_stall: int = 0              # BUMPSTALL: 0 none, 1 front, 2 rear, 3 both
     v_set: float = 0.0           # m/s (VEL)
     w_set: float = 0.0           # rad/s (RVEL/ROTATE)
     wheels_set: tuple[float, float] | None = None  # (left, right) m/s (VEL2)
@@ -239,6 +268,10 @@ class Firmware:
         self._baud_request: int | None = None
         self._host_baud = HOSTBAUD_RATES[0]
         self._sonar_cursor = 0
+        self._digin = 0xFF
+        self._digout = 0xFF
+        self._analog = [0] * IO_ANALOG_CHANNELS
+        self._bump_stalled = False
         self._origin = (0.0, 0.0, 0.0)
         self._applied: tuple[Any, ...] | None = None
         self._limits_applied: tuple[float, ...] | None = None
@@ -319,6 +352,29 @@ class Firmware:
     def set_battery_override(self, volts: float | None) -> None:
         """Fault: report this battery voltage (None = back to nominal/BATTEST)."""
         self._battery_override = volts
+
+    def set_digital_inputs(self, bits: int) -> None:
+        """The 8 digital input lines (bit i = input i; idle lines read 1, pulled up)."""
+        if not 0 <= bits <= 0xFF:
+            raise ValueError(f"digital inputs: expected 0..255, found {bits!r}")
+        self._digin = bits
+
+    def set_analog_input(self, channel: int, volts: float) -> None:
+        """Voltage on an analog input (0-5 V, reported as a 10-bit count)."""
+        if not 0 <= channel < IO_ANALOG_CHANNELS:
+            raise ValueError(f"analog channel: expected 0..{IO_ANALOG_CHANNELS - 1}, found "
+                             f"{channel!r}")
+        self._analog[channel] = max(0, min(1023, round(volts / 5.0 * 1023)))
+
+    @property
+    def digital_outputs(self) -> int:
+        """The 8 digital output lines as last set by DIGOUT."""
+        return self._digout
+
+    @property
+    def bump_stalled(self) -> bool:
+        """True while BUMPSTALL holds the motors (stall bits shown in the SIP)."""
+        return self._bump_stalled
 
     def set_sip_blackout(self, on: bool) -> None:
         """Fault: stop (True) or resume emitting SIPs; the session stays open."""
@@ -470,7 +526,8 @@ class Firmware:
     def _fresh_session(self) -> _Session:
         c = self.config
         return _Session(c.trans_vel_max_m_s, c.rot_vel_max_rad_s, c.trans_accel_m_s2,
-                        c.trans_decel_m_s2, c.rot_accel_rad_s2, c.rot_decel_rad_s2)
+                        c.trans_decel_m_s2, c.rot_accel_rad_s2, c.rot_decel_rad_s2,
+                        bump_stall=c.bump_stall)
 
     def _count(self, cmd: ClientCommand) -> None:
         self.stats.commands[cmd.name] = self.stats.commands.get(cmd.name, 0) + 1
@@ -490,6 +547,8 @@ class Firmware:
         if n in _MOTION and s.estop_cmd:
             self._ignore("estop_active", pkt)
             return
+        if n in _MOTION:
+            self._bump_stalled = False     # re-checked next tick (pushing on stalls again)
         if n == Command.PULSE:
             return
         if n == Command.OPEN:
@@ -574,7 +633,22 @@ class Firmware:
                 self._apply_limits()
             return
         if n == Command.SONAR:
-            s.sonar = bool(iv)
+            v = iv or 0
+            arrays = (v >> 1) & SONAR_ALL or SONAR_ALL
+            s.sonar_arrays = (s.sonar_arrays | arrays) if v & 1 else (s.sonar_arrays & ~arrays)
+            return
+        if n == Command.DIGOUT:
+            mask, values = (b & 0xFF for b in split_2bytes(iv or 0))
+            self._digout = (self._digout & ~mask | values & mask) & 0xFF
+            return
+        if n == Command.IOREQUEST:
+            s.io_mode = max(0, iv or 0)
+            return
+        if n == Command.BUMPSTALL:
+            if iv in (0, 1, 2, 3):
+                s.bump_stall = iv
+            else:
+                self._ignore("bad_bumpstall", pkt)
             return
         if n == Command.SETO:
             x, y, th = self.plant.odometry()
@@ -624,9 +698,35 @@ class Firmware:
             self.stats.watchdog_trips += 1
             log.warning("watchdog", silent_s=round(self._t - self._last_rx, 3),
                         t_s=round(self._t, 4))
+        if s.bump_stall and self.is_open and self.world.walls:
+            self._check_bump_stall(s)
         if s.estop_cmd and self.plant.at_rest():
             s.estop_cmd = False
         self._drive()
+
+    def _check_bump_stall(self, s: _Session) -> None:
+        bits = self.world.bumper_bits(*self.plant.true_pose())
+        front = bool(bits & 0xFE00) and bool(s.bump_stall & 1)
+        rear = bool(bits & 0x00FE) and bool(s.bump_stall & 2)
+        if not (front or rear):
+            self._bump_stalled = False
+            return
+        sense = self.plant.sense()
+        v_meas = 0.5 * (sense.left_m_s + sense.right_m_s)
+        if s.wheels_set is not None:
+            v_cmd = 0.5 * (s.wheels_set[0] + s.wheels_set[1])
+        elif s.move_start is not None:
+            v_cmd = s.move_dist
+        else:
+            v_cmd = s.v_set
+        rest = _wire.PlantPort.REST_M_S
+        if (front and (v_cmd > 0 or v_meas > rest)) or (rear and (v_cmd < 0 or v_meas < -rest)):
+            if not self._bump_stalled:
+                log.info("bump_stall", front=front, rear=rear, t_s=round(self._t, 4))
+            self._bump_stalled = True
+            s.estop_cmd = not self.plant.at_rest()
+            s.v_set = s.w_set = 0.0
+            s.wheels_set = s.head_target = s.move_start = None
 
     def _drive(self) -> None:
         s = self._session
@@ -689,9 +789,10 @@ class Firmware:
         sense = self.plant.sense()
         x, y, th = self.odometry()
         sonar: list[tuple[int, float]] = []
-        if s.sonar and self.config.sonar_per_sip:
+        if s.sonar_arrays and self.config.sonar_per_sip:
             tx, ty, tth = self.plant.true_pose()
-            readings = self.world.ranges_m(tx, ty, tth)
+            readings = [r for r in self.world.ranges_m(tx, ty, tth)
+                        if s.sonar_arrays >> min(3, r[0] // 8) & 1]
             k = min(self.config.sonar_per_sip, len(readings))
             start = self._sonar_cursor % max(1, len(readings))
             sonar = [readings[(start + i) % len(readings)] for i in range(k)]
@@ -699,19 +800,23 @@ class Firmware:
         flags = 0
         if self.motors_enabled:
             flags |= 0x01
-        if s.sonar:
-            flags |= 0x1E
+        flags |= (s.sonar_arrays & SONAR_ALL) << 1
         if self._estop_button:
             flags |= 0x20
-        stall_l = sense.stall_left or self._stall["left"]
-        stall_r = sense.stall_right or self._stall["right"]
+        stall_l = sense.stall_left or self._stall["left"] or self._bump_stalled
+        stall_r = sense.stall_right or self._stall["right"] or self._bump_stalled
         bumpers = self.world.bumper_bits(*self.plant.true_pose()) if self.world.walls else 0
         pkt = _wire.sip(self.config, self.conv, x=x, y=y, th=th, left=sense.left_m_s,
                         right=sense.right_m_s, w=sense.w_rad_s, battery_v=self.battery_v,
                         stall_left=stall_l, stall_right=stall_r, bumpers=bumpers, flags=flags,
-                        sonar=sonar)
+                        sonar=sonar, digin=self._digin, digout=self._digout)
         self._out.append(pkt)
         self.stats.sips += 1
+        if s.io_mode:
+            self._out.append(_wire.io_packet(bytes((self._digin,)), bytes((self._digout,)),
+                                             tuple(self._analog)))
+            if s.io_mode == 1:
+                s.io_mode = 0
         if s.encoder_mode:
             self._out.append(_wire.encoder(sense.enc_left, sense.enc_right))
             if s.encoder_mode == 1:
