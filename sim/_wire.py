@@ -202,10 +202,13 @@ class PlantPort:
         self._has_enable = callable(getattr(plant, "set_motors_enabled", None))
         self._has_estop = callable(getattr(plant, "emergency_stop", None))
 
-    def set_obstacles(self, overlaps: Any) -> None:
+    def set_obstacles(self, overlaps: Any, push_out: Any = None) -> None:
         fn = getattr(self.plant, "set_obstacles", None)
         if callable(fn):
-            fn(overlaps)
+            if push_out is None:
+                fn(overlaps)
+            else:
+                fn(overlaps, push_out)
 
     def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
                    rot_accel: float, rot_decel: float) -> None:

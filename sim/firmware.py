@@ -76,6 +76,7 @@ wire input never raises.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -92,6 +93,7 @@ from powerbot.arcos.params import load_robot_params
 from powerbot.sim.errors import SimError
 
 from . import _wire
+from .contact import push_out
 from .handshake import HandshakeRules, SyncHandshake, SyncReplyKind
 from .world import Bumpers, World, sonar_units
 
@@ -286,8 +288,9 @@ class Firmware:
     @world.setter
     def world(self, world: World) -> None:
         self._world = world
-        self.plant.set_obstacles(world.body_overlaps_wall if world.walls and world.solid
-                                 else None)
+        solid = bool(world.walls) and world.solid
+        self.plant.set_obstacles(world.body_overlaps_wall if solid else None,
+                                 functools.partial(push_out, world) if solid else None)
 
     @property
     def now(self) -> float:

@@ -33,7 +33,14 @@ Obstacles (:meth:`Plant.set_obstacles`, e.g. ``sim.world.World.body_overlaps_wal
 whose end pose would make the body overlap an obstacle is refused; the body keeps its pose and
 both wheel rates drop to zero (an inelastic, no-slip impact; the obstacle supplies whatever
 force holds the robot, as the ground does for :meth:`Plant.stall_wheel`). A tick whose motion
-leaves the obstacle is accepted, so the robot can back out. The model itself
+leaves the obstacle is accepted, so the robot can back out. With a ``push_out`` function
+(``sim.contact.push_out``: the smallest shove out of the walls) contact slides instead: the
+end pose is shoved clear of the wall (the part of the motion into it is removed, a corner that
+a turn swings into it is pushed back), the forward wheel speed keeps only its share along the
+wall (v (1 - (h.n)^2), h the heading, n the wall normal: zero head-on, so the wheels stop and
+stall as before) and the turn rate is kept, so a robot touching a wall turns in place and
+slides along it; the body never penetrates. The wheels slip while the wall shoves the body,
+so odometry then differs from the truth, as on a real robot. The model itself
 (``sim.model``) knows nothing of obstacles; with none set (the default) the tick is unchanged.
 Truth (for the truth log and tests) comes from :meth:`Plant.truth` and :meth:`Plant.true_pose`.
 
@@ -457,6 +464,7 @@ class Plant:
         self._stall = [False, False]
         self._blocked = [False, False]
         self._overlaps: Callable[[float, float, float], bool] | None = None
+        self._push_out: Callable[[float, float, float], tuple[float, float] | None] | None = None
         self._inside = False              # the current pose already overlaps an obstacle
         self._wall_blocked = False
         self._sat = [False, False]
@@ -630,12 +638,17 @@ class Plant:
 
     set_wheel_blocked = stall_wheel  # the name sim.firmware's PlantPort uses
 
-    def set_obstacles(self, overlaps: Callable[[float, float, float], bool] | None) -> None:
+    def set_obstacles(self, overlaps: Callable[[float, float, float], bool] | None,
+                      push_out: Callable[[float, float, float], tuple[float, float] | None]
+                      | None = None) -> None:
         """Solid obstacles: ``overlaps(x_m, y_m, th_rad)`` says whether the body at that TRUE
         axle pose touches or overlaps one (``sim.world.World.body_overlaps_wall``); ``None``
-        (the default) is free space. See the module docstring for the contact rule. A body
-        that already overlaps an obstacle is not constrained until it is clear of it."""
+        (the default) is free space. ``push_out(x_m, y_m, th_rad)`` (optional) gives the
+        smallest (dx, dy) that takes the body clear, or None: contact then slides. See the
+        module docstring for the contact rule. A body that already overlaps an obstacle is
+        not constrained until it is clear of it."""
         self._overlaps = overlaps
+        self._push_out = push_out if overlaps is not None else None
         self._wall_blocked = False
         self._inside = overlaps is not None and overlaps(*self.true_pose())
         if self._inside:
@@ -872,7 +885,33 @@ class Plant:
             self._wall_blocked = True
             log.debug("wall_contact", blocked=True, t_s=round(self.time_s, 4))
         old = self._state
+        if self._push_out is not None:
+            slid = self._slide(old, new)
+            if slid is not None:
+                return slid
         return (old[0], old[1], old[2], old[3], old[4], 0.0, 0.0)
+
+    def _slide(self, old: tuple[float, ...], new: tuple[float, ...]) -> tuple[float, ...] | None:
+        """The sliding contact: the free end pose shoved clear of the wall, the forward speed
+        into the wall removed (see the module docstring); None if no small shove clears it."""
+        assert self._push_out is not None
+        m = self.model
+        xa, ya, th = m.axle_from_com(new[0], new[1], new[2])
+        push = self._push_out(xa, ya, th)
+        if push is None:
+            return None
+        dx, dy = push
+        n = math.hypot(dx, dy)
+        v, w = m.body_rates(new[5], new[6])
+        if n > 0:
+            hn = (math.cos(th) * dx + math.sin(th) * dy) / n
+            if v * hn < 0:                       # driving into the wall
+                v *= 1.0 - hn * hn
+        r, b = self.params.wheel_radius_m, self.params.half_track_m
+        w_r, w_l = (v + b * w) / r, (v - b * w) / r
+        h = 0.5 * self.config.control_period_s
+        return (new[0] + dx, new[1] + dy, new[2], old[3] + h * (old[5] + w_r),
+                old[4] + h * (old[6] + w_l), w_r, w_l)
 
     def _rk4_blocked(self, s: tuple[float, ...], tau: tuple[float, float],
                      h: float) -> tuple[float, ...]:

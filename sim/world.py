@@ -26,14 +26,12 @@ sets both stall bits, as MobileSim reports a collision as a stall (spec peers.md
 motion does not reach the wall (backing out, turning the touching corner away) is accepted, so
 the robot drives off once its torque turns round.
 
-Limits: the body is a rectangle (no rounded corners); there is no sliding along a wall and no
-slewing about the contact point, so an oblique hit stops the robot dead, and a robot flush
-against a wall cannot turn in place (a front corner would enter it); an impact is detected at
-the end of a tick, so the robot stops up to one tick's travel short of the wall (v x 10 ms)
-and the saturating drive then creeps it up to within a fraction of a millimetre; a body that
-already overlaps a wall (an initial pose inside one) is not constrained until it is clear of
-every wall; the firmware's BUMPSTALL (stored only) does not stop the motors, and its speed
-profile keeps running while blocked (a reverse command first ramps the old setpoint down).
+Sliding (``sim.contact.push_out``, given to the plant with the walls by ``sim.firmware``): a
+tick that would enter a wall is shoved clear of it instead of refused, so a robot in contact
+turns in place and slides along the wall (docs/sim.md). Limits: the body is a rectangle (no
+rounded corners); a body that already overlaps a wall (an initial pose inside one) is not
+constrained until it is clear of every wall; the firmware's speed profile keeps running while
+blocked (a reverse command first ramps the old setpoint down); BUMPSTALL is the firmware's.
 """
 
 from __future__ import annotations

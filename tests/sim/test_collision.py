@@ -135,32 +135,67 @@ def test_reversing_away_from_the_wall_releases_the_stall():
     client.close()
 
 
-def test_at_a_corner_contact_turning_the_corner_away_is_free_turning_it_in_is_not():
+def test_at_a_corner_contact_the_robot_turns_either_way_without_entering_the_wall():
     th0 = math.radians(30)              # the front-right corner meets the wall first
-    _, _, client, truths, states = _drive_at_wall(th0=th0, v=0.5, seconds=6.5)
-    assert states[-1].stall_left and states[-1].stall_right
+    _, _, client, truths, states = _drive_at_wall(th0=th0, v=0.5, seconds=5.0)
+    assert any(t["wall_blocked"] for t in truths)
     assert states[-1].bumpers_front & (1 << 6)
-    # counter-clockwise would swing that corner into the wall: refused
+    client.set_velocity(0.0, 0.0)
+    _poll(client, 2.0)
+    # counter-clockwise swings that corner into the wall: the wall shoves the body back
     client.set_velocity(0.0, math.radians(20))
-    _poll(client, 4.0)
-    assert truths[-1]["phi_rad"] == pytest.approx(th0, abs=math.radians(0.5))
-    assert truths[-1]["wall_blocked"]
-    # clockwise moves it away: the robot turns (until the other front corner meets the wall)
+    _poll(client, 3.0)
+    assert truths[-1]["phi_rad"] > th0 + math.radians(40)
+    # clockwise moves it away
     client.set_velocity(0.0, math.radians(-20))
-    turned = _poll(client, 3.0)
-    th = truths[-1]["phi_rad"]
-    assert th < 0.0
-    assert any(not (x.stall_left or x.stall_right) for x in turned)
-    assert _reach(truths) <= WALL_X + 0.01
+    _poll(client, 6.0)
+    assert truths[-1]["phi_rad"] < th0 - math.radians(30)
+    assert _reach(truths) <= WALL_X + 1e-3
     client.close()
 
 
-def test_flush_against_a_wall_a_rectangular_body_cannot_turn_in_place():
-    # documented limit: a front corner would enter the wall, so the turn is refused
-    _, _, client, truths, _ = _drive_at_wall(v=0.5, seconds=6.0)
+def test_flush_against_a_wall_the_robot_turns_in_place_and_drives_off():
+    _, robot, client, truths, states = _drive_at_wall(v=0.5, seconds=6.0)
+    assert states[-1].stall_left and states[-1].stall_right
+    n0 = len(truths)
     client.set_velocity(0.0, math.radians(30))
+    _poll(client, 4.0)
+    assert truths[-1]["phi_rad"] > math.radians(60)     # turned away from the wall
+    assert _reach(truths) <= WALL_X + 1e-3               # never inside it
+    assert any(t["wall_blocked"] for t in truths[n0:])   # the wall shoved the corner back
+    client.set_velocity(0.3, 0.0)                        # now heading along/away: drives off
     _poll(client, 3.0)
-    assert abs(truths[-1]["phi_rad"]) < math.radians(0.5) and truths[-1]["wall_blocked"]
+    assert math.hypot(truths[-1]["x_a_m"] - truths[n0]["x_a_m"],
+                      truths[-1]["y_a_m"] - truths[n0]["y_a_m"]) > 0.3
+    assert not (client.state.stall_left or client.state.stall_right)
+    assert _reach(truths) <= WALL_X + 1e-3
+    client.close()
+
+
+def test_driving_along_a_wall_in_contact_slides_and_never_penetrates():
+    """A wall along y = 0.4 m, just clear of the body's front-left corner (0.371 m at 5 deg):
+    heading 5 deg towards it the body meets it and slides along it, keeping its speed."""
+    wall_y = 0.4
+    world = World(walls=(Wall(-5.0, wall_y, 20.0, wall_y),))
+    _, _, client, truths, states = _drive_at_wall(th0=math.radians(5), v=0.4, seconds=8.0,
+                                                  world=world)
+
+    def reach_y(t):
+        c, s_ = math.cos(t["phi_rad"]), math.sin(t["phi_rad"])
+        return max(t["y_a_m"] + s_ * lx + c * ly for lx in (_FRONT, _REAR)
+                   for ly in (_HALF_W, -_HALF_W))
+
+    assert max(reach_y(t) for t in truths) <= wall_y + 1e-3
+    assert any(t["wall_blocked"] for t in truths)
+    assert truths[-1]["x_a_m"] > 2.0                     # kept going along the wall
+    assert not (states[-1].stall_left or states[-1].stall_right)
+    client.close()
+
+
+def test_oblique_hit_slides_along_the_wall_head_on_hit_stalls():
+    _, _, client, truths, states = _drive_at_wall(th0=math.radians(60), v=0.4, seconds=8.0)
+    assert _reach(truths) <= WALL_X + 1e-3
+    assert truths[-1]["y_a_m"] > 2.5                     # slid along x = 2 towards +y
     client.close()
 
 
@@ -174,3 +209,18 @@ def test_walls_that_are_not_touched_change_nothing_and_non_solid_walls_are_ghost
     assert _reach(t_ghost) > WALL_X + 0.5             # drove through it
     assert [t["x_g_m"] for t in t_ghost] == [t["x_g_m"] for t in t_none]
     assert not any(x.stall_left or x.stall_right for x in s_ghost)
+
+
+def test_push_out_is_the_smallest_shove_clear_of_the_walls():
+    from powerbot.sim.contact import push_out
+    w = World(walls=(Wall(WALL_X, -5.0, WALL_X, 5.0),))
+    assert push_out(w, 0.0, 0.0, 0.0) == (0.0, 0.0)                  # clear: no shove
+    dx, dy = push_out(w, WALL_X - _FRONT + 0.01, 0.0, 0.0)            # 10 mm in, head-on
+    assert dx == pytest.approx(-0.01, abs=1e-5) and dy == pytest.approx(0.0, abs=1e-9)
+    th = math.radians(30)                                             # a corner 5 mm in
+    x = WALL_X + 0.005 - _corner_x_max(0.0, 0.0, th)
+    dx, dy = push_out(w, x, 0.0, th)
+    assert dx == pytest.approx(-0.005, abs=1e-5) and abs(dy) < 1e-9   # along the wall normal
+    assert not w.body_overlaps_wall(x + dx, dy, th)
+    across = World(walls=(Wall(0.0, -5.0, 0.0, 5.0),))                # a wall through the body
+    assert push_out(across, 0.0, 0.0, 0.0) is None
