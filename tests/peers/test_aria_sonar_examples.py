@@ -14,6 +14,7 @@ contact, and the robot really moved.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -99,7 +100,7 @@ def test_aria_sonar_example_drives_the_room_without_touching_a_wall(program, tmp
     driving = [r for r in rows if r.get("session") == "open"]
     assert len(driving) > 0.8 * RUN_S / 0.05, "ARIA held a session for the whole run"
     path = sum(math.hypot(b["x_a_m"] - a["x_a_m"], b["y_a_m"] - a["y_a_m"])
-               for a, b in zip(driving, driving[1:]))
+               for a, b in itertools.pairwise(driving))
     assert path > 3.0, f"{program} drove only {path:.2f} m in {RUN_S:.0f} s"
     worst = min(_clearance_m(r) for r in driving)
     assert worst >= 0.02, f"{program} came within {worst * 1000:.0f} mm of a wall"

@@ -59,7 +59,7 @@ def test_thirdparty_client_connects_20_of_20(tmp_path):
         for _ in range(RUNS):
             before = _last(truth)
             r = subprocess.run(shlex.split(COMMAND.format(**fields)), capture_output=True,
-                               text=True, timeout=60)
+                               text=True, timeout=60, check=False)
             a, b = before, _last(truth)
             moved = math.hypot(b.get("x_a_m", 0.0) - a.get("x_a_m", 0.0),
                                b.get("y_a_m", 0.0) - a.get("y_a_m", 0.0))

@@ -13,7 +13,6 @@ then the client's own way of leaving. Three ways to reach the robot:
 from __future__ import annotations
 
 import pytest
-
 from powerbot.sim.firmware import FirmwareConfig, SessionState
 from powerbot.sim.handshake import HandshakeRules
 
