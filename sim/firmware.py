@@ -159,7 +159,7 @@ class FirmwareConfig:
     rear_bumps: int = 5
     heading_tolerance_rad: float = math.radians(0.5)
     move_tolerance_m: float = 0.002
-    handshake: HandshakeRules = HandshakeRules()
+    handshake: HandshakeRules = field(default_factory=HandshakeRules)
     bump_stall: int = 0
 
     def __post_init__(self) -> None:

@@ -155,7 +155,7 @@ def test_at_a_corner_contact_the_robot_turns_either_way_without_entering_the_wal
 
 
 def test_flush_against_a_wall_the_robot_turns_in_place_and_drives_off():
-    _, robot, client, truths, states = _drive_at_wall(v=0.5, seconds=6.0)
+    _, _, client, truths, states = _drive_at_wall(v=0.5, seconds=6.0)
     assert states[-1].stall_left and states[-1].stall_right
     n0 = len(truths)
     client.set_velocity(0.0, math.radians(30))
@@ -193,7 +193,7 @@ def test_driving_along_a_wall_in_contact_slides_and_never_penetrates():
 
 
 def test_oblique_hit_slides_along_the_wall_head_on_hit_stalls():
-    _, _, client, truths, states = _drive_at_wall(th0=math.radians(60), v=0.4, seconds=8.0)
+    _, _, client, truths, _ = _drive_at_wall(th0=math.radians(60), v=0.4, seconds=8.0)
     assert _reach(truths) <= WALL_X + 1e-3
     assert truths[-1]["y_a_m"] > 2.5                     # slid along x = 2 towards +y
     client.close()
