@@ -6,11 +6,14 @@ then the client's own way of leaving. Three ways to reach the robot:
 * lockstep (in process, virtual time);
 * the real ``sim.serve.Server`` over a real pty and over a real TCP socket, stepped on a
   virtual clock from the client's thread (real kernel bytes, no sleeping);
-* the same server in real time in its own thread (``slow``; one connection per client; the
-  CLOSE-first client's PULSEs come from a real second thread there).
+* the same server in real time in its own thread (``slow``; one connection per client over
+  the pty, two clients over TCP; the CLOSE-first client's PULSEs come from a real second
+  thread there).
 """
 
 from __future__ import annotations
+
+import os
 
 import pytest
 from powerbot.sim.firmware import FirmwareConfig, SessionState
@@ -51,13 +54,20 @@ def test_zoo_served_20_of_20(name, kind):
         link.close()
 
 
+# POWERBOT_ZOO_REAL_TIME_N=20: every client 20 times over both real-time endpoints (~20 min)
+_RT_N = int(os.environ.get("POWERBOT_ZOO_REAL_TIME_N", "1"))
+_REAL_TIME = ([(name, kind) for kind in ("pty", "tcp") for name in CLIENTS] if _RT_N > 1 else
+              [(name, "pty") for name in CLIENTS] + [("close_first", "tcp"), ("aria", "tcp")])
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["pty", "tcp"])
-@pytest.mark.parametrize("name", CLIENTS)
+@pytest.mark.parametrize(("name", "kind"), _REAL_TIME)
 def test_zoo_real_time(name, kind):
+    """Suite time: every client once over a real-time pty, two over real-time TCP (the served
+    tests above run all of them 20 times over both)."""
     link = RealTimeLink(kind)
     try:
-        _check(link, name, 1)
+        _check(link, name, _RT_N)
     finally:
         link.close()
 
