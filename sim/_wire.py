@@ -9,6 +9,7 @@ firmware logic never depends on them directly. No I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -202,7 +203,9 @@ class PlantPort:
         self._has_enable = callable(getattr(plant, "set_motors_enabled", None))
         self._has_estop = callable(getattr(plant, "emergency_stop", None))
 
-    def set_obstacles(self, overlaps: Any, push_out: Any = None) -> None:
+    def set_obstacles(self, overlaps: Callable[[float, float, float], bool] | None,
+                      push_out: Callable[[float, float, float], tuple[float, float] | None]
+                      | None = None) -> None:
         fn = getattr(self.plant, "set_obstacles", None)
         if callable(fn):
             if push_out is None:

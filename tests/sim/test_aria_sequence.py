@@ -284,7 +284,7 @@ def test_aria_blind_close_burst_while_closed_is_harmless(link):
     dislodge; a closed robot must ignore CLOSE(1) and still sync afterwards."""
     for _ in range(5):
         link.write(CLOSE_1)
-    link.write(OPEN_1)   # 'dislodge' OPEN(1) while unsynced: answered as a SYNC1 echo
+    link.write(OPEN_1)   # 'dislodge' OPEN(1) while unsynced: not a SYNC1, ignored
     link.read_for(0.3)
     aria_connect(link, serial_link=True, name="MobileSim")
     assert link.firmware.state is SessionState.OPEN
