@@ -2,7 +2,8 @@
 
 Skipped unless ``$POWERBOT_ARIA`` names an ARIA build directory with its example programs
 (``examples/wander``, ``examples/gotoActionExample``, ``params/powerbot.p``); with
-``POWERBOT_PEER_SLOW=1`` only (each run is 60 s of real time). Nothing of ARIA is part of this
+``POWERBOT_PEER_SLOW=1`` only (wander is watched for 60 s; gotoActionExample ends by itself
+after its 30 s square). Nothing of ARIA is part of this
 repository.
 
 The room is four solid walls (``powerbot sim --wall``). ARIA drives on our sonar alone; the
@@ -28,7 +29,9 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 _FRONT, _REAR, _HALF_W = 0.369, -0.542, 0.34          # powerbot.p footprint (m)
 ROOM = (-2.5, -2.5, 5.0, 5.0)                          # x_min, y_min, x_max, y_max (m)
-RUN_S = 60.0
+#: program -> (seconds it is watched, whether it ends by itself by then): wander runs until
+#: interrupted; gotoActionExample drives its 2.5 m square for 30 s, cancels the goal and exits
+PROGRAMS = {"wander": (60.0, False), "gotoActionExample": (45.0, True)}
 
 
 def _find(program: str) -> pathlib.Path | None:
@@ -65,11 +68,12 @@ def _clearance_m(row: dict) -> float:
     return best
 
 
-@pytest.mark.parametrize("program", ["wander", "gotoActionExample"])
+@pytest.mark.parametrize("program", sorted(PROGRAMS))
 def test_aria_sonar_example_drives_the_room_without_touching_a_wall(program, tmp_path):
     aria = _find(program)
     if aria is None:
         pytest.skip(f"no examples/{program} in $POWERBOT_ARIA")
+    run_s, exits = PROGRAMS[program]
     link = str(tmp_path / "robot")
     truth = tmp_path / "truth.jsonl"
     sim = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", "--link", link,
@@ -83,9 +87,10 @@ def test_aria_sonar_example_drives_the_room_without_touching_a_wall(program, tmp
                                 cwd=aria / "examples", env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
         try:
-            peer.wait(RUN_S)
+            peer.wait(run_s)
             out = peer.stdout.read() if peer.stdout else ""
-            pytest.fail(f"{program} exited early ({peer.returncode}): {out[-2000:]}")
+            if not exits or peer.returncode != 0:
+                pytest.fail(f"{program} exited ({peer.returncode}): {out[-2000:]}")
         except subprocess.TimeoutExpired:
             peer.send_signal(signal.SIGINT)
             try:
@@ -93,15 +98,18 @@ def test_aria_sonar_example_drives_the_room_without_touching_a_wall(program, tmp
             except subprocess.TimeoutExpired:
                 peer.kill()
                 peer.wait(5)
+            if exits:
+                pytest.fail(f"{program} did not finish within {run_s:.0f} s")
     finally:
         sim.send_signal(signal.SIGTERM)
         sim.wait(10)
     rows = [json.loads(line) for line in truth.read_text().splitlines()]
     driving = [r for r in rows if r.get("session") == "open"]
-    assert len(driving) > 0.8 * RUN_S / 0.05, "ARIA held a session for the whole run"
+    min_s = 25.0 if exits else 0.8 * run_s
+    assert len(driving) > min_s / 0.05, "ARIA held a session for the whole run"
     path = sum(math.hypot(b["x_a_m"] - a["x_a_m"], b["y_a_m"] - a["y_a_m"])
                for a, b in itertools.pairwise(driving))
-    assert path > 3.0, f"{program} drove only {path:.2f} m in {RUN_S:.0f} s"
+    assert path > 3.0, f"{program} drove only {path:.2f} m"
     worst = min(_clearance_m(r) for r in driving)
     assert worst >= 0.02, f"{program} came within {worst * 1000:.0f} mm of a wall"
     assert not any(r.get("wall_blocked") for r in rows), "the plant reported a wall contact"
