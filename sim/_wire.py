@@ -27,7 +27,6 @@ from powerbot.arcos.packets import (
 )
 
 
-
 class FirmwareConfig(Protocol):
     """What the packet builders read of the firmware's configuration
     (``sim.firmware.FirmwareConfig`` satisfies it; declared here so that this module does

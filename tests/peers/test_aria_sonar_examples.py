@@ -76,7 +76,7 @@ def test_aria_sonar_example_drives_the_room_without_touching_a_wall(program, tmp
     run_s, exits = PROGRAMS[program]
     link = str(tmp_path / "robot")
     truth = tmp_path / "truth.jsonl"
-    sim = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", "--link", link,
+    sim = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", "--link", link,
                             "--truth-log", str(truth), "--truth-period", "0.05", *_walls()],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -44,7 +44,7 @@ def _last(truth: pathlib.Path) -> dict[str, float]:
 def test_thirdparty_client_connects_20_of_20(tmp_path):
     truth = tmp_path / "truth.jsonl"
     where = ["--tcp", "127.0.0.1:0"] if KIND == "tcp" else ["--link", str(tmp_path / "robot")]
-    sim = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "--log-level", "info",
+    sim = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "--log-level", "info",
                             "sim", *where, "--truth-log", str(truth), "--truth-period", "0.1"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ok = 0
