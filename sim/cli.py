@@ -67,9 +67,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--physics", default="default",
                    help="physics: a preset name (any etc/sim/ file, e.g. default, powerbot-hw, "
                         "seed-literal) or a YAML PATH (default: default)")
-    p.add_argument("--pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X_M,Y_M,TH_DEG",
+    p.add_argument("--pose", type=_pose, default=None, metavar="X_M,Y_M,TH_DEG",
                    help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
-                        "negative x)")
+                        "negative x; default the map's RobotHome, else 0,0,0)")
+    p.add_argument("--map", metavar="FILE.map",
+                   help="load an ARIA map (2D-Map): LINES become walls, DATA points small "
+                        "obstacles, Cairn RobotHome the start pose")
     p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
                    help="add a solid wall segment: sonar, bumpers, collision (metres; repeatable; "
                         "write --wall=-1,... when the first number is negative)")
@@ -93,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
     from .errors import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
+    from .mapfile import load_map
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units
 
     try:
@@ -102,14 +106,22 @@ def run(args: argparse.Namespace) -> int:
                              sip_tail=not args.no_sip_tail, sonar_per_sip=args.sonar_per_sip,
                              nominal_battery_v=args.battery)
         walls = [parse_wall(w) for w in args.wall]
+        world_map = load_map(args.map) if args.map else None
         faults = FaultInjector(args.fault, seed=args.seed)
         clock = ScaledClock(args.speed)
     except (FirmwareError, WorldError, FaultError, ValueError) as exc:
         print(f"powerbot sim: {exc}", file=sys.stderr)
         return 2
+    pose = args.pose
+    if world_map is not None:
+        walls = world_map.walls() + walls
+        if pose is None:
+            pose = world_map.start_pose()
+    if pose is None:
+        pose = (0.0, 0.0, 0.0)
     params = _load_params(cfg.subclass)
     try:
-        plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
+        plant = make_plant(args.physics, initial_pose=pose, seed=args.seed,
                            dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
     except SimError as exc:  # an unknown preset, a missing or malformed physics file
         print(f"powerbot sim: --physics: {exc}", file=sys.stderr)
@@ -140,7 +152,10 @@ def run(args: argparse.Namespace) -> int:
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
-             "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed}
+             "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed,
+             "pose": [round(pose[0], 4), round(pose[1], 4), round(math.degrees(pose[2]), 3)]}
+    if world_map is not None:
+        ready.update(world_map.describe())
     print(json.dumps(ready), flush=True)
     log.info("sim_ready", **{k: v for k, v in ready.items() if k != "event"})
     try:

@@ -42,7 +42,11 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from powerbot.sim.errors import SimError
+
+from .spatial import SegmentGrid
 
 __all__ = [
     "P3DX_SONAR",
@@ -263,6 +267,23 @@ class World:
     sonar: tuple[SonarUnit, ...] = field(default=POWERBOT_SONAR)
     bumpers: Bumpers = field(default_factory=Bumpers)
     solid: bool = True
+    #: uniform grid over ``walls`` (``sim.spatial``), built once; every query goes through it
+    index: SegmentGrid = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "walls", tuple(self.walls))
+        object.__setattr__(self, "index", SegmentGrid(
+            [(w.x0, w.y0, w.x1, w.y1) for w in self.walls]))
+
+    def body_radius_m(self) -> float:
+        """Distance from the axle to the farthest footprint corner (m)."""
+        b = self.bumpers
+        return math.hypot(max(b.front_x_m, -b.rear_x_m), 0.5 * b.width_m)
+
+    def walls_near(self, x_m: float, y_m: float, radius_m: float) -> list[Wall]:
+        """The walls with a point within ``radius_m`` of (x, y) in x and y (a superset)."""
+        ws = self.walls
+        return [ws[k] for k in self.index.near(x_m, y_m, radius_m).tolist()]
 
     def with_walls(self, walls: Iterable[Wall]) -> World:
         return World(tuple(walls), self.max_range_m, self.half_cone_rad, self.sonar,
@@ -274,7 +295,7 @@ class World:
         b = self.bumpers
         c, s = math.cos(th_rad), math.sin(th_rad)
         hw = 0.5 * b.width_m
-        for w in self.walls:
+        for w in self.walls_near(x_m, y_m, self.body_radius_m()):
             # the wall in the axle frame, clipped against the footprint box
             ax, ay = w.x0 - x_m, w.y0 - y_m
             bx, by = w.x1 - x_m, w.y1 - y_m
@@ -295,6 +316,9 @@ class World:
         b = self.bumpers
         c, s = math.cos(th_rad), math.sin(th_rad)
         bits = 0
+        near = self.walls_near(x_m, y_m, self.body_radius_m() + b.contact_m)
+        if not near:
+            return 0
         for ring_x, n, shift, sign in ((b.front_x_m, b.front_segments, 9, 1.0),
                                        (b.rear_x_m, b.rear_segments, 1, -1.0)):
             px, py = x_m + c * ring_x, y_m + s * ring_x
@@ -304,27 +328,28 @@ class World:
                 ax, ay = px - s * ly0, py + c * ly0
                 bx, by = px - s * ly1, py + c * ly1
                 if any(_segment_distance(ax, ay, bx, by, w) <= b.contact_m
-                       for w in self.walls):
+                       for w in near):
                     bits |= 1 << (shift + i)
         return bits
 
     def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
         """Every transducer's range (m) for the robot's TRUE axle pose."""
+        live = [u for u in self.sonar if not u.placeholder]
+        if not self.walls or not live:
+            return [(u.number, self.max_range_m) for u in self.sonar]
         c, s = math.cos(th_rad), math.sin(th_rad)
-        out = []
-        for unit in self.sonar:
-            r = self.max_range_m
-            if self.walls and not unit.placeholder:
-                ox = x_m + c * unit.x_m - s * unit.y_m
-                oy = y_m + s * unit.x_m + c * unit.y_m
-                for off in (-self.half_cone_rad, 0.0, self.half_cone_rad):
-                    a = th_rad + unit.heading_rad + off
-                    dx, dy = math.cos(a), math.sin(a)
-                    for w in self.walls:
-                        d = _ray_segment(ox, oy, dx, dy, w)
-                        r = min(r, d)
-            out.append((unit.number, r))
-        return out
+        ux = np.array([u.x_m for u in live])
+        uy = np.array([u.y_m for u in live])
+        uh = np.array([u.heading_rad for u in live])
+        ox = np.repeat(x_m + c * ux - s * uy, 3)
+        oy = np.repeat(y_m + s * ux + c * uy, 3)
+        hc = self.half_cone_rad
+        ang = (th_rad + uh[:, None] + np.array([-hc, 0.0, hc])[None, :]).ravel()
+        reach = float(np.hypot(ux, uy).max())
+        r = self.index.cast(ox, oy, ang, self.max_range_m, (x_m, y_m), reach)
+        best = dict(zip((u.number for u in live), r.reshape(-1, 3).min(axis=1).tolist()))
+        return [(u.number, best.get(u.number, self.max_range_m) if not u.placeholder
+                 else self.max_range_m) for u in self.sonar]
 
     def distance_to_nearest_wall_m(self, x_m: float, y_m: float) -> float:
         """Euclidean distance from a point to the nearest wall (inf in an empty world)."""

@@ -1,0 +1,158 @@
+"""A uniform-grid spatial index over wall segments, and vectorised ray casting against it.
+
+Owns :class:`SegmentGrid`: the world is cut into square cells (``cell_m``, 1 m by default);
+each cell lists the segments that touch it. Two queries keep a 10 000-line map cheap:
+
+* :meth:`SegmentGrid.near` -- the indices of every segment with a point within ``radius_m``
+  (Chebyshev, i.e. a square) of a query point. The answer is computed for the query point's
+  *cell* (cell box grown by the radius, a superset for any point in that cell) and cached,
+  so a robot that stays in a cell pays one dictionary look-up per query;
+* :meth:`SegmentGrid.cast` -- ranges along many rays at once (numpy, rays x candidate
+  segments), in tiers of growing radius: a ray whose nearest hit lies within a tier's radius
+  is settled by that tier's candidates (any closer hit would be among them too); the others go
+  on to the next, larger tier. Indoors almost every ray ends in the first tier.
+
+Pure: no I/O, no time. Results equal a brute-force search over all segments (the tests check
+this on random worlds).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["SegmentGrid"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+_EMPTY = np.zeros(0, dtype=np.intp)
+
+
+def _seg_box(x0: float, y0: float, x1: float, y1: float, bx0: float, by0: float, bx1: float,
+             by1: float) -> bool:
+    """True when the segment has a point inside or on the box (Liang-Barsky)."""
+    dx, dy = x1 - x0, y1 - y0
+    t0, t1 = 0.0, 1.0
+    for p, q in ((-dx, x0 - bx0), (dx, bx1 - x0), (-dy, y0 - by0), (dy, by1 - y0)):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+        else:
+            t = q / p
+            if p < 0.0:
+                if t > t1:
+                    return False
+                t0 = max(t0, t)
+            else:
+                if t < t0:
+                    return False
+                t1 = min(t1, t)
+    return t0 <= t1
+
+
+class SegmentGrid:
+    """Uniform grid of segments ``(x0, y0, x1, y1)`` in metres. See the module docstring."""
+
+    def __init__(self, segments: Sequence[tuple[float, float, float, float]],
+                 cell_m: float = 1.0, tiers_m: Sequence[float] = (3.0, 10.0)) -> None:
+        if not cell_m > 0:
+            raise ValueError(f"cell_m: expected > 0, found {cell_m!r}")
+        self.cell_m = float(cell_m)
+        self.tiers_m = tuple(float(t) for t in tiers_m)
+        arr = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        self.x0, self.y0, self.x1, self.y1 = (np.ascontiguousarray(arr[:, k]) for k in range(4))
+        self.ex = self.x1 - self.x0
+        self.ey = self.y1 - self.y0
+        self.count = len(arr)
+        cells: dict[tuple[int, int], list[int]] = {}
+        c = self.cell_m
+        for k in range(self.count):
+            ax, ay, bx, by = float(arr[k, 0]), float(arr[k, 1]), float(arr[k, 2]), float(arr[k, 3])
+            i0, i1 = math.floor(min(ax, bx) / c), math.floor(max(ax, bx) / c)
+            j0, j1 = math.floor(min(ay, by) / c), math.floor(max(ay, by) / c)
+            exact = (i1 - i0 + 1) * (j1 - j0 + 1) > 2 * (max(i1 - i0, j1 - j0) + 2)
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    if exact and not _seg_box(ax, ay, bx, by, i * c, j * c, (i + 1) * c,
+                                              (j + 1) * c):
+                        continue
+                    cells.setdefault((i, j), []).append(k)
+        self._cells = {key: np.asarray(v, dtype=np.intp) for key, v in cells.items()}
+        self._cache: dict[tuple[int, int, int], IntArray] = {}
+        if self._cells:
+            keys = np.asarray(list(self._cells), dtype=np.int64)
+            self._imin, self._jmin = int(keys[:, 0].min()), int(keys[:, 1].min())
+            self._imax, self._jmax = int(keys[:, 0].max()), int(keys[:, 1].max())
+        else:
+            self._imin = self._jmin = 0
+            self._imax = self._jmax = -1
+
+    # ------------------------------------------------------------------ queries
+    def near(self, x_m: float, y_m: float, radius_m: float) -> IntArray:
+        """Indices (sorted, unique) of every segment with a point within ``radius_m`` of
+        ``(x_m, y_m)`` in both x and y; may include a few more (the whole cell's
+        neighbourhood)."""
+        c = self.cell_m
+        i, j = math.floor(x_m / c), math.floor(y_m / c)
+        k = math.ceil(radius_m / c - 1e-12)
+        key = (i, j, k)
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        parts = []
+        for ii in range(max(i - k, self._imin), min(i + k, self._imax) + 1):
+            for jj in range(max(j - k, self._jmin), min(j + k, self._jmax) + 1):
+                arr = self._cells.get((ii, jj))
+                if arr is not None:
+                    parts.append(arr)
+        out = np.unique(np.concatenate(parts)) if parts else _EMPTY
+        if len(self._cache) > 4096:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def cast(self, ox: FloatArray, oy: FloatArray, angles: FloatArray, max_range_m: float,
+             centre: tuple[float, float], reach_m: float = 0.0) -> FloatArray:
+        """Range (m) along each ray ``(ox[i], oy[i])`` at heading ``angles[i]`` to the nearest
+        segment, capped at ``max_range_m``.
+
+        ``centre`` is a point every ray origin lies within ``reach_m`` of (the robot's axle),
+        so one candidate set serves all rays of a sensor.
+        """
+        n = len(angles)
+        out = np.full(n, max_range_m, dtype=np.float64)
+        if self.count == 0 or n == 0:
+            return out
+        dx, dy = np.cos(angles), np.sin(angles)
+        todo = np.arange(n)
+        for tier in (*[t for t in self.tiers_m if t < max_range_m], max_range_m):
+            idx = self.near(centre[0], centre[1], tier + reach_m)
+            if len(idx):
+                r = self._ranges(ox[todo], oy[todo], dx[todo], dy[todo], idx)
+                done = r <= tier
+                out[todo[done]] = np.minimum(r[done], max_range_m)
+                todo = todo[~done]
+            if not len(todo):
+                break
+        return out
+
+    def _ranges(self, ox: FloatArray, oy: FloatArray, dx: FloatArray, dy: FloatArray,
+                idx: IntArray) -> FloatArray:
+        """Nearest hit distance per ray against the segments ``idx`` (inf for a miss)."""
+        x0, y0 = self.x0[idx][None, :], self.y0[idx][None, :]
+        ex, ey = self.ex[idx][None, :], self.ey[idx][None, :]
+        dxc, dyc = dx[:, None], dy[:, None]
+        qx = x0 - ox[:, None]
+        qy = y0 - oy[:, None]
+        den = dxc * ey - dyc * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(np.abs(den) < 1e-12, np.nan, 1.0 / den)
+            t = (qx * ey - qy * ex) * inv
+            u = (qx * dyc - qy * dxc) * inv
+            ok = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+        t = np.where(ok, t, np.inf)
+        return t.min(axis=1)

@@ -1,0 +1,83 @@
+"""The uniform grid (sim/spatial.py) answers exactly what a brute-force search over every
+segment answers: ray casts, neighbourhood queries, and the World queries built on them."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from powerbot.sim.spatial import SegmentGrid
+from powerbot.sim.world import Wall, World, _ray_segment
+
+
+def _random_segments(rng: random.Random, n: int, span: float = 30.0) -> list[Wall]:
+    out = []
+    for _ in range(n):
+        x, y = rng.uniform(-span, span), rng.uniform(-span, span)
+        a, L = rng.uniform(0, 2 * math.pi), rng.choice([0.05, 0.5, 2.0, 8.0, 40.0])
+        out.append(Wall(x, y, x + L * math.cos(a), y + L * math.sin(a)))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cast_equals_brute_force(seed):
+    rng = random.Random(seed)
+    walls = _random_segments(rng, 400)
+    grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls], cell_m=1.0,
+                       tiers_m=(1.0, 4.0))
+    for _ in range(20):
+        cx, cy = rng.uniform(-20, 20), rng.uniform(-20, 20)
+        n = 50
+        ox = cx + np.array([rng.uniform(-0.5, 0.5) for _ in range(n)])
+        oy = cy + np.array([rng.uniform(-0.5, 0.5) for _ in range(n)])
+        ang = np.array([rng.uniform(-math.pi, math.pi) for _ in range(n)])
+        got = grid.cast(ox, oy, ang, 12.0, (cx, cy), reach_m=0.75)
+        for i in range(n):
+            want = min([12.0] + [_ray_segment(ox[i], oy[i], math.cos(ang[i]), math.sin(ang[i]),
+                                              w) for w in walls])
+            assert got[i] == pytest.approx(want, abs=1e-9)
+
+
+def test_near_is_a_superset_of_segments_within_the_radius():
+    rng = random.Random(7)
+    walls = _random_segments(rng, 300)
+    grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls], cell_m=0.7)
+    from powerbot.sim.world import segment_overlaps_box
+    for _ in range(200):
+        x, y, r = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0.1, 3.0)
+        near = set(grid.near(x, y, r).tolist())
+        for k, w in enumerate(walls):
+            if segment_overlaps_box(w.x0, w.y0, w.x1, w.y1, x - r, x + r, y - r, y + r):
+                assert k in near
+
+
+def test_world_queries_match_brute_force_on_a_cluttered_world():
+    rng = random.Random(3)
+    walls = tuple(_random_segments(rng, 250, span=8.0))
+    world = World(walls=walls)
+    for _ in range(60):
+        x, y, th = rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi)
+        # sonar: each transducer's three-ray cone against every wall
+        c, s = math.cos(th), math.sin(th)
+        for (num, got), unit in zip(world.ranges_m(x, y, th), world.sonar):
+            want = world.max_range_m
+            if not unit.placeholder:
+                ox, oy = x + c * unit.x_m - s * unit.y_m, y + s * unit.x_m + c * unit.y_m
+                for off in (-world.half_cone_rad, 0.0, world.half_cone_rad):
+                    a = th + unit.heading_rad + off
+                    for w in walls:
+                        want = min(want, _ray_segment(ox, oy, math.cos(a), math.sin(a), w))
+            assert num == unit.number and got == pytest.approx(want, abs=1e-9)
+        brute = any(World(walls=(w,)).body_overlaps_wall(x, y, th) for w in walls)
+        assert world.body_overlaps_wall(x, y, th) == brute
+
+
+def test_empty_grid_and_no_walls():
+    g = SegmentGrid([])
+    assert g.near(0, 0, 5).size == 0
+    r = g.cast(np.zeros(3), np.zeros(3), np.zeros(3), 5.0, (0.0, 0.0))
+    assert r.tolist() == [5.0, 5.0, 5.0]
+    assert World().ranges_m(0, 0, 0)[0][1] == 5.0
