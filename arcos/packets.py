@@ -32,6 +32,7 @@ __all__ = [
     "Identity",
     "RawPacket",
     "ServerPacket",
+    "SimLaserPacket",
     "Sip",
     "SyncReply",
     "decode_config",
@@ -39,7 +40,9 @@ __all__ = [
     "decode_sip",
     "encode_config",
     "encode_encoder",
+    "decode_sim_laser",
     "encode_identity",
+    "encode_sim_laser",
     "encode_sip",
     "encode_sync_reply",
 ]
@@ -308,6 +311,30 @@ class EncoderPacket:
 
 
 @dataclass(frozen=True, slots=True)
+class SimLaserPacket:
+    """Simulated laser readings, type 0x60 (``extended=False``) or 0x61 (extended), §9.5.
+
+    One packet carries ``len(ranges_mm)`` (<= 32 from MobileSim) consecutive readings of a scan
+    of ``total`` readings, starting at reading ``first``; reading i lies at the client's start
+    angle + i x increment. 0x60 leads with the robot pose ``x``, ``y``, ``th`` (i16 each,
+    ignored by ARIA); 0x61 gives each reading a reflectance byte (plus two reserved zero
+    bytes) and ends with ``laser_index`` and ``flags`` (bit 0: the robot was moved).
+    Fields a type does not carry are ``None`` / empty.
+    """
+
+    extended: bool
+    total: int
+    first: int
+    ranges_mm: tuple[int, ...]
+    reflectance: tuple[int, ...] = ()
+    x: int | None = None
+    y: int | None = None
+    th: int | None = None
+    laser_index: int | None = None
+    flags: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class RawPacket:
     """Any packet type we do not decode (kept, never an error)."""
 
@@ -315,7 +342,8 @@ class RawPacket:
     payload: bytes
 
 
-ServerPacket = SyncReply | Identity | Sip | ConfigPacket | EncoderPacket | RawPacket
+ServerPacket = (SyncReply | Identity | Sip | ConfigPacket | EncoderPacket | SimLaserPacket
+                | RawPacket)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -343,7 +371,36 @@ def decode_packet(pkt: Packet) -> ServerPacket:
     if t == PacketType.ENCODER:
         r = _Reader(payload)
         return EncoderPacket(r.num("i32"), r.num("i32"))
+    if t == PacketType.SIM_LASER or t == PacketType.SIM_LASER_EXT:
+        return decode_sim_laser(t, payload)
     return RawPacket(t, payload)
+
+
+def decode_sim_laser(packet_type: int, payload: bytes) -> SimLaserPacket:
+    """Decode a 0x60/0x61 payload as ARIA's ``ArSimulatedLaser`` reads it (§9.5); readings
+    cut off by the end of the packet are dropped, never an error."""
+    r = _Reader(payload)
+    extended = packet_type == PacketType.SIM_LASER_EXT
+    x = y = th = None
+    if not extended:
+        x, y, th = r.num("i16"), r.num("i16"), r.num("i16")
+    total, first, count = r.num("u16"), r.num("u16"), r.num("u8")
+    width = 5 if extended else 2
+    ranges: list[int] = []
+    refl: list[int] = []
+    for _ in range(count):
+        if r.remaining() < width:
+            break
+        ranges.append(r.num("u16"))
+        if extended:
+            refl.append(r.num("u8"))
+            r.num("u8")
+            r.num("u8")
+    index = flags = None
+    if extended:
+        index, flags = r.num("u8"), r.num("u8")
+    return SimLaserPacket(extended, total, first, tuple(ranges), tuple(refl), x, y, th, index,
+                          flags)
 
 
 def decode_sip(sip_type: int, payload: bytes) -> Sip:
@@ -444,3 +501,38 @@ def encode_encoder(enc: EncoderPacket) -> bytes:
     """Robot side: ENCODER packet (0x90), two i32 LE."""
     return encode_packet(bytes((PacketType.ENCODER,)) + _pack("i32", enc.left_counts, "left")
                          + _pack("i32", enc.right_counts, "right"))
+
+
+def encode_sim_laser(pkt: SimLaserPacket) -> bytes:
+    """Robot side: a 0x60 or 0x61 simulated-laser packet (§9.5). Absent 0x60 pose fields and
+    0x61 reflectances/index/flags are written as 0."""
+    n = len(pkt.ranges_mm)
+    if n > 255:
+        raise ProtocolError("too many laser readings for one packet", expected="<= 255",
+                            found=n)
+    if pkt.extended and pkt.reflectance and len(pkt.reflectance) != n:
+        raise ProtocolError("one reflectance per laser reading", expected=n,
+                            found=len(pkt.reflectance))
+    out = bytearray((PacketType.SIM_LASER_EXT if pkt.extended else PacketType.SIM_LASER,))
+    if not pkt.extended:
+        for name in ("x", "y", "th"):
+            v = getattr(pkt, name)
+            out += _pack("i16", 0 if v is None else v, name)
+    out += _pack("u16", pkt.total, "total") + _pack("u16", pkt.first, "first")
+    out.append(n)
+    if any(not 0 <= r <= 0xFFFF for r in pkt.ranges_mm):
+        raise ProtocolError("laser range does not fit u16", expected="0..65535",
+                            found=max(pkt.ranges_mm, key=lambda r: abs(r)))
+    if pkt.extended:
+        refl = pkt.reflectance or (0,) * n
+        if any(not 0 <= v <= 0xFF for v in refl):
+            raise ProtocolError("reflectance does not fit u8", expected="0..255",
+                                found=max(refl, key=lambda v: abs(v)))
+        flat = [v for pair in zip(pkt.ranges_mm, refl) for v in pair]
+        out += struct.pack("<" + "HBxx" * n, *flat)
+    else:
+        out += struct.pack(f"<{n}H", *pkt.ranges_mm)
+    if pkt.extended:
+        out += _pack("u8", pkt.laser_index or 0, "laser index")
+        out += _pack("u8", pkt.flags or 0, "flags")
+    return encode_packet(bytes(out))

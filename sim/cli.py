@@ -77,6 +77,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="add a solid wall segment: sonar, bumpers, collision (metres; repeatable; "
                         "write --wall=-1,... when the first number is negative)")
     p.add_argument("--seed", type=int, default=0, help="seed for plant noise and faults")
+    las = parser.add_argument_group("laser (streamed when a client enables it, spec 9.5)")
+    las.add_argument("--no-laser", action="store_true",
+                     help="no simulated laser: commands 35-38 and 230-233 are ignored")
+    las.add_argument("--laser-noise", type=float, default=0.0, metavar="M",
+                     help="Gaussian range noise, standard deviation in metres (default 0)")
+    las.add_argument("--laser-range", type=float, default=32.0, metavar="M",
+                     help="maximum laser range in metres (default 32)")
     f = parser.add_argument_group("faults and logs")
     f.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, e.g. drop:0.05, corrupt:0.01, delay:0.2, "
@@ -96,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from .errors import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
+    from .laser import LaserConfig, SimLaser
     from .mapfile import load_map
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units
 
@@ -134,8 +142,15 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"powerbot sim: --truth-log {args.truth_log}: {exc}", file=sys.stderr)
         return 2
+    try:
+        laser = None if args.no_laser else SimLaser(LaserConfig.from_params(
+            params, noise_m=args.laser_noise, max_range_m=args.laser_range), seed=args.seed)
+    except ValueError as exc:
+        print(f"powerbot sim: --laser-noise/--laser-range: {exc}", file=sys.stderr)
+        return 2
     firmware = Firmware(plant, cfg, params=params, world=world,
-                        on_tick=truth.on_tick if truth else None, start=clock.now())
+                        on_tick=truth.on_tick if truth else None, start=clock.now(),
+                        laser=laser)
     try:
         if args.tcp is not None:
             host, port = parse_hostport(args.tcp)

@@ -70,6 +70,7 @@ from powerbot.arcos.params import load_robot_params
 from powerbot.sim.errors import SimError
 
 from . import _wire
+from .laser import SimLaser
 from .world import Bumpers, World, sonar_units
 
 __all__ = ["HOSTBAUD_RATES", "Firmware", "FirmwareConfig", "FirmwareError", "SessionState"]
@@ -201,12 +202,15 @@ class Firmware:
             (``World.solid``) also stop the plant's body (``Plant.set_obstacles``).
         on_tick: called as ``on_tick(t_s, firmware)`` after every firmware tick (truth log).
         start: the time the firmware is created at (seconds, caller's clock).
+        laser: the simulated laser (``sim.laser.SimLaser``): commands 35-38 and 230-233
+            drive it and its 0x60/0x61 packets follow each SIP while a client has it
+            enabled (spec §9.5); None = no laser (those commands are ignored as unknown).
     """
 
     def __init__(self, plant: Any, config: FirmwareConfig | None = None, *,
                  params: Any | None = None, world: World | None = None,
                  on_tick: Callable[[float, Firmware], None] | None = None,
-                 start: float = 0.0) -> None:
+                 start: float = 0.0, laser: SimLaser | None = None) -> None:
         self.config = cfg = config or FirmwareConfig()
         if params is None:
             params = _load_params(cfg.subclass)
@@ -216,6 +220,7 @@ class Firmware:
         self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass),
                                                            bumpers=Bumpers.from_params(params))
         self.on_tick = on_tick
+        self.laser = laser
         self.stats = FirmwareStats()
         self.decoder = Decoder()
         self._t = float(start)
@@ -427,6 +432,8 @@ class Firmware:
         self._applied = None
         self._apply_limits(force=True)
         self._last_rx = self._t
+        if self.laser is not None:
+            self.laser.reset()
         cyc = self.config.sip_cycle_s
         self._next_sip = (math.floor(self._t / cyc + 1e-9) + 1) * cyc
         self.stats.sessions += 1
@@ -442,6 +449,8 @@ class Firmware:
         self._next_sip = math.inf
         self._watchdog = False
         self._applied = None
+        if self.laser is not None:
+            self.laser.reset()
         self._drive()
         log.info("session_closed", t_s=round(self._t, 4))
 
@@ -574,6 +583,8 @@ class Firmware:
                 self._baud_request = self._host_baud = rate
                 log.info("hostbaud", baud=rate, t_s=round(self._t, 4))
             return
+        if self.laser is not None and self.laser.command(n, iv):
+            return
         self._ignore("unknown_command", pkt)
         log.info("unknown_command", number=n, name=cmd.name, t_s=round(self._t, 4))
 
@@ -694,3 +705,6 @@ class Firmware:
             self._out.append(_wire.encoder(sense.enc_left, sense.enc_right))
             if s.encoder_mode == 1:
                 s.encoder_mode = 0
+        if self.laser is not None and self.laser.active:
+            self._out += self.laser.packets(self.world, self.plant.true_pose(), (x, y, th),
+                                            self._t)

@@ -33,6 +33,7 @@ from powerbot.arcos.errors import LinkLost
 from ._wire import Conversions
 from .faults import FaultInjector, FaultSpec
 from .firmware import Firmware, FirmwareConfig, _load_params
+from .laser import SimLaser
 from .truthlog import truth_snapshot
 from .world import World
 
@@ -225,6 +226,7 @@ class LockstepRobot:
         on_truth: called with ``truth()`` after every firmware tick (``sim.truthlog``).
         seed: seeds the plant noise and the fault RNG.
         latency_s: one-way link delay robot->client (s); 0 = ideal link.
+        laser: a ``sim.laser.SimLaser`` for the built firmware (None = no laser).
     """
 
     def __init__(self, clock: VirtualClock, plant: Any | None = None,
@@ -235,7 +237,8 @@ class LockstepRobot:
                  faults: FaultInjector | Iterable[FaultSpec | str] | None = None,
                  on_truth: Callable[[dict[str, Any]], None] | None = None,
                  params: Any | None = None, seed: int = 0, latency_s: float = 0.0,
-                 plant_options: dict[str, Any] | None = None) -> None:
+                 plant_options: dict[str, Any] | None = None,
+                 laser: SimLaser | None = None) -> None:
         self.clock = clock
         if firmware is None:
             config = config or FirmwareConfig()
@@ -245,7 +248,8 @@ class LockstepRobot:
                 plant = make_plant(physics, initial_pose=initial_pose, seed=seed,
                                    dist_conv_mm=Conversions.from_params(params).dist_conv_mm,
                                    **(plant_options or {}))
-            firmware = Firmware(plant, config, params=params, world=world, start=clock.now())
+            firmware = Firmware(plant, config, params=params, world=world, start=clock.now(),
+                                laser=laser)
         self.firmware = firmware
         self.plant = firmware.plant.plant
         if isinstance(faults, FaultInjector):

@@ -58,7 +58,8 @@ class SegmentGrid:
     """Uniform grid of segments ``(x0, y0, x1, y1)`` in metres. See the module docstring."""
 
     def __init__(self, segments: Sequence[tuple[float, float, float, float]],
-                 cell_m: float = 1.0, tiers_m: Sequence[float] = (3.0, 10.0)) -> None:
+                 cell_m: float = 1.0,
+                 tiers_m: Sequence[float] = (2.0, 4.0, 8.0, 16.0)) -> None:
         if not cell_m > 0:
             raise ValueError(f"cell_m: expected > 0, found {cell_m!r}")
         self.cell_m = float(cell_m)
@@ -83,6 +84,7 @@ class SegmentGrid:
                     cells.setdefault((i, j), []).append(k)
         self._cells = {key: np.asarray(v, dtype=np.intp) for key, v in cells.items()}
         self._cache: dict[tuple[int, int, int], IntArray] = {}
+        self._rings: dict[tuple[int, int], tuple[IntArray, IntArray, IntArray]] = {}
         if self._cells:
             keys = np.asarray(list(self._cells), dtype=np.int64)
             self._imin, self._jmin = int(keys[:, 0].min()), int(keys[:, 1].min())
@@ -112,6 +114,7 @@ class SegmentGrid:
         out = np.unique(np.concatenate(parts)) if parts else _EMPTY
         if len(self._cache) > 4096:
             self._cache.clear()
+            self._rings.clear()
         self._cache[key] = out
         return out
 
@@ -129,16 +132,35 @@ class SegmentGrid:
             return out
         dx, dy = np.cos(angles), np.sin(angles)
         todo = np.arange(n)
+        best = np.full(n, np.inf)          # nearest hit so far among the segments tested
+        prev: IntArray = _EMPTY
         for tier in (*[t for t in self.tiers_m if t < max_range_m], max_range_m):
             idx = self.near(centre[0], centre[1], tier + reach_m)
-            if len(idx):
-                r = self._ranges(ox[todo], oy[todo], dx[todo], dy[todo], idx)
-                done = r <= tier
-                out[todo[done]] = np.minimum(r[done], max_range_m)
-                todo = todo[~done]
+            new = self._ring(prev, idx)    # only segments the previous tier did not test
+            prev = idx
+            if len(new):
+                r = self._ranges(ox[todo], oy[todo], dx[todo], dy[todo], new)
+                best[todo] = np.minimum(best[todo], r)
+            done = best[todo] <= tier
+            out[todo[done]] = np.minimum(best[todo[done]], max_range_m)
+            todo = todo[~done]
             if not len(todo):
                 break
         return out
+
+    def _ring(self, inner: IntArray, outer: IntArray) -> IntArray:
+        """``outer`` minus ``inner`` (both sorted unique), cached by identity."""
+        if not len(inner):
+            return outer
+        key = (id(inner), id(outer))
+        hit = self._rings.get(key)
+        if hit is not None and hit[0] is inner and hit[1] is outer:
+            return hit[2]
+        ring = np.setdiff1d(outer, inner, assume_unique=True)
+        if len(self._rings) > 4096:
+            self._rings.clear()
+        self._rings[key] = (inner, outer, ring)
+        return ring
 
     def _ranges(self, ox: FloatArray, oy: FloatArray, dx: FloatArray, dy: FloatArray,
                 idx: IntArray) -> FloatArray:

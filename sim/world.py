@@ -38,11 +38,13 @@ profile keeps running while blocked (a reverse command first ramps the old setpo
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from powerbot.sim.errors import SimError
 
@@ -224,6 +226,20 @@ def segment_overlaps_box(x0: float, y0: float, x1: float, y1: float, x_min: floa
     return t0 <= t1
 
 
+@functools.lru_cache(maxsize=16)
+def _sonar_geometry(units: tuple[SonarUnit, ...]) -> tuple[
+        tuple[int, ...], npt.NDArray[np.float64], npt.NDArray[np.float64],
+        npt.NDArray[np.float64], float]:
+    """Numbers, positions and headings of the live (non-placeholder) transducers, as arrays
+    for the vectorised cast, and their farthest offset from the axle."""
+    live = [u for u in units if not u.placeholder]
+    ux = np.array([u.x_m for u in live])
+    uy = np.array([u.y_m for u in live])
+    uh = np.array([u.heading_rad for u in live])
+    reach = float(np.hypot(ux, uy).max()) if live else 0.0
+    return tuple(u.number for u in live), ux, uy, uh, reach
+
+
 @dataclass(frozen=True, slots=True)
 class Bumpers:
     """Bumper rings: segments spread across the front/rear edge of the footprint (m, axle
@@ -316,7 +332,9 @@ class World:
         b = self.bumpers
         c, s = math.cos(th_rad), math.sin(th_rad)
         bits = 0
-        near = self.walls_near(x_m, y_m, self.body_radius_m() + b.contact_m)
+        reach = self.body_radius_m() + b.contact_m
+        near = [w for w in self.walls_near(x_m, y_m, reach)
+                if _point_segment_distance(x_m, y_m, w.x0, w.y0, w.x1, w.y1) <= reach]
         if not near:
             return 0
         for ring_x, n, shift, sign in ((b.front_x_m, b.front_segments, 9, 1.0),
@@ -334,20 +352,16 @@ class World:
 
     def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
         """Every transducer's range (m) for the robot's TRUE axle pose."""
-        live = [u for u in self.sonar if not u.placeholder]
+        live, ux, uy, uh, reach = _sonar_geometry(self.sonar)
         if not self.walls or not live:
             return [(u.number, self.max_range_m) for u in self.sonar]
         c, s = math.cos(th_rad), math.sin(th_rad)
-        ux = np.array([u.x_m for u in live])
-        uy = np.array([u.y_m for u in live])
-        uh = np.array([u.heading_rad for u in live])
         ox = np.repeat(x_m + c * ux - s * uy, 3)
         oy = np.repeat(y_m + s * ux + c * uy, 3)
         hc = self.half_cone_rad
         ang = (th_rad + uh[:, None] + np.array([-hc, 0.0, hc])[None, :]).ravel()
-        reach = float(np.hypot(ux, uy).max())
         r = self.index.cast(ox, oy, ang, self.max_range_m, (x_m, y_m), reach)
-        best = dict(zip((u.number for u in live), r.reshape(-1, 3).min(axis=1).tolist()))
+        best = dict(zip(live, r.reshape(-1, 3).min(axis=1).tolist()))
         return [(u.number, best.get(u.number, self.max_range_m) if not u.placeholder
                  else self.max_range_m) for u in self.sonar]
 
