@@ -238,6 +238,13 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     ax.plot(_col(ticks, "x"), _col(ticks, "y"), "C1:", lw=1.0, label="axle A (odometry)")
     if ticks:
         ax.plot([ticks[0].get("px", math.nan)], [ticks[0].get("py", math.nan)], "C0o", ms=5)
+    scan = last_laser_scan(contents)
+    if scan is not None:
+        ts, (sx, sy, _), pts = scan
+        for qx, qy in pts[::3]:
+            ax.plot([sx, qx], [sy, qy], color="C2", lw=0.3, alpha=0.35)
+        ax.plot([q[0] for q in pts], [q[1] for q in pts], ".", color="C2", ms=2,
+                label=f"laser scan at t = {ts:.1f} s (odometry frame)")
     ax.set_xlabel("x (m), odometry frame")
     ax.set_ylabel("y (m), odometry frame")
     ax.set_aspect("equal", adjustable="datalim")
@@ -311,6 +318,74 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     axes[0].set_title("estimated against measured wheel speeds")
     save(fig, "wheels.png")
     return written
+
+
+#: field-log type names of the simulated laser packets (spec §9.5)
+LASER_TYPES = ("SIM_LASER", "SIM_LASER_EXT")
+
+
+def last_laser_scan(contents: LogContents
+                    ) -> tuple[float, tuple[float, float, float], list[tuple[float, float]]] | None:
+    """The last complete simulated-laser scan in the log's ``rx`` records, as world points.
+
+    Returns ``(t, odometry pose (x, y, th), [(x, y), ...])`` or None when the log has no whole
+    scan. Reading i lies at start + i x increment from the laser heading (the session's
+    ``laser`` record, written by ``powerbot run --laser``; else -90 deg and 180 deg over the
+    scan), the laser at ``x_m`` ahead of the axle; the pose is the odometry interpolated
+    between the ticks around the scan (scans after the last tick are not used). Readings at
+    the 32 m maximum (no echo) are left out.
+    """
+    from powerbot.arcos.codec import Decoder
+    from powerbot.arcos.packets import SimLaserPacket, decode_packet
+
+    scans: list[tuple[float, list[int]]] = []
+    cur: list[int] | None = None
+    total = 0
+    for rec in contents.of("rx"):
+        if rec.get("type") not in LASER_TYPES:
+            continue
+        for pkt in Decoder().feed(bytes.fromhex(str(rec.get("hex", "")))):
+            p = decode_packet(pkt)
+            if not isinstance(p, SimLaserPacket):
+                continue
+            if p.first == 0:
+                cur, total = [], p.total
+                scans.append((float(rec.get("t", 0.0)), cur))
+            if cur is None or p.first != len(cur) or p.total != total:
+                cur = None
+                continue
+            cur += p.ranges_mm
+    ticks = [r for r in contents.of("tick")
+             if all(isinstance(r.get(k), (int, float)) for k in ("t", "x", "y", "th"))]
+    if not ticks:
+        return None
+    t_first, t_last = float(ticks[0]["t"]), float(ticks[-1]["t"])
+    whole = [(t, r) for t, r in scans if r and len(r) == total and t_first <= t <= t_last]
+    if not whole:
+        return None
+    t, ranges = whole[-1]
+    # the odometry at the scan's time, interpolated between the ticks around it
+    k = next(i for i, r in enumerate(ticks) if float(r["t"]) >= t)
+    a, b = ticks[max(0, k - 1)], ticks[k]
+    ta, tb = float(a["t"]), float(b["t"])
+    f = 0.0 if tb <= ta else (t - ta) / (tb - ta)
+    dth = math.remainder(float(b["th"]) - float(a["th"]), 2 * math.pi)
+    x = float(a["x"]) + f * (float(b["x"]) - float(a["x"]))
+    y = float(a["y"]) + f * (float(b["y"]) - float(a["y"]))
+    th = float(a["th"]) + f * dth
+    las = (contents.session or {}).get("laser") or {}
+    n = len(ranges)
+    start = math.radians(float(las.get("start_deg", -90.0)))
+    inc = math.radians(float(las.get("increment_deg", 180.0 / max(1, n - 1))))
+    off = float(las.get("x_m", 0.251))
+    lx, ly = x + off * math.cos(th), y + off * math.sin(th)
+    pts = []
+    for i, mm in enumerate(ranges):
+        if mm >= 31_900:
+            continue
+        a = th + start + i * inc
+        pts.append((lx + mm / 1000.0 * math.cos(a), ly + mm / 1000.0 * math.sin(a)))
+    return t, (x, y, th), pts
 
 
 def summarize_title(contents: LogContents) -> str:

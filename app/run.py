@@ -101,6 +101,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-fault", action="append", default=[], metavar="SPEC",
                         help="embedded simulator only: inject a fault, e.g. hangup@12 or "
                              "sip-blackout:3@10 (sim/faults.py syntax; repeatable)")
+    parser.add_argument("--sim-map", metavar="FILE.map",
+                        help="embedded simulator only: an ARIA map as its world (walls, "
+                             "obstacles, RobotHome start pose)")
+    parser.add_argument("--laser", action="store_true",
+                        help="ask the simulator for its laser after connecting (-90..90 deg "
+                             "at 1 deg, 0x61 packets); the field log records them as rx")
 
 
 def _preset_names() -> list[str]:
@@ -290,15 +296,31 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
     return connect
 
 
-def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None
-                       ) -> tuple[Any, Callable[[PacketHooks], Any]]:
+def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
+                       sim_map: str | None = None) -> tuple[Any, Callable[[PacketHooks], Any]]:
     """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
-    fed by the firmware's tick hook, as in ``powerbot sim --truth-log``."""
+    fed by the firmware's tick hook, as in ``powerbot sim --truth-log``. ``sim_map`` is an
+    ARIA map for its world (``sim.mapfile``; raises ``MapError``). It carries the param
+    file's laser, as ``powerbot sim`` does."""
     from powerbot.arcos.client import ArcosClient
+    from powerbot.sim.firmware import FirmwareConfig, _load_params
+    from powerbot.sim.laser import LaserConfig, SimLaser
     from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.mapfile import load_map
+    from powerbot.sim.world import Bumpers, World, sonar_units
 
     clock = VirtualClock(start=0.0)
-    robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed)
+    params = _load_params(FirmwareConfig().subclass)
+    world = None
+    pose = (0.0, 0.0, 0.0)
+    if sim_map is not None:
+        m = load_map(sim_map)
+        world = World(walls=tuple(m.walls()), sonar=sonar_units(params, "powerbot"),
+                      bumpers=Bumpers.from_params(params))
+        pose = m.start_pose()
+    robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, world=world,
+                          initial_pose=pose, params=params,
+                          laser=SimLaser(LaserConfig.from_params(params), seed=cfg.sim.seed))
     if truth is not None:
         robot.firmware.on_tick = truth.on_tick
 
@@ -317,6 +339,23 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None
     return clock, connect
 
 
+#: the scan ``--laser`` asks for (recorded in the session record for ``powerbot report``)
+LASER_REQUEST = {"start_deg": -90.0, "end_deg": 90.0, "increment_deg": 1.0, "x_m": 0.251}
+
+
+def with_sim_laser(connect: Callable[[PacketHooks], Any]) -> Callable[[PacketHooks], Any]:
+    """``connect`` followed by the simulated-laser request (spec §9.5), on every connection."""
+    from powerbot.arcos.commands import sim_laser_request
+
+    def wrapped(hooks: PacketHooks) -> Any:
+        client = connect(hooks)
+        for data in sim_laser_request(LASER_REQUEST["start_deg"], LASER_REQUEST["end_deg"],
+                                      LASER_REQUEST["increment_deg"]):
+            client.send_raw(data, "SIM_LASER")
+        return client
+    return wrapped
+
+
 def _die_with_parent() -> None:
     """Child side (Linux): get SIGTERM when the daemon dies, even by SIGKILL."""
     try:
@@ -330,7 +369,8 @@ def _die_with_parent() -> None:
 class ChildSim:
     """A child ``powerbot sim`` on a pty; stopped (SIGTERM, then SIGKILL) on close."""
 
-    def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None) -> None:
+    def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None,
+                 sim_args: list[str] | None = None) -> None:
         # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
         self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
         link = os.path.join(self._dir, "robot")
@@ -340,6 +380,7 @@ class ChildSim:
             cmd += ["--truth-log", str(truth), "--truth-period", str(TRUTH_PERIOD_S)]
         for f in faults:
             cmd += ["--fault", f]
+        cmd += list(sim_args or ())
         self.cmd = cmd
         # own process group: a terminal's SIGINT reaches us, and we stop the child last
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
@@ -399,6 +440,18 @@ def run(args: argparse.Namespace) -> int:
         reference = build_reference(cfg.run.trajectory)
         make_controller = controller_factory(cfg)
         make_source = velocity_source_factory(cfg)
+        if args.sim_map is not None:
+            if cfg.link.url is not None:
+                raise ConfigError("<command line>", "--sim-map",
+                                  "no URL (the map is the embedded simulator's world)",
+                                  cfg.link.url)
+            from powerbot.sim.mapfile import MapError, load_map
+
+            try:
+                load_map(args.sim_map)
+            except MapError as exc:
+                raise ConfigError("<command line>", "--sim-map", "an ARIA map file",
+                                  str(exc)) from exc
         if args.sim_fault:
             if cfg.link.url is not None:
                 raise ConfigError("<command line>", "--sim-fault",
@@ -443,7 +496,8 @@ def run(args: argparse.Namespace) -> int:
                 from powerbot.sim.truthlog import TruthLog
 
                 truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
-            clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth)
+            clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth,
+                                                args.sim_map)
             extra["url"] = "lockstep"
             extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
@@ -453,7 +507,8 @@ def run(args: argparse.Namespace) -> int:
             url = cfg.link.url
             if embedded:
                 try:
-                    child = ChildSim(cfg, list(args.sim_fault), truth_path)
+                    child = ChildSim(cfg, list(args.sim_fault), truth_path,
+                                     ["--map", args.sim_map] if args.sim_map else None)
                 except (OSError, ConnectionError) as exc:
                     flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
                     print(f"powerbot run: {exc}", file=sys.stderr)
@@ -464,6 +519,11 @@ def run(args: argparse.Namespace) -> int:
             extra["url"] = url
             connect = url_connector(cfg, url, clock)
         extra["truth_log"] = str(truth_path) if truth_path is not None else None
+        if args.sim_map is not None:
+            extra["sim_map"] = args.sim_map
+        if args.laser:
+            connect = with_sim_laser(connect)
+            extra["laser"] = dict(LASER_REQUEST)
         daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
                         make_controller=make_controller, make_velocity_source=make_source,
                         fieldlog=flog, should_stop=stop, progress=progress,

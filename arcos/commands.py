@@ -84,6 +84,7 @@ __all__ = [
     "setrvdir",
     "setv",
     "sim_exit",
+    "sim_laser_request",
     "sim_message",
     "sim_reset",
     "sim_set_pose",
@@ -653,6 +654,15 @@ def sim_exit(code: int = 0) -> bytes:
 def sim_stat(mode: int = 1) -> bytes:
     """SIM_STAT: request SIMSTAT 0x62 (2 = continuous)."""
     return int_command(Command.SIM_STAT, mode)
+
+
+def sim_laser_request(start_deg: float = -90.0, end_deg: float = 90.0,
+                      increment_deg: float = 1.0, extended: bool = True) -> list[bytes]:
+    """The old SRISim laser set-up ARIA's ``ArSimulatedLaser`` sends (spec §9.5): 36 start
+    angle, 37 end angle (deg), 38 increment x 100, then 35 enable (2 = extended 0x61 packets,
+    1 = 0x60). Only a simulator answers; on a real ARCOS these are ADSEL/gripper/gyro numbers."""
+    return [int_command(36, round(start_deg)), int_command(37, round(end_deg)),
+            int_command(38, round(increment_deg * 100.0)), int_command(35, 2 if extended else 1)]
 
 
 def battest(volts: float) -> bytes:

@@ -1,0 +1,61 @@
+"""``powerbot run --lockstep --sim-map ... --laser``: the field log records the simulated
+laser packets as rx, and ``powerbot report`` draws the last scan over the path, where the
+map's walls are."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+
+import pytest
+import structlog
+
+from powerbot.control.cli import main
+from powerbot.control.fieldlog import read_log
+from powerbot.control.report import last_laser_scan
+from powerbot.sim.mapfile import load_map
+from powerbot.sim.world import _point_segment_distance
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+MAP = ROOT / "etc" / "maps" / "corridor-rooms.map"
+
+
+@pytest.fixture(autouse=True)
+def _reset_structlog():
+    yield
+    structlog.reset_defaults()
+
+
+def test_laser_rx_in_the_field_log_and_the_scan_lies_on_the_walls(tmp_path):
+    log = tmp_path / "run.jsonl"
+    rc = main(["--log-level", "error", "run", "--lockstep", "--trajectory", "seed000-line",
+               "--duration", "2", "--log", str(log), "--sim-map", str(MAP), "--laser"])
+    assert rc == 0
+    contents = read_log(log)
+    rx = [r for r in contents.of("rx") if r["type"] == "SIM_LASER_EXT"]
+    assert len(rx) >= 6 * 15                       # 6 packets a scan, one scan a SIP
+    assert contents.session["laser"]["increment_deg"] == 1.0
+    scan = last_laser_scan(contents)
+    assert scan is not None
+    _, (x, y, th), pts = scan
+    assert len(pts) > 150                          # a closed room: almost every ray echoes
+    # the odometry frame is the map frame (the run starts at RobotHome, odometry = truth
+    # there); after a few seconds the odometry is still within centimetres
+    walls = load_map(MAP).walls()
+    near = [min(_point_segment_distance(px, py, w.x0, w.y0, w.x1, w.y1) for w in walls)
+            for px, py in pts]
+    assert sorted(near)[int(0.9 * len(near))] < 0.05
+    assert math.hypot(x - 2.0, y - 6.25) < 3.0
+    out = tmp_path / "rep"
+    assert main(["report", str(log), "--out", str(out)]) == 0
+    assert (out / "path.png").stat().st_size > 10_000
+
+
+def test_bad_sim_map_is_a_config_error(tmp_path, capsys):
+    bad = tmp_path / "bad.map"
+    bad.write_text("2D-Map\nDATA\n1 2 3\n")
+    rc = main(["run", "--lockstep", "--duration", "1", "--log", str(tmp_path / "x.jsonl"),
+               "--sim-map", str(bad)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "line 3" in err[0] and "DATA entry" in err[0]
