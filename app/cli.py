@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, str] = {
     "run": "powerbot.app.run",
     "report": "powerbot.app.report",
     "replay": "powerbot.app.replay",
+    "view": "powerbot.sim.view",
 }
 
 

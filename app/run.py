@@ -321,6 +321,8 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
     robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, world=world,
                           initial_pose=pose, params=params,
                           laser=SimLaser(LaserConfig.from_params(params), seed=cfg.sim.seed))
+    if sim_map is not None:
+        robot.plant.reset_odometry()    # at the map's home, odometry 0 (as powerbot sim --map)
     if truth is not None:
         robot.firmware.on_tick = truth.on_tick
 
@@ -435,6 +437,7 @@ class ChildSim:
 
 def run(args: argparse.Namespace) -> int:
     # 1. everything that can be wrong in the configuration, before anything is opened
+    sim_start = (0.0, 0.0, 0.0)
     try:
         cfg = load_config(args.config, _overrides(args))
         reference = build_reference(cfg.run.trajectory)
@@ -448,7 +451,7 @@ def run(args: argparse.Namespace) -> int:
             from powerbot.sim.mapfile import MapError, load_map
 
             try:
-                load_map(args.sim_map)
+                sim_start = load_map(args.sim_map).start_pose()
             except MapError as exc:
                 raise ConfigError("<command line>", "--sim-map", "an ARIA map file",
                                   str(exc)) from exc
@@ -521,6 +524,8 @@ def run(args: argparse.Namespace) -> int:
         extra["truth_log"] = str(truth_path) if truth_path is not None else None
         if args.sim_map is not None:
             extra["sim_map"] = args.sim_map
+            # the odometry frame (origin at the map's home) in the map frame, for the viewers
+            extra["odometry_origin"] = [round(v, 6) for v in sim_start]
         if args.laser:
             connect = with_sim_laser(connect)
             extra["laser"] = dict(LASER_REQUEST)

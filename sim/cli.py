@@ -68,8 +68,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="physics: a preset name (any etc/sim/ file, e.g. default, powerbot-hw, "
                         "seed-literal) or a YAML PATH (default: default)")
     p.add_argument("--pose", type=_pose, default=None, metavar="X_M,Y_M,TH_DEG",
-                   help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
-                        "negative x; default the map's RobotHome, else 0,0,0)")
+                   help="initial true axle pose, odometry the same (metres, metres, degrees; "
+                        "--pose=-1,... for a negative x); default the map's RobotHome with "
+                        "odometry at 0,0,0 as in MobileSim, else 0,0,0")
     p.add_argument("--map", metavar="FILE.map",
                    help="load an ARIA map (2D-Map): LINES become walls, DATA points small "
                         "obstacles, Cairn RobotHome the start pose")
@@ -121,10 +122,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot sim: {exc}", file=sys.stderr)
         return 2
     pose = args.pose
+    odometry_at_zero = False
     if world_map is not None:
         walls = world_map.walls() + walls
         if pose is None:
+            # MobileSim: the robot stands at the map's home, its odometry starts at 0, 0, 0
             pose = world_map.start_pose()
+            odometry_at_zero = True
     if pose is None:
         pose = (0.0, 0.0, 0.0)
     params = _load_params(cfg.subclass)
@@ -134,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
     except SimError as exc:  # an unknown preset, a missing or malformed physics file
         print(f"powerbot sim: --physics: {exc}", file=sys.stderr)
         return 2
+    if odometry_at_zero:
+        plant.reset_odometry()
     world = World(sonar=sonar_units(params, cfg.subclass),
                   bumpers=Bumpers.from_params(params)).with_walls(walls)
     try:
@@ -168,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
              "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed,
-             "pose": [round(pose[0], 4), round(pose[1], 4), round(math.degrees(pose[2]), 3)]}
+             "pose": [round(pose[0], 4), round(pose[1], 4), round(math.degrees(pose[2]), 3)],
+             "odometry_at_zero": odometry_at_zero}
     if world_map is not None:
         ready.update(world_map.describe())
     print(json.dumps(ready), flush=True)

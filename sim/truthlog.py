@@ -1,7 +1,10 @@
 """Ground truth of the simulated robot: the snapshot and its JSON-lines log.
 
 Owns :func:`truth_snapshot` (plant truth — true pose, wheel rates, torques — plus the
-firmware's session state, as one flat dict of SI floats) and :class:`TruthLog`, the writer
+firmware's session state, as one flat dict of SI floats; while a client streams the simulated
+laser, the first record after each scan also carries it as ``laser``: true laser pose, first
+angle and increment relative to the laser heading, true ranges in m) and :class:`TruthLog`,
+the writer
 behind ``powerbot sim --truth-log PATH`` and ``LockstepRobot(on_truth=...)``. One JSON object
 per line, flushed per line, schema tag ``"schema": "powerbot.truth/1"`` on the first line.
 """
@@ -55,6 +58,7 @@ class TruthLog:
         self.stream = stream
         self.period_s = period_s
         self._next = -math.inf
+        self._laser_t: float | None = None
         self.lines = 0
 
     @classmethod
@@ -71,7 +75,17 @@ class TruthLog:
     def on_tick(self, t_s: float, firmware: Any) -> None:
         if t_s + 1e-9 >= self._next:
             self._next = t_s + self.period_s
-            self.write(truth_snapshot(firmware))
+            snap = truth_snapshot(firmware)
+            scan = firmware.laser.last_scan if firmware.laser is not None else None
+            if scan is not None and scan.t_s != self._laser_t:
+                # each new simulated-laser scan once, with the record that follows it
+                self._laser_t = scan.t_s
+                snap["laser"] = {"t_s": scan.t_s, "pose": [round(v, 6) for v in scan.pose],
+                                 "start_rad": round(scan.angles_rad[0], 6),
+                                 "increment_rad": round(scan.angles_rad[1] - scan.angles_rad[0],
+                                                        8) if len(scan.angles_rad) > 1 else 0.0,
+                                 "ranges_m": [round(r, 4) for r in scan.ranges_m]}
+            self.write(snap)
 
     def close(self) -> None:
         self.stream.close()

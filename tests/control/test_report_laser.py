@@ -39,13 +39,19 @@ def test_laser_rx_in_the_field_log_and_the_scan_lies_on_the_walls(tmp_path):
     assert scan is not None
     _, (x, y, th), pts = scan
     assert len(pts) > 150                          # a closed room: almost every ray echoes
-    # the odometry frame is the map frame (the run starts at RobotHome, odometry = truth
-    # there); after a few seconds the odometry is still within centimetres
+    # the run starts at RobotHome with odometry 0, 0, 0 (as MobileSim); the session says
+    # where that origin lies in the map, and after a few seconds the odometry is still
+    # within centimetres of the truth
+    ox, oy, oth = contents.session["odometry_origin"]
+    assert (ox, oy, oth) == pytest.approx((2.0, 6.25, 0.0))
+    first = contents.of("tick")[0]
+    assert math.hypot(first["x"], first["y"]) < 0.05
     walls = load_map(MAP).walls()
-    near = [min(_point_segment_distance(px, py, w.x0, w.y0, w.x1, w.y1) for w in walls)
-            for px, py in pts]
+    c, s = math.cos(oth), math.sin(oth)
+    near = [min(_point_segment_distance(ox + c * px - s * py, oy + s * px + c * py, w.x0, w.y0,
+                                        w.x1, w.y1) for w in walls) for px, py in pts]
     assert sorted(near)[int(0.9 * len(near))] < 0.05
-    assert math.hypot(x - 2.0, y - 6.25) < 3.0
+    assert math.hypot(x, y) < 3.0
     out = tmp_path / "rep"
     assert main(["report", str(log), "--out", str(out)]) == 0
     assert (out / "path.png").stat().st_size > 10_000

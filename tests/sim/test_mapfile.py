@@ -182,6 +182,6 @@ def test_cli_map_ready_line_bounds_and_home_pose_and_pose_override():
     ready = _ready("--tcp", "127.0.0.1:0", "--map", str(EXAMPLE))
     assert ready["bounds_m"] == [0.0, 0.0, 20.0, 12.0]
     assert ready["lines"] == 18 and ready["points"] == 48
-    assert ready["pose"] == [2.0, 6.25, 0.0]
+    assert ready["pose"] == [2.0, 6.25, 0.0] and ready["odometry_at_zero"] is True
     ready = _ready("--tcp", "127.0.0.1:0", "--map", str(EXAMPLE), "--pose", "3,6,45")
-    assert ready["pose"] == [3.0, 6.0, 45.0]
+    assert ready["pose"] == [3.0, 6.0, 45.0] and ready["odometry_at_zero"] is False
