@@ -63,6 +63,8 @@ class SegmentGrid:
         if not cell_m > 0:
             raise ValueError(f"cell_m: expected > 0, found {cell_m!r}")
         self.cell_m = float(cell_m)
+        #: at most this many candidates within the full range: cast in one pass, no tiers
+        self.single_pass_max = 256
         self.tiers_m = tuple(float(t) for t in tiers_m)
         arr = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         self.x0, self.y0, self.x1, self.y1 = (np.ascontiguousarray(arr[:, k]) for k in range(4))
@@ -85,6 +87,8 @@ class SegmentGrid:
         self._cells = {key: np.asarray(v, dtype=np.intp) for key, v in cells.items()}
         self._cache: dict[tuple[int, int, int], IntArray] = {}
         self._rings: dict[tuple[int, int], tuple[IntArray, IntArray, IntArray]] = {}
+        self._gather: dict[int, tuple[IntArray, tuple[FloatArray, FloatArray, FloatArray,
+                                                       FloatArray]]] = {}
         if self._cells:
             keys = np.asarray(list(self._cells), dtype=np.int64)
             self._imin, self._jmin = int(keys[:, 0].min()), int(keys[:, 1].min())
@@ -131,6 +135,12 @@ class SegmentGrid:
         if self.count == 0 or n == 0:
             return out
         dx, dy = np.cos(angles), np.sin(angles)
+        whole = self.near(centre[0], centre[1], max_range_m + reach_m)
+        if len(whole) <= self.single_pass_max:
+            # few candidates (sonar, a sparse map): one pass beats the tier bookkeeping
+            if len(whole):
+                np.minimum(out, self._ranges(ox, oy, dx, dy, whole), out=out)
+            return out
         todo = np.arange(n)
         best = np.full(n, np.inf)          # nearest hit so far among the segments tested
         prev: IntArray = _EMPTY
@@ -147,6 +157,20 @@ class SegmentGrid:
             if not len(todo):
                 break
         return out
+
+    def _gathered(self, idx: IntArray) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                   FloatArray]:
+        """Rows (1 x S) of x0, y0, ex, ey for the segments ``idx``, cached by identity (the
+        index arrays come from the :meth:`near` / ring caches, so they repeat)."""
+        hit = self._gather.get(id(idx))
+        if hit is not None and hit[0] is idx:
+            return hit[1]
+        rows = (self.x0[idx][None, :], self.y0[idx][None, :], self.ex[idx][None, :],
+                self.ey[idx][None, :])
+        if len(self._gather) > 4096:
+            self._gather.clear()
+        self._gather[id(idx)] = (idx, rows)
+        return rows
 
     def _ring(self, inner: IntArray, outer: IntArray) -> IntArray:
         """``outer`` minus ``inner`` (both sorted unique), cached by identity."""
@@ -165,8 +189,7 @@ class SegmentGrid:
     def _ranges(self, ox: FloatArray, oy: FloatArray, dx: FloatArray, dy: FloatArray,
                 idx: IntArray) -> FloatArray:
         """Nearest hit distance per ray against the segments ``idx`` (inf for a miss)."""
-        x0, y0 = self.x0[idx][None, :], self.y0[idx][None, :]
-        ex, ey = self.ex[idx][None, :], self.ey[idx][None, :]
+        x0, y0, ex, ey = self._gathered(idx)
         dxc, dyc = dx[:, None], dy[:, None]
         qx = x0 - ox[:, None]
         qy = y0 - oy[:, None]

@@ -38,7 +38,6 @@ profile keeps running while blocked (a reverse command first ramps the old setpo
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -226,10 +225,11 @@ def segment_overlaps_box(x0: float, y0: float, x1: float, y1: float, x_min: floa
     return t0 <= t1
 
 
-@functools.lru_cache(maxsize=16)
-def _sonar_geometry(units: tuple[SonarUnit, ...]) -> tuple[
-        tuple[int, ...], npt.NDArray[np.float64], npt.NDArray[np.float64],
-        npt.NDArray[np.float64], float]:
+_SonarGeometry = tuple[tuple[int, ...], npt.NDArray[np.float64], npt.NDArray[np.float64],
+                       npt.NDArray[np.float64], float]
+
+
+def _sonar_geometry(units: tuple[SonarUnit, ...]) -> _SonarGeometry:
     """Numbers, positions and headings of the live (non-placeholder) transducers, as arrays
     for the vectorised cast, and their farthest offset from the axle."""
     live = [u for u in units if not u.placeholder]
@@ -285,11 +285,13 @@ class World:
     solid: bool = True
     #: uniform grid over ``walls`` (``sim.spatial``), built once; every query goes through it
     index: SegmentGrid = field(init=False, compare=False, repr=False)
+    _sonar_geom: _SonarGeometry = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "walls", tuple(self.walls))
         object.__setattr__(self, "index", SegmentGrid(
             [(w.x0, w.y0, w.x1, w.y1) for w in self.walls]))
+        object.__setattr__(self, "_sonar_geom", _sonar_geometry(self.sonar))
 
     def body_radius_m(self) -> float:
         """Distance from the axle to the farthest footprint corner (m)."""
@@ -352,7 +354,7 @@ class World:
 
     def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
         """Every transducer's range (m) for the robot's TRUE axle pose."""
-        live, ux, uy, uh, reach = _sonar_geometry(self.sonar)
+        live, ux, uy, uh, reach = self._sonar_geom
         if not self.walls or not live:
             return [(u.number, self.max_range_m) for u in self.sonar]
         c, s = math.cos(th_rad), math.sin(th_rad)
