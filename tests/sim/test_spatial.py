@@ -22,12 +22,13 @@ def _random_segments(rng: random.Random, n: int, span: float = 30.0) -> list[Wal
     return out
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_cast_equals_brute_force(seed):
+@pytest.mark.parametrize("seed, single_pass_max", [(0, 0), (1, 0), (2, 10**9)])
+def test_cast_equals_brute_force(seed, single_pass_max):
     rng = random.Random(seed)
     walls = _random_segments(rng, 400)
     grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls], cell_m=1.0,
                        tiers_m=(1.0, 4.0))
+    grid.single_pass_max = single_pass_max       # tiered casts, and one pass over all
     for _ in range(20):
         cx, cy = rng.uniform(-20, 20), rng.uniform(-20, 20)
         n = 50
