@@ -65,3 +65,21 @@ def test_bad_sim_map_is_a_config_error(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "line 3" in err[0] and "DATA entry" in err[0]
+
+
+def test_the_corridor_tour_goes_through_the_door_without_touching_a_wall(tmp_path):
+    import json
+
+    from powerbot.sim.world import World
+
+    log = tmp_path / "tour.jsonl"
+    rc = main(["--log-level", "error", "run", "--lockstep", "--trajectory",
+               str(ROOT / "etc" / "trajectories" / "corridor-tour.yaml"), "--log", str(log),
+               "--sim-map", str(MAP)])
+    assert rc == 0
+    rows = [json.loads(x) for x in log.with_name("tour.truth.jsonl").read_text().splitlines()]
+    world = World(walls=tuple(load_map(MAP).walls()))
+    assert not any(r.get("wall_blocked") for r in rows)
+    assert not any(world.body_overlaps_wall(r["x_a_m"], r["y_a_m"], r["phi_rad"]) for r in rows)
+    end = rows[-1]
+    assert end["y_a_m"] < 4.0 and 11.5 < end["x_a_m"] < 13.5     # in the lower middle room
