@@ -335,6 +335,7 @@ def last_laser_scan(contents: LogContents
     between the ticks around the scan (scans after the last tick are not used). Readings at
     the 32 m maximum (no echo) are left out.
     """
+    from powerbot.arcos.angles import wrap_angle
     from powerbot.arcos.codec import Decoder
     from powerbot.arcos.packets import SimLaserPacket, decode_packet
 
@@ -369,7 +370,7 @@ def last_laser_scan(contents: LogContents
     a, b = ticks[max(0, k - 1)], ticks[k]
     ta, tb = float(a["t"]), float(b["t"])
     f = 0.0 if tb <= ta else (t - ta) / (tb - ta)
-    dth = math.remainder(float(b["th"]) - float(a["th"]), 2 * math.pi)
+    dth = wrap_angle(float(b["th"]) - float(a["th"]))
     x = float(a["x"]) + f * (float(b["x"]) - float(a["x"]))
     y = float(a["y"]) + f * (float(b["y"]) - float(a["y"]))
     th = float(a["th"]) + f * dth

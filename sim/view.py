@@ -56,10 +56,6 @@ TRAIL = 5000
 SONAR_MAX_M = 4.99
 
 
-class ViewError(ValueError):
-    """Bad view options (a file that cannot be read, a bad wall)."""
-
-
 class Follower:
     """The complete JSON lines a growing file has gained since the last :meth:`read`."""
 
