@@ -182,3 +182,44 @@ def test_default_identity_is_not_a_simulator():
     # that stays a choice of --name / --serial
     cfg = FirmwareConfig()
     assert cfg.name.lower() != "mobilesim" and cfg.serial != "SIM"
+
+
+@pytest.mark.slow
+def test_served_over_tcp_the_scan_matches_the_truth():
+    """``powerbot sim --map --name MobileSim`` on a real socket: our own client asks as ARIA
+    does, and the decoded 0.5 deg scan equals the ranges cast from the RobotHome."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    from powerbot.arcos.client import ArcosClient
+    from powerbot.arcos.commands import sim_laser_request
+
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", "--tcp",
+                             "127.0.0.1:0", "--map", str(EXAMPLE), "--name", "MobileSim"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    got: list = []
+    try:
+        ready = json.loads(proc.stdout.readline())
+        with ArcosClient.open(f"tcp://{ready['tcp']}",
+                              on_rx=lambda pkt, _t: got.append(decode_packet(pkt))) as c:
+            c.connect(timeout_s=10.0)
+            assert c.identity.name == "MobileSim"
+            for data in sim_laser_request(-90, 90, 0.5):
+                c.send_raw(data, "laser")
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                c.poll(0.1)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    lasers = [p for p in got if isinstance(p, SimLaserPacket)]
+    assert lasers and all(p.total == 361 and len(p.ranges_mm) <= 32 for p in lasers)
+    scan = _scans(got)[-1]
+    m = load_map(EXAMPLE)
+    world = World(walls=tuple(m.walls()))
+    cfg = LaserConfig.from_params(_load_params("powerbot"))
+    want = _brute_scan(world, m.start_pose(), cfg, -90.0, 0.5, 361)
+    assert scan == pytest.approx([w * 1000.0 for w in want], abs=0.5 + 1e-6)
