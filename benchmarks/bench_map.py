@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import pathlib
 import subprocess
@@ -51,7 +50,7 @@ def office_map(rooms: int = ROOMS, room_m: float = ROOM_M, door_m: float = 1.8) 
     top = rooms * room_m
     lines += [(0.0, top, top, top), (top, 0.0, top, top)]
     home = (rooms // 2 + 0.5) * room_m
-    out = ["2D-Map", f"LineMinPos: 0 0", f"LineMaxPos: {top * mm:.0f} {top * mm:.0f}",
+    out = ["2D-Map", "LineMinPos: 0 0", f"LineMaxPos: {top * mm:.0f} {top * mm:.0f}",
            f"NumLines: {len(lines)}", "Resolution: 100",
            f'Cairn: RobotHome {home * mm:.0f} {home * mm:.0f} 0 "" ICON "Home"', "LINES"]
     out += [f"{a * mm:.0f} {b * mm:.0f} {c * mm:.0f} {d * mm:.0f}" for a, b, c, d in lines]
@@ -62,7 +61,7 @@ def _quiet() -> None:
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
 
-def _world(path: pathlib.Path):  # noqa: ANN202 - benchmark helper
+def _world(path: pathlib.Path):
     from powerbot.sim.firmware import _load_params
     from powerbot.sim.mapfile import load_map
     from powerbot.sim.world import Bumpers, World, sonar_units
@@ -79,11 +78,9 @@ def lockstep_robot_only(path: pathlib.Path, duration_s: float, laser: bool = Fal
     """(simulated s per wall s, simulated s per CPU s of this process)."""
     from powerbot.arcos import commands as C
     from powerbot.arcos.commands import encode_command
-    from powerbot.sim.firmware import FirmwareConfig
-    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-
-    from powerbot.sim.firmware import _load_params
+    from powerbot.sim.firmware import FirmwareConfig, _load_params
     from powerbot.sim.laser import LaserConfig, SimLaser
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     m, world = _world(path)
     clock = VirtualClock()

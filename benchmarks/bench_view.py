@@ -27,7 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAP = os.path.join(ROOT, "etc", "maps", "corridor-rooms.map")
 
 
-def _full_state(walls):  # noqa: ANN001, ANN202 - benchmark helper
+def _full_state(walls):
     from powerbot.sim.view import ViewState
 
     st = ViewState(walls=walls)

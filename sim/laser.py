@@ -37,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from powerbot.arcos.packets import SimLaserPacket, encode_sim_laser
+from powerbot.arcos.params import RobotParams
 
 from .world import World
 
@@ -76,13 +77,12 @@ class LaserConfig:
                              f"{self.increment_deg!r}")
 
     @classmethod
-    def from_params(cls, params: object | None, **overrides: float) -> LaserConfig:
-        """The first laser of an ``arcos.params.RobotParams`` (x offset, flipped), else the
-        PowerBot's (x = 251 mm, spec §7); ``overrides`` replace any field."""
+    def from_params(cls, params: RobotParams | None, **overrides: float) -> LaserConfig:
+        """The first laser of the robot parameters (x offset, flipped), else the PowerBot's
+        (x = 251 mm, spec §7); ``overrides`` replace any field."""
         base = cls()
-        laser = getattr(params, "laser", None) if params is not None else None
-        if laser is not None:
-            base = replace(base, x_m=float(laser.x_m), flipped=bool(laser.flipped))
+        if params is not None and params.laser is not None:
+            base = replace(base, x_m=float(params.laser.x_m), flipped=params.laser.flipped)
         return replace(base, **overrides) if overrides else base
 
 

@@ -36,7 +36,7 @@ import pathlib
 import sys
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -315,7 +315,7 @@ class Renderer:
                         self.point, self.ref, self.clock]
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
         ax.set_title("powerbot view")
-        self._background: Any = None
+        self._background: object | None = None
         self._limits: tuple[float, float, float, float] | None = None
         xs = [v for w in state.walls for v in (w.x0, w.x1)]
         ys = [v for w in state.walls for v in (w.y0, w.y1)]
@@ -501,7 +501,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot view: matplotlib is needed (pip install 'powerbot[report]'): {exc}",
               file=sys.stderr)
         return 2
-    stats = {"frames": 0, "records": 0, "max_lag_s": 0.0}
+    stats: dict[str, float] = {"frames": 0, "records": 0, "max_lag_s": 0.0}
 
     def frame() -> bool:
         renderer.draw(state)
@@ -536,8 +536,8 @@ def _load_all(path: str | None) -> list[dict[str, Any]]:
         f.close()
 
 
-def _replay(args: argparse.Namespace, state: ViewState, frame: Any, period: float,
-            stats: dict[str, float]) -> None:
+def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
+            period: float, stats: dict[str, float]) -> None:
     fieldlog = _load_all(args.field)
     truth = _load_all(args.truth)
     t0 = next((float(r["truth_t0_s"]) for r in fieldlog if r.get("event") == "session"
@@ -568,8 +568,8 @@ def _replay(args: argparse.Namespace, state: ViewState, frame: Any, period: floa
     frame()
 
 
-def _live(args: argparse.Namespace, state: ViewState, frame: Any, period: float,
-          stats: dict[str, float]) -> None:
+def _live(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
+          period: float, stats: dict[str, float]) -> None:
     truth = Follower(args.truth) if args.truth else None
     fieldlog = Follower(args.field) if args.field else None
     last_new = time.monotonic()

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from powerbot.arcos.packets import Sip, SimLaserPacket, encode_sim_laser, encode_sip
+from powerbot.arcos.packets import SimLaserPacket, Sip, encode_sim_laser, encode_sip
 from powerbot.sim.view import Follower, Renderer, ViewState
 from powerbot.sim.world import Wall
 
