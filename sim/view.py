@@ -57,18 +57,37 @@ SONAR_MAX_M = 4.99
 
 
 class Follower:
-    """The complete JSON lines a growing file has gained since the last :meth:`read`."""
+    """The complete JSON lines a growing file has gained since the last :meth:`read`.
+
+    A rotated field log (``PATH``, then ``PATH.1``, ``PATH.2`` ..., ``control.fieldlog``) is
+    followed across its parts: once the next part exists, the current one is read to its end
+    and the follower moves on."""
 
     def __init__(self, path: str | pathlib.Path) -> None:
         self.path = pathlib.Path(path)
         self._fh: IO[str] | None = None
         self._partial = ""
+        self._part = 0
         self.records = 0
 
+    def _part_path(self, part: int) -> pathlib.Path:
+        return self.path if part == 0 else self.path.with_name(f"{self.path.name}.{part}")
+
     def read(self) -> list[dict[str, Any]]:
+        out = self._read_current()
+        while self._part_path(self._part + 1).exists():
+            out += self._read_current()         # the rest of the finished part
+            if self._fh is not None:
+                self._fh.close()
+            self._fh, self._partial = None, ""
+            self._part += 1
+            out += self._read_current()
+        return out
+
+    def _read_current(self) -> list[dict[str, Any]]:
         if self._fh is None:
             try:
-                self._fh = self.path.open(encoding="utf-8", errors="replace")
+                self._fh = self._part_path(self._part).open(encoding="utf-8", errors="replace")
             except FileNotFoundError:
                 return []
         chunk = self._fh.read()

@@ -38,6 +38,21 @@ def test_follower_returns_only_complete_lines_and_waits_for_the_file(tmp_path):
     f.close()
 
 
+def test_follower_moves_on_to_the_next_part_of_a_rotated_log(tmp_path):
+    p = tmp_path / "run.jsonl"
+    p.write_text('{"n": 0}\n')
+    f = Follower(p)
+    assert f.read() == [{"n": 0}]
+    with p.open("a") as fh:
+        fh.write('{"n": 1}\n')
+    (tmp_path / "run.jsonl.1").write_text('{"n": 2}\n')
+    assert f.read() == [{"n": 1}, {"n": 2}]
+    with (tmp_path / "run.jsonl.1").open("a") as fh:
+        fh.write('{"n": 3}\n')
+    assert f.read() == [{"n": 3}]
+    f.close()
+
+
 def _sip_hex(sonar: tuple[tuple[int, int], ...]) -> str:
     return encode_sip(Sip(type=0x32, xpos=0, ypos=0, th_counts=0, left_vel=0, right_vel=0,
                           battery_dv=240, stall_bumpers=0, control=0, flags=0, compass=0,
