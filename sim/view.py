@@ -335,6 +335,7 @@ class Renderer:
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
         ax.set_title("powerbot view")
         self._background: object | None = None
+        self.fig.canvas.mpl_connect("resize_event", self._invalidate)
         self._limits: tuple[float, float, float, float] | None = None
         xs = [v for w in state.walls for v in (w.x0, w.x1)]
         ys = [v for w in state.walls for v in (w.y0, w.y1)]
@@ -342,6 +343,10 @@ class Renderer:
         if xs:
             self._set_limits((min(xs) - 0.5, max(xs) + 0.5, min(ys) - 0.5, max(ys) + 0.5))
         self.frames = 0
+
+    def _invalidate(self, _event: object = None) -> None:
+        """A resized window: render the static background again on the next frame."""
+        self._background = None
 
     def _set_limits(self, lim: tuple[float, float, float, float]) -> None:
         if lim != self._limits:

@@ -83,3 +83,16 @@ def test_the_corridor_tour_goes_through_the_door_without_touching_a_wall(tmp_pat
     assert not any(world.body_overlaps_wall(r["x_a_m"], r["y_a_m"], r["phi_rad"]) for r in rows)
     end = rows[-1]
     assert end["y_a_m"] < 4.0 and 11.5 < end["x_a_m"] < 13.5     # in the lower middle room
+
+
+@pytest.mark.slow
+def test_real_time_child_sim_gets_the_map_and_streams_the_laser_over_its_pty(tmp_path):
+    log = tmp_path / "rt.jsonl"
+    rc = main(["--log-level", "error", "run", "--trajectory", "seed000-line", "--duration",
+               "1.5", "--log", str(log), "--sim-map", str(MAP), "--laser"])
+    assert rc == 0
+    contents = read_log(log)
+    assert contents.session["odometry_origin"] == pytest.approx([2.0, 6.25, 0.0])
+    assert len([r for r in contents.of("rx") if r["type"] == "SIM_LASER_EXT"]) >= 6 * 5
+    scan = last_laser_scan(contents)
+    assert scan is not None and len(scan[2]) > 150
