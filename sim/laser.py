@@ -17,7 +17,8 @@ Owns :class:`LaserConfig` (mounting pose and scan defaults, from the robot's par
   0x60 leads with the odometry pose (mm, mm, deg, i16; ARIA skips it); 0x61 gives
   reflectance 0 and ends with laser index 0 and flags 0.
 * **Ranges** are ray casts from the laser's true position (robot true pose + mounting
-  offset) against the world's walls (``World.index``), in mm, plus optional Gaussian range
+  offset) against the world's walls (``World.index.cast_fan``: each wall near enough is
+  tested only against the rays inside the angle it subtends), in mm, plus optional Gaussian range
   noise (``noise_m``, seeded); a ray that hits nothing within ``max_range_m`` reads
   ``max_range_m``.
 
@@ -153,9 +154,9 @@ class SimLaser:
         ly = y_m + s * cfg.x_m + c * cfg.y_m
         lth = th_rad + cfg.th_rad
         rel = self.angles_rad()
-        n = len(rel)
-        ranges = world.index.cast(np.full(n, lx), np.full(n, ly), lth + rel, cfg.max_range_m,
-                                  (lx, ly))
+        ranges = world.index.cast_fan(lx, ly, lth + float(rel[0]),
+                                      math.radians(self.increment_deg), len(rel),
+                                      cfg.max_range_m)
         return (lx, ly, lth), rel, ranges
 
     def packets(self, world: World, true_pose: tuple[float, float, float],

@@ -158,6 +158,66 @@ class SegmentGrid:
                 break
         return out
 
+    def cast_fan(self, ox: float, oy: float, first_rad: float, increment_rad: float, n: int,
+                 max_range_m: float) -> FloatArray:
+        """Ranges (m) along ``n`` rays from one origin at ``first_rad + i * increment_rad``
+        (world frame), capped at ``max_range_m``: a laser scan.
+
+        Each candidate segment is tested only against the rays inside the angle it subtends
+        from the origin (its two end angles bound it; a segment through the origin covers
+        every ray), so the work is the candidates plus the ray-segment pairs that can meet,
+        not rays x candidates."""
+        out = np.full(n, max_range_m, dtype=np.float64)
+        if self.count == 0 or n <= 0 or not increment_rad > 0:
+            return out
+        idx = self.near(ox, oy, max_range_m)
+        if not len(idx):
+            return out
+        x0, y0, ex, ey = (r[0] for r in self._gathered(idx))
+        ax, ay = x0 - ox, y0 - oy
+        tau = 2.0 * math.pi
+        a0 = np.mod(np.arctan2(ay, ax) - first_rad, tau)
+        a1 = np.mod(np.arctan2(ay + ey, ax + ex) - first_rad, tau)
+        d = np.mod(a1 - a0, tau)
+        short = d <= math.pi
+        lo = np.where(short, a0, a1)
+        width = np.where(short, d, tau - d)
+        eps = 1e-9
+        through = width >= math.pi - 1e-7            # the origin on (or next to) the segment
+        los, his = [], []
+        # ray i sits at i * increment from the first: it meets the arc [lo, lo + width]
+        # turned by whole turns k (k = -1 for an arc running past 2 pi; k >= 1 for scans of
+        # more than one turn)
+        turns = range(-1, int(((n - 1) * increment_rad) // tau) + 1)
+        for k in turns:
+            i_lo = np.ceil((lo + k * tau - eps) / increment_rad)
+            i_hi = np.floor((lo + width + k * tau + eps) / increment_rad)
+            los.append(np.where(through, 0.0 if k == 0 else 1.0, np.maximum(i_lo, 0)))
+            his.append(np.where(through, n - 1.0 if k == 0 else 0.0,
+                                np.minimum(i_hi, n - 1)))
+        lo_i = np.concatenate(los).astype(np.intp)
+        hi_i = np.concatenate(his).astype(np.intp)
+        seg = np.concatenate([np.arange(len(idx))] * len(turns))
+        counts = np.maximum(hi_i - lo_i + 1, 0)
+        total = int(counts.sum())
+        if total == 0:
+            return out
+        pair_seg = np.repeat(seg, counts)
+        starts = np.repeat(np.cumsum(counts) - counts, counts)
+        ray = np.repeat(lo_i, counts) + (np.arange(total) - starts)
+        ang = first_rad + ray * increment_rad
+        dx, dy = np.cos(ang), np.sin(ang)
+        qx, qy = ax[pair_seg], ay[pair_seg]
+        sx, sy = ex[pair_seg], ey[pair_seg]
+        den = dx * sy - dy * sx
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(np.abs(den) < 1e-12, np.nan, 1.0 / den)
+            t = (qx * sy - qy * sx) * inv
+            u = (qx * dy - qy * dx) * inv
+            ok = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+        np.minimum.at(out, ray[ok], t[ok])
+        return out
+
     def _gathered(self, idx: IntArray) -> tuple[FloatArray, FloatArray, FloatArray,
                                                    FloatArray]:
         """Rows (1 x S) of x0, y0, ex, ey for the segments ``idx``, cached by identity (the

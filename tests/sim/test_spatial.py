@@ -82,3 +82,24 @@ def test_empty_grid_and_no_walls():
     r = g.cast(np.zeros(3), np.zeros(3), np.zeros(3), 5.0, (0.0, 0.0))
     assert r.tolist() == [5.0, 5.0, 5.0]
     assert World().ranges_m(0, 0, 0)[0][1] == 5.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_fan_cast_equals_brute_force(seed):
+    rng = random.Random(seed)
+    walls = _random_segments(rng, 300, span=15.0)
+    # a segment through the origin of one of the fans, and one ending exactly on a ray
+    walls += [Wall(-1.0, -1.0, 1.0, 1.0), Wall(3.0, 0.0, 3.0, 2.0)]
+    grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls])
+    fans = [(0.0, 0.0, -math.pi / 2, math.radians(1.0), 181),
+            (0.0, 0.0, 0.0, math.radians(0.5), 361)]
+    fans += [(rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-7, 7),
+              math.radians(rng.choice([0.25, 0.5, 1.0, 2.0])), rng.randint(1, 721))
+             for _ in range(12)]
+    for ox, oy, a0, inc, n in fans:
+        got = grid.cast_fan(ox, oy, a0, inc, n, 12.0)
+        for i in range(n):
+            a = a0 + i * inc
+            want = min([12.0] + [_ray_segment(ox, oy, math.cos(a), math.sin(a), w)
+                                 for w in walls])
+            assert got[i] == pytest.approx(want, abs=1e-9), (ox, oy, a0, inc, n, i)
