@@ -71,8 +71,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="initial true axle pose, odometry the same (metres, metres, degrees; "
                         "--pose=-1,... for a negative x); default the map's RobotHome with "
                         "odometry at 0,0,0 as in MobileSim, else 0,0,0")
-    p.add_argument("--map", metavar="FILE.map",
-                   help="load an ARIA map (2D-Map): LINES become walls, DATA points small "
+    p.add_argument("--map", metavar="FILE.map|NAME",
+                   help="load an ARIA map (2D-Map; a path, or the name of one in etc/maps/, "
+                        "e.g. corridor-rooms): LINES become walls, DATA points small "
                         "obstacles, Cairn RobotHome the start pose")
     p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
                    help="add a solid wall segment: sonar, bumpers, collision (metres; repeatable; "

@@ -42,9 +42,12 @@ from dataclasses import dataclass, field
 
 import structlog
 
+from powerbot.arcos.datafiles import find_data_file
+from powerbot.arcos.errors import DataFileError
+
 from .world import Wall, WorldError
 
-__all__ = ["INTROS", "AriaMap", "Cairn", "MapError", "load_map", "parse_map"]
+__all__ = ["INTROS", "AriaMap", "Cairn", "MapError", "load_map", "parse_map", "resolve_map"]
 
 log = structlog.get_logger(__name__)
 
@@ -275,9 +278,25 @@ def parse_map(text: str, source: str = "<map>") -> AriaMap:
                    pairs.get("LineMaxPos"), resolution)
 
 
+def resolve_map(spec: str | pathlib.Path) -> pathlib.Path:
+    """A map path as given, or, when no such file exists and ``spec`` is a bare name
+    (``corridor-rooms`` or ``corridor-rooms.map``), the shipped or user map of that name
+    (``maps/NAME.map`` through ``arcos.datafiles``). Raises :class:`MapError`."""
+    p = pathlib.Path(spec)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    name = p.name if p.suffix == ".map" else p.name + ".map"
+    try:
+        return find_data_file(f"maps/{name}").path
+    except DataFileError as exc:
+        raise MapError(str(spec), 0, "a map file, or the name of one in etc/maps/",
+                       str(exc)) from None
+
+
 def load_map(path: str | pathlib.Path) -> AriaMap:
-    """Read and parse a map file. Raises :class:`MapError` (also for an unreadable file)."""
-    p = pathlib.Path(path)
+    """Read and parse a map file (a path, or a shipped map's name, :func:`resolve_map`).
+    Raises :class:`MapError` (also for an unreadable or unknown file)."""
+    p = resolve_map(path)
     try:
         text = p.read_text(encoding="latin-1")
     except OSError as exc:

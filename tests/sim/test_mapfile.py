@@ -134,6 +134,15 @@ def test_unreadable_file_is_a_map_error(tmp_path):
         load_map(tmp_path / "missing.map")
 
 
+def test_a_shipped_map_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)                  # no file of that name here
+    for spec in ("corridor-rooms", "corridor-rooms.map"):
+        m = load_map(spec)
+        assert len(m.lines) == 18 and m.source.endswith("corridor-rooms.map")
+    with pytest.raises(MapError, match="the name of one in etc/maps/"):
+        load_map("no-such-map")
+
+
 def test_example_map_rooms_corridor_and_home():
     m = load_map(EXAMPLE)
     assert len(m.lines) == int(m.header["NumLines"][0])
