@@ -134,7 +134,7 @@ def realtime(path: pathlib.Path, duration_s: float, laser: bool = False
     from powerbot.arcos.client import ArcosClient
     from powerbot.arcos.commands import encode_command
 
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", "--tcp",
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", "--tcp",
                              "127.0.0.1:0", "--map", str(path)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:

@@ -73,7 +73,7 @@ def live(duration_s: float = 10.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         field = pathlib.Path(tmp) / "run.jsonl"
         truth = pathlib.Path(tmp) / "run.truth.jsonl"
-        proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "view",
+        proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "view",
                                  "--truth", str(truth), "--field", str(field), "--map", MAP,
                                  "--fps", "10", "--out-dir", str(pathlib.Path(tmp) / "frames"),
                                  "--idle-exit", "1.5"], cwd=ROOT, stdout=subprocess.PIPE,

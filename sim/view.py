@@ -59,7 +59,7 @@ SONAR_MAX_M = 4.99
 class Follower:
     """The complete JSON lines a growing file has gained since the last :meth:`read`.
 
-    A rotated field log (``PATH``, then ``PATH.1``, ``PATH.2`` ..., ``control.fieldlog``) is
+    A rotated field log (``PATH``, then ``PATH.1``, ``PATH.2`` ..., ``app.fieldlog``) is
     followed across its parts: once the next part exists, the current one is read to its end
     and the follower moves on."""
 

@@ -45,7 +45,7 @@ def _example(name: str) -> pathlib.Path:
 
 
 def _sim(*args: str) -> tuple[subprocess.Popen, dict]:
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", *args],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, json.loads(proc.stdout.readline())
 

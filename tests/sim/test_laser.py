@@ -196,7 +196,7 @@ def test_served_over_tcp_the_scan_matches_the_truth():
     from powerbot.arcos.client import ArcosClient
     from powerbot.arcos.commands import sim_laser_request
 
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", "--tcp",
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", "--tcp",
                              "127.0.0.1:0", "--map", str(EXAMPLE), "--name", "MobileSim"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                             text=True)

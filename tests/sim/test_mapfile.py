@@ -159,7 +159,7 @@ def test_example_map_rooms_corridor_and_home():
 
 
 def _sim(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "powerbot.control.cli", "sim", *args],
+    return subprocess.run([sys.executable, "-m", "powerbot.app.cli", "sim", *args],
                           cwd=ROOT, capture_output=True, text=True, timeout=60,
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
 
@@ -176,7 +176,7 @@ def test_cli_malformed_map_is_one_error_line_and_exit_2(tmp_path):
 
 
 def _ready(*args: str) -> dict:
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "sim", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", *args],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

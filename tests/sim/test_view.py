@@ -122,7 +122,7 @@ def test_frames_show_the_true_heading_where_the_truth_puts_it(tmp_path):
 
 def _view(*args: str, timeout: float = 120) -> tuple[dict, float]:
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "view", *args],
+    proc = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "view", *args],
                           cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout.strip().splitlines()[-1]), time.monotonic() - t0
@@ -182,12 +182,12 @@ def test_live_follows_a_growing_log_to_its_end(tmp_path):
 
 
 def test_bad_options_are_one_line_and_exit_2(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "view"], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "view"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "expected --truth and/or --field" in r.stderr
     bad = tmp_path / "bad.map"
     bad.write_text("2D-Map\nLINES\n1 2 3\n")
-    r = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "view", "--truth",
+    r = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "view", "--truth",
                         str(tmp_path / "t.jsonl"), "--map", str(bad)], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

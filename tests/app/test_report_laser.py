@@ -10,9 +10,9 @@ import pathlib
 import pytest
 import structlog
 
-from powerbot.control.cli import main
-from powerbot.control.fieldlog import read_log
-from powerbot.control.report import last_laser_scan
+from powerbot.app.cli import main
+from powerbot.app.fieldlog import read_log
+from powerbot.app.report import last_laser_scan
 from powerbot.sim.mapfile import load_map
 from powerbot.sim.world import _point_segment_distance
 
