@@ -72,13 +72,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--physics", default="default",
                    help="physics: a preset name (any etc/sim/ file, e.g. default, powerbot-hw, "
                         "seed-literal) or a YAML PATH (default: default)")
-    p.add_argument("--pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X_M,Y_M,TH_DEG",
-                   help="initial true axle pose (metres, metres, degrees; --pose=-1,... for a "
-                        "negative x)")
+    p.add_argument("--pose", type=_pose, default=None, metavar="X_M,Y_M,TH_DEG",
+                   help="initial true axle pose, odometry the same (metres, metres, degrees; "
+                        "--pose=-1,... for a negative x); default the map's RobotHome with "
+                        "odometry at 0,0,0 as in MobileSim, else 0,0,0")
+    p.add_argument("--map", metavar="FILE.map|NAME",
+                   help="load an ARIA map (2D-Map; a path, or the name of one in etc/maps/, "
+                        "e.g. corridor-rooms): LINES become walls, DATA points small "
+                        "obstacles, Cairn RobotHome the start pose")
     p.add_argument("--wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
                    help="add a solid wall segment: sonar, bumpers, collision (metres; repeatable; "
                         "write --wall=-1,... when the first number is negative)")
     p.add_argument("--seed", type=int, default=0, help="seed for plant noise and faults")
+    las = parser.add_argument_group("laser (streamed when a client enables it, spec 9.5)")
+    las.add_argument("--no-laser", action="store_true",
+                     help="no simulated laser: commands 35-38 and 230-233 are ignored")
+    las.add_argument("--laser-noise", type=float, default=0.0, metavar="M",
+                     help="Gaussian range noise, standard deviation in metres (default 0)")
+    las.add_argument("--laser-range", type=float, default=32.0, metavar="M",
+                     help="maximum laser range in metres (default 32)")
     f = parser.add_argument_group("faults and logs")
     f.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, e.g. drop:0.05, corrupt:0.01, delay:0.2, "
@@ -98,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     from .errors import SimError
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
+    from .laser import LaserConfig, SimLaser
+    from .mapfile import load_map
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units
 
     try:
@@ -108,18 +122,31 @@ def run(args: argparse.Namespace) -> int:
                              nominal_battery_v=args.battery,
                              quirks=parse_quirks(args.firmware_quirks))
         walls = [parse_wall(w) for w in args.wall]
+        world_map = load_map(args.map) if args.map else None
         faults = FaultInjector(args.fault, seed=args.seed)
         clock = ScaledClock(args.speed)
     except (FirmwareError, WorldError, FaultError, ValueError) as exc:
         print(f"powerbot sim: {exc}", file=sys.stderr)
         return 2
+    pose = args.pose
+    odometry_at_zero = False
+    if world_map is not None:
+        walls = world_map.walls() + walls
+        if pose is None:
+            # MobileSim: the robot stands at the map's home, its odometry starts at 0, 0, 0
+            pose = world_map.start_pose()
+            odometry_at_zero = True
+    if pose is None:
+        pose = (0.0, 0.0, 0.0)
     params = load_firmware_params(cfg.subclass)
     try:
-        plant = make_plant(args.physics, initial_pose=args.pose, seed=args.seed,
+        plant = make_plant(args.physics, initial_pose=pose, seed=args.seed,
                            dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
     except SimError as exc:  # an unknown preset, a missing or malformed physics file
         print(f"powerbot sim: --physics: {exc}", file=sys.stderr)
         return 2
+    if odometry_at_zero:
+        plant.reset_odometry()
     world = World(sonar=sonar_units(params, cfg.subclass),
                   bumpers=Bumpers.from_params(params)).with_walls(walls)
     try:
@@ -128,8 +155,15 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"powerbot sim: --truth-log {args.truth_log}: {exc}", file=sys.stderr)
         return 2
+    try:
+        laser = None if args.no_laser else SimLaser(LaserConfig.from_params(
+            params, noise_m=args.laser_noise, max_range_m=args.laser_range), seed=args.seed)
+    except ValueError as exc:
+        print(f"powerbot sim: --laser-noise/--laser-range: {exc}", file=sys.stderr)
+        return 2
     firmware = Firmware(plant, cfg, params=params, world=world,
-                        on_tick=truth.on_tick if truth else None, start=clock.now())
+                        on_tick=truth.on_tick if truth else None, start=clock.now(),
+                        laser=laser)
     try:
         if args.tcp is not None:
             host, port = parse_hostport(args.tcp)
@@ -147,7 +181,11 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
              "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed,
-             "quirks": sorted(cfg.quirks)}
+             "quirks": sorted(cfg.quirks),
+             "pose": [round(pose[0], 4), round(pose[1], 4), round(math.degrees(pose[2]), 3)],
+             "odometry_at_zero": odometry_at_zero}
+    if world_map is not None:
+        ready.update(world_map.describe())
     print(json.dumps(ready), flush=True)
     log.info("sim_ready", **{k: v for k, v in ready.items() if k != "event"})
     try:
