@@ -283,8 +283,12 @@ class ArcosClient:
         """
         self._require_connected("poll")
         states: list[RobotState] = []
-        end = self._clock.now() + max(0.0, timeout_s)
-        wait = 0.0  # first take what is already buffered, so a late poll() is not a timeout
+        now = self._clock.now()
+        end = now + max(0.0, timeout_s)
+        # One wait per turn, to the nearer of the caller's end and the connection's next
+        # deadline (keep-alive, link timeout); bytes already buffered return at once.
+        dl = self._conn.next_deadline()
+        wait = max(0.0, end - now if dl is None else min(end - now, dl - now))
         while True:
             data = self._read(wait)
             now = self._clock.now()

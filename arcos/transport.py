@@ -116,9 +116,25 @@ class SerialTransport:
         if self._closed:
             raise LinkLost(f"{self.url}: write on a closed transport")
         try:
-            self._port.write(data)
+            if self._fd is not None:
+                self._write_fd(self._fd, data)
+            else:
+                self._port.write(data)
         except (serial.SerialException, OSError) as exc:
             raise LinkLost(f"{self.url}: write failed, peer gone ({exc})") from exc
+
+    @staticmethod
+    def _write_fd(fd: int, data: bytes) -> None:
+        # One os.write per packet batch (pyserial's own write adds a select per call). The fd
+        # is non-blocking (pyserial opens it so), so a full queue waits for writability.
+        view = memoryview(data)
+        while view:
+            try:
+                n = os.write(fd, view)
+            except BlockingIOError:
+                select.select([], [fd], [])
+                continue
+            view = view[n:]
 
     def read(self, timeout_s: float) -> bytes:
         if self._closed:
@@ -126,14 +142,19 @@ class SerialTransport:
         timeout_s = max(0.0, timeout_s)
         try:
             if self._fd is not None:
+                # One wait per call, exactly as long as the caller's deadline allows; then one
+                # non-blocking os.read (pyserial's read would select a second time).
                 ready, _, _ = select.select([self._fd], [], [], timeout_s)
                 if not ready:
                     return b""
-                data = self._port.read(_READ_CHUNK)
+                try:
+                    data = os.read(self._fd, _READ_CHUNK)
+                except BlockingIOError:  # spurious wake-up: nothing after all
+                    return b""
                 if not data:
                     # select said readable but nothing came: the other end is gone
                     raise LinkLost(f"{self.url}: hangup (readable but no data)")
-                return bytes(data)
+                return data
             self._port.timeout = timeout_s
             first = self._port.read(1)
             if not first:

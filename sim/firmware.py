@@ -480,6 +480,21 @@ class Firmware:
                 if self._next_sip <= self._t + eps:  # never bunch up after a pause
                     self._next_sip = self._t + self.config.sip_cycle_s
 
+    def quiescent(self) -> bool:
+        """Nothing changes until a client speaks: no session open, nothing queued, the motors
+        off, the plant at rest, and nobody watching ticks (``on_tick``)."""
+        return (self._state is not SessionState.OPEN and not self._out and self.on_tick is None
+                and self._applied == ("off",) and self.plant.at_rest())
+
+    def skip_idle(self, now: float) -> None:
+        """While :meth:`quiescent`, move the clock to the tick at or before ``now`` without
+        stepping the plant (it would not move), so a real-time server can sleep until input
+        and not pay for the idle ticks afterwards. A no-op otherwise."""
+        tick = self.config.tick_s
+        t = math.floor(now / tick + 1e-9) * tick
+        if t > self._t and self.quiescent():
+            self._t = t
+
     # ------------------------------------------------------------------ packet handling
     def _ignore(self, reason: str, pkt: Packet | None = None) -> None:
         self.stats.ignored[reason] = self.stats.ignored.get(reason, 0) + 1

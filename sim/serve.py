@@ -6,9 +6,14 @@ socat's ``link=``), the TCP listener (MobileSim-style, one session after another
 fault hooks that need a file descriptor (hang up the pty, reset the TCP connection), and the
 baud-change request of HOSTBAUD. All protocol logic stays in ``sim.firmware``.
 
-Timing rules (spec §1.4, §8): each packet is written with one ``write()``/``sendall()`` and
-the loop never sleeps longer than ``max_wait_s`` (20 ms), so no packet is ever paused
-mid-way and SIPs leave within a few ms of their due time.
+Timing rules (spec §1.4, §8): each packet is written with one ``write()``/``sendall()``, so
+no packet is ever paused mid-way. The loop blocks in one ``select`` on the link (and a wake-up
+pipe for :meth:`Server.stop`) until the next due time: the next SIP or reply, the next fault
+event or delayed packet; the plant is advanced lazily to the time of each wake-up. While no
+session is open and the robot is at rest with its motors off (``Firmware.quiescent``) there is
+no due time at all: the loop sleeps until a client writes, and the idle time costs no plant
+ticks (``Firmware.skip_idle``). Otherwise no single wait is longer than ``max_wait_s``, so a
+robot coasting to rest after CLOSE is stepped to rest and the loop can then go quiet.
 
 pty semantics: the server holds its own slave descriptor, so a client closing the device
 (even all clients) never hangs the pty up, and the raw settings survive reopening. Bytes a
@@ -289,12 +294,12 @@ class Server:
         endpoint: :class:`PtyEndpoint` or :class:`TcpEndpoint`.
         clock: object with ``now()`` in firmware seconds (default :class:`ScaledClock`).
         faults: optional :class:`FaultInjector`.
-        max_wait_s: longest single wait in the loop (wall seconds).
+        max_wait_s: longest single wait while the robot is not quiescent (wall seconds).
     """
 
     def __init__(self, firmware: Firmware, endpoint: PtyEndpoint | TcpEndpoint, *,
                  clock: Any | None = None, faults: FaultInjector | None = None,
-                 max_wait_s: float = 0.02) -> None:
+                 max_wait_s: float = 0.25) -> None:
         self.firmware = firmware
         self.endpoint = endpoint
         self.clock = clock or ScaledClock(start=firmware.now)
@@ -303,6 +308,9 @@ class Server:
         self.stop_event = threading.Event()
         self._queue: list[tuple[float, bytes]] = []
         self.loops = 0
+        self._wake_r, self._wake_w = os.pipe()  # stop() wakes a select with no timeout
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
 
     def _wall_wait(self, sim_dt: float) -> float:
         scale = getattr(self.clock, "wall_delay", None)
@@ -311,20 +319,41 @@ class Server:
 
     def stop(self) -> None:
         self.stop_event.set()
+        try:
+            os.write(self._wake_w, b"x")
+        except OSError:  # pipe full (already woken) or closed
+            pass
+
+    def _timeout(self, now: float, quiet: bool) -> float | None:
+        """Wall seconds to wait: to the next due time; ``None`` (no limit) when quiet."""
+        due = min(self.firmware.next_due(), self.faults.next_event_time(),
+                  self._queue[0][0] if self._queue else math.inf)
+        if due == math.inf:
+            return None if quiet else self.max_wait_s
+        return self._wall_wait(due - now)
 
     def step(self, wait: bool = True) -> None:
         """One loop iteration: wait for input or the next due time, then serve."""
         fw, ep = self.firmware, self.endpoint
         now = self.clock.now()
-        due = min(fw.next_due(), self.faults.next_event_time(),
-                  self._queue[0][0] if self._queue else math.inf)
-        timeout = self._wall_wait(due - now) if wait else 0.0
+        quiet = fw.quiescent()
+        if quiet:
+            fw.skip_idle(now)
+        timeout = self._timeout(now, quiet) if wait else 0.0
         listen_tcp = isinstance(ep, TcpEndpoint) and not ep.connected()
         try:
-            r, _, _ = select.select([ep.fileno()], [], [], timeout)
+            r, _, _ = select.select([ep.fileno(), self._wake_r], [], [], timeout)
         except (OSError, ValueError):
             r = []
         now = self.clock.now()
+        if quiet:
+            fw.skip_idle(now)  # the idle time up to this wake-up cost no plant ticks
+        if self._wake_r in r:
+            try:
+                os.read(self._wake_r, 64)
+            except OSError:
+                pass
+            r = [fd for fd in r if fd != self._wake_r]
         if r:
             if listen_tcp:
                 assert isinstance(ep, TcpEndpoint)
@@ -366,3 +395,9 @@ class Server:
 
     def close(self) -> None:
         self.endpoint.close()
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._wake_r = self._wake_w = -1
