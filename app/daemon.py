@@ -345,11 +345,11 @@ class Daemon:
         return round((self.clock.now() if t is None else t) - self._t_start, 6)
 
     def _on_rx(self, pkt: Any, t: float) -> None:
-        if self.fieldlog is not None:
+        if self.fieldlog is not None and self.fieldlog.packets:  # names and hex only if wanted
             self.fieldlog.rx(self._t(t), pkt.raw, packet_type_name(pkt.type))
 
     def _on_tx(self, data: bytes, t: float) -> None:
-        if self.fieldlog is not None:
+        if self.fieldlog is not None and self.fieldlog.packets:
             self.fieldlog.tx(self._t(t), bytes(data), command_name(bytes(data)))
 
     def _warn(self, kind: str, message: str, **kw: Any) -> None:

@@ -6,15 +6,18 @@ reader skips and reports at most one torn last line), size-based rotation into p
 ``PATH.1``, ``PATH.2`` ..., the no-silent-truncation rule (an existing log is refused unless
 ``force``), and the small schema validator the tests run logs through.
 
-Records go through structlog: a private logger (never the global configuration) whose
-processors stamp ``ts`` and render one JSON object per line into the file. Warnings and
-faults are also sent to ``structlog.get_logger()`` so they stay readable on the console.
+Records are rendered here, once each: ``ts`` and ``event`` first, then the fields in the order
+given, by one precompiled stdlib JSON encoder (compact, NaN-free: non-finite floats become
+``null``), and written with one unbuffered ``write`` per line, so no line is ever held in a
+buffer. ``rx``/``tx`` lines, the bulk of a log, are formatted without the encoder. Warnings
+and faults are also sent to ``structlog.get_logger()`` so they stay readable on the console.
 
 Imports: stdlib and structlog only.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -57,16 +60,22 @@ def _clean(obj: Any) -> Any:
     return str(obj)
 
 
-def _dumps(event_dict: dict[str, Any]) -> str:
+#: one encoder for every line (``json.dumps`` with options builds a new one per call)
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_isfinite = math.isfinite
+_float_repr = float.__repr__
+
+
+def _plain_text(text: str) -> bool:
+    """JSON would write ``text`` between quotes unchanged (printable ASCII, no quote/escape)."""
+    return text.isascii() and text.isprintable() and '"' not in text and "\\" not in text
+
+
+def _dumps(event_dict: Mapping[str, Any]) -> str:
     try:
-        return json.dumps(event_dict, separators=(",", ":"), allow_nan=False)
-    except (TypeError, ValueError):
-        return json.dumps(_clean(event_dict), separators=(",", ":"), allow_nan=False)
-
-
-def _serialize(event_dict: dict[str, Any], **_kw: Any) -> str:
-    """``JSONRenderer`` serializer: compact, NaN-free (see :func:`_dumps`)."""
-    return _dumps(event_dict)
+        return _ENCODE(event_dict)
+    except (TypeError, ValueError):  # NaN/inf, numpy scalars, bytes...: the careful path
+        return _ENCODE(_clean(dict(event_dict)))
 
 
 def part_path(path: pathlib.Path, part: int) -> pathlib.Path:
@@ -75,7 +84,7 @@ def part_path(path: pathlib.Path, part: int) -> pathlib.Path:
 
 
 class _LineSink:
-    """The structlog "logger" behind the field log: one flushed line per call, rotation."""
+    """Where the field log's lines go: one unbuffered ``write`` per line, and rotation."""
 
     def __init__(self, path: pathlib.Path, rotate_bytes: int,
                  on_rotate: Callable[[int], str]) -> None:
@@ -83,7 +92,7 @@ class _LineSink:
         self._rotate_bytes = rotate_bytes
         self._on_rotate = on_rotate
         self._part = 0
-        self._fh = open(path, "w", encoding="utf-8")  # noqa: SIM115 (closed in close())
+        self._fh: io.FileIO | None = io.FileIO(path, "w")
         self._size = 0
         self.lines = 0
 
@@ -96,22 +105,24 @@ class _LineSink:
             return
         if self._rotate_bytes and self._size >= self._rotate_bytes:
             self._rotate()
-        data = line + "\n"
-        self._fh.write(data)
-        self._fh.flush()
-        self._size += len(data)
+        self._size += self._put(line)
         self.lines += 1
+
+    def _put(self, line: str) -> int:
+        assert self._fh is not None
+        data = (line + "\n").encode("utf-8")
+        n = self._fh.write(data) or 0  # unbuffered: the line is in the file when this returns
+        while n < len(data):  # a short write (signal, nearly full disk): write the rest
+            n += self._fh.write(data[n:]) or 0
+        return len(data)
 
     def _rotate(self) -> None:
         assert self._fh is not None
         self._fh.close()
         self._part += 1
-        self._fh = open(part_path(self._path, self._part), "w", encoding="utf-8")  # noqa: SIM115
+        self._fh = io.FileIO(part_path(self._path, self._part), "w")
         self._size = 0
-        header = self._on_rotate(self._part)
-        self._fh.write(header + "\n")
-        self._fh.flush()
-        self._size += len(header) + 1
+        self._size += self._put(self._on_rotate(self._part))
 
     def fsync(self) -> None:
         if self._fh is not None:
@@ -119,7 +130,6 @@ class _LineSink:
 
     def close(self) -> None:
         if self._fh is not None:
-            self._fh.flush()
             self._fh.close()
             self._fh = None
 
@@ -160,10 +170,6 @@ class FieldLog:
             self._sink = _LineSink(self.path, rotate_bytes, self._header_line)
         except OSError as exc:
             raise FieldLogError(f"{self.path}: cannot create the field log: {exc}") from exc
-        self._log = structlog.wrap_logger(
-            self._sink, processors=[self._stamp,
-                                    structlog.processors.JSONRenderer(serializer=_serialize)],
-            wrapper_class=structlog.BoundLogger, cache_logger_on_first_use=False)
         self._sink.msg(self._header_line(0))
         self.closed = False
 
@@ -173,13 +179,6 @@ class FieldLog:
             yield part_path(self.path, n)
             n += 1
 
-    # structlog processors -----------------------------------------------------------
-    def _stamp(self, _logger: Any, _name: str, event_dict: dict[str, Any]) -> dict[str, Any]:
-        event = event_dict.pop("event")
-        out = {"ts": round(self._wall(), 6), "event": event}
-        out.update(event_dict)
-        return out
-
     def _header_line(self, part: int) -> str:
         return _dumps({"ts": round(self._wall(), 6), "event": "header", "schema": LOG_SCHEMA,
                        "schema_version": LOG_SCHEMA_VERSION, "part": part})
@@ -188,7 +187,25 @@ class FieldLog:
     def write(self, event: str, **fields: Any) -> None:
         """Write one record (``event`` plus fields); a no-op after :meth:`close`."""
         if not self.closed:
-            self._log.msg(event, **fields)
+            self._record(event, fields)
+
+    def _record(self, event: str, fields: Mapping[str, Any]) -> None:
+        rec = {"ts": round(self._wall(), 6), "event": event}
+        rec.update(fields)
+        self._sink.msg(_dumps(rec))
+
+    def _packet(self, event: str, t: float, raw: bytes, type_name: str) -> None:
+        if self.closed:
+            return
+        ts = round(self._wall(), 6)
+        if (type(t) is float and type(ts) is float and _isfinite(t) and _isfinite(ts)
+                and _plain_text(type_name)):
+            # the same bytes the encoder would write, without building a dict
+            self._sink.msg(f'{{"ts":{_float_repr(ts)},"event":"{event}","t":{_float_repr(t)},'
+                           f'"hex":"{raw.hex()}","type":"{type_name}"}}')
+        else:
+            self._sink.msg(_dumps({"ts": ts, "event": event, "t": t, "hex": raw.hex(),
+                                   "type": type_name}))
 
     def session(self, *, version: str, config: Mapping[str, Any],
                 identity: Mapping[str, Any] | None, robot_config: Mapping[str, Any] | None,
@@ -198,14 +215,15 @@ class FieldLog:
 
     def rx(self, t: float, raw: bytes, type_name: str) -> None:
         if self.packets:
-            self.write("rx", t=t, hex=raw.hex(), type=type_name)
+            self._packet("rx", t, raw, type_name)
 
     def tx(self, t: float, raw: bytes, type_name: str) -> None:
         if self.packets:
-            self.write("tx", t=t, hex=raw.hex(), type=type_name)
+            self._packet("tx", t, raw, type_name)
 
     def tick(self, record: Mapping[str, Any]) -> None:
-        self.write("tick", **record)
+        if not self.closed:
+            self._record("tick", record)
 
     def warning(self, kind: str, message: str, t: float | None = None, **fields: Any) -> None:
         self.write("warning", kind=kind, message=message, t=t, **fields)

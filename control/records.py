@@ -10,8 +10,9 @@ Imports: stdlib only.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 __all__ = ["LoopSummary", "TickRecord", "TimingStats", "percentile"]
@@ -78,10 +79,15 @@ class TickRecord:
         return bool(self.clamps)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict (``clamps`` as a list)."""
-        d = asdict(self)
+        """Plain JSON-ready dict in field order (``clamps`` as a list); every field is a
+        scalar, so no deep copy (``dataclasses.asdict``) is needed."""
+        d = dict(zip(_TICK_FIELDS, _tick_values(self)))
         d["clamps"] = list(self.clamps)
         return d
+
+
+_TICK_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(TickRecord))
+_tick_values = operator.attrgetter(*_TICK_FIELDS)
 
 
 def percentile(sorted_values: list[float], q: float) -> float:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import operator
+from collections.abc import Callable
 from typing import IO, Any
 
 __all__ = ["SCHEMA", "TruthLog", "truth_snapshot"]
@@ -31,6 +33,20 @@ def _plain(v: Any) -> Any:
     return v
 
 
+#: dataclass type -> (field names, their getter): looked up once per type, not per tick
+_GETTERS: dict[type, tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]]] = {}
+_isfinite = math.isfinite
+
+
+def _getter(cls: type) -> tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]]:
+    g = _GETTERS.get(cls)
+    if g is None:
+        names = tuple(f.name for f in dataclasses.fields(cls))
+        get = operator.attrgetter(*names)
+        g = _GETTERS[cls] = (names, (lambda o: (get(o),)) if len(names) == 1 else get)
+    return g
+
+
 def truth_snapshot(firmware: Any) -> dict[str, Any]:
     """Plant truth + firmware state at ``firmware.now`` (flat dict, SI units)."""
     snap: dict[str, Any] = {"t_s": firmware.now}
@@ -38,14 +54,21 @@ def truth_snapshot(firmware: Any) -> dict[str, Any]:
     truth = getattr(plant, "truth", None)
     if callable(truth):
         t = truth()
-        if dataclasses.is_dataclass(t):
-            t = {f.name: getattr(t, f.name) for f in dataclasses.fields(t)}
-        if isinstance(t, dict):
+        if dataclasses.is_dataclass(t) and not isinstance(t, type):
+            names, get = _getter(type(t))
+            for k, v in zip(names, get(t)):
+                # bools and ints pass as they are; only floats may need the NaN rule
+                snap[k] = (v if _isfinite(v) else None) if type(v) is float else \
+                    v if type(v) in (bool, int, str) else _plain(v)
+        elif isinstance(t, dict):
             snap.update({k: _plain(v) for k, v in t.items()})
     snap.update(t_s=firmware.now, motors_enabled=firmware.motors_enabled,
                 session=firmware.state.value, watchdog=firmware.watchdog_tripped,
                 estop=firmware.estop_pressed)
     return snap
+
+
+_ENCODE = json.JSONEncoder(separators=(",", ":")).encode
 
 
 class TruthLog:
@@ -68,7 +91,7 @@ class TruthLog:
     def write(self, snap: dict[str, Any]) -> None:
         if self.lines == 0:
             snap = {"schema": SCHEMA, **snap}
-        self.stream.write(json.dumps(snap, separators=(",", ":")) + "\n")
+        self.stream.write(_ENCODE(snap) + "\n")
         self.stream.flush()
         self.lines += 1
 
