@@ -66,9 +66,14 @@ class Decoder:
 
     ``rejected`` counts rejections by reason: ``bad_header``, ``bad_checksum``, ``bad_length``,
     ``truncated``. ``accepted`` counts packets returned.
+
+    Speed (issue 14): the buffer is scanned with ``bytearray.find`` for the header, each packet
+    is copied out once through a ``memoryview``, and the checksum is summed over strided slices
+    in C. While a packet is incomplete the decoder remembers how many bytes it still needs
+    (``_need``) and only appends, so bytes fed one at a time cost one comparison each.
     """
 
-    __slots__ = ("_buf", "_last_rx", "accepted", "inter_byte_timeout_s", "rejected")
+    __slots__ = ("_buf", "_last_rx", "_need", "accepted", "inter_byte_timeout_s", "rejected")
 
     def __init__(self, inter_byte_timeout_s: float = 0.1) -> None:
         self.inter_byte_timeout_s = inter_byte_timeout_s
@@ -76,6 +81,7 @@ class Decoder:
         self.accepted = 0
         self._buf = bytearray()
         self._last_rx: float | None = None
+        self._need = 1  # parse again once the buffer holds this many bytes
 
     @property
     def pending(self) -> int:
@@ -86,22 +92,22 @@ class Decoder:
         """Forget any partial packet (e.g. after a baud change); counters are kept."""
         self._buf.clear()
         self._last_rx = None
+        self._need = 1
 
     def feed(self, data: bytes | bytearray | memoryview, now: float | None = None) -> list[Packet]:
         """Add received bytes (arrived at monotonic time ``now``); return the complete packets."""
         out: list[Packet] = []
-        if (
-            now is not None
-            and self._buf
-            and self._last_rx is not None
-            and now - self._last_rx > self.inter_byte_timeout_s
-        ):
-            self._parse(out, flush=True)
-        if data:
-            if now is not None:
+        buf = self._buf
+        if now is not None:
+            if (buf and self._last_rx is not None
+                    and now - self._last_rx > self.inter_byte_timeout_s):
+                self._parse(out, flush=True)
+            if data:
                 self._last_rx = now  # time of the last *byte*; empty feeds do not reset it
-            self._buf += data
-            self._parse(out, flush=False)
+        if data:
+            buf += data
+            if len(buf) >= self._need:  # below it, parsing would stop where it stopped before
+                self._parse(out, flush=False)
         return out
 
     def _parse(self, out: list[Packet], flush: bool) -> None:
@@ -109,53 +115,65 @@ class Decoder:
         # counted under that candidate's reason, so they are not also counted as bad_header.
         buf = self._buf
         rejected = self.rejected
+        find = buf.find
         n_buf = len(buf)
         i = 0
         quiet = 0
         dropped_partial = False
-        while True:
-            j = buf.find(HEADER, i)
-            if j < 0:
-                # Keep a trailing lone FA: it may be the first header byte of the next packet.
-                end = n_buf - 1 if (n_buf > i and buf[-1] == 0xFA and not flush) else n_buf
-                if end > max(i, quiet):
+        accepted = 0
+        with memoryview(buf) as view:
+            while True:
+                j = find(HEADER, i)
+                if j < 0:
+                    # Keep a trailing lone FA: it may be the first header byte of the next one.
+                    end = n_buf - 1 if (n_buf > i and buf[-1] == 0xFA and not flush) else n_buf
+                    if end > i and end > quiet:
+                        rejected["bad_header"] += 1
+                    i = end
+                    break
+                if j > i and j > quiet:
                     rejected["bad_header"] += 1
-                i = end
-                break
-            if j > max(i, quiet):
-                rejected["bad_header"] += 1
-            if j + 3 > n_buf:
-                if flush:
-                    dropped_partial = True
-                    i = n_buf
-                else:
-                    i = j
-                break
-            count = buf[j + 2]
-            if count < MIN_COUNT:
-                rejected["bad_length"] += 1
-                quiet = j + 3
-                i = j + 2
-                continue
-            end = j + 3 + count
-            if end > n_buf:
-                if flush:
-                    dropped_partial = True
-                    quiet = n_buf
+                if j + 3 > n_buf:
+                    if flush:
+                        dropped_partial = True
+                        i = n_buf
+                    else:
+                        i = j
+                    break
+                count = buf[j + 2]
+                if count < MIN_COUNT:
+                    rejected["bad_length"] += 1
+                    quiet = j + 3
                     i = j + 2
                     continue
-                i = j
-                break
-            body = bytes(buf[j + 3 : end - 2])
-            if checksum(body) != (buf[end - 2] << 8 | buf[end - 1]):
-                rejected["bad_checksum"] += 1
-                quiet = max(quiet, end)
-                i = j + 2
-                continue
-            out.append(Packet(body[0], body[1:], bytes(buf[j:end])))
-            self.accepted += 1
-            i = end
+                end = j + 3 + count
+                if end > n_buf:
+                    if flush:
+                        dropped_partial = True
+                        quiet = n_buf
+                        i = j + 2
+                        continue
+                    i = j
+                    break
+                raw = bytes(view[j:end])
+                # checksum (spec §1.3, as arcos.checksum) over body = raw[3:count+1]
+                even = 3 + ((count - 2) & ~1)
+                ck = ((sum(raw[3:even:2]) << 8) + sum(raw[4:even:2])) & 0xFFFF
+                if count & 1:  # odd body length
+                    ck ^= raw[count]
+                if ck != (raw[count + 1] << 8 | raw[count + 2]):
+                    rejected["bad_checksum"] += 1
+                    if end > quiet:
+                        quiet = end
+                    i = j + 2
+                    continue
+                out.append(Packet(raw[3], raw[4 : count + 1], raw))
+                accepted += 1
+                i = end
+        self.accepted += accepted
         if dropped_partial:
             rejected["truncated"] += 1
         if i:
             del buf[:i]
+        n = len(buf)  # what is left starts with a header (n >= 2) or is at most a lone FA
+        self._need = (buf[2] + 3 if n >= 3 else 3) if n >= 2 else n + 1

@@ -112,6 +112,7 @@ KEEPALIVE_FRACTION = 0.9  # send at 0.9 × keepalive_s of silence so the gap sta
 
 WMS2 = b"WMS2\r"  # old radio-modem wake-up ARIA writes on serial links (§4.2 step 1)
 RESET_TYPES = frozenset((PacketType.RESET_FE, PacketType.RESET_FF))
+_SIP_TYPE_BYTES = frozenset(int(t) for t in SIP_TYPES)  # plain ints: the cheapest membership
 
 
 class State(enum.Enum):
@@ -478,6 +479,11 @@ class Connection:
         st = self.state
         decoded = self._decode(pkt)
         out.append(PacketReceived(pkt, decoded, now))  # every valid packet, for logging hooks
+        if st is State.CONNECTED and pkt.type in _SIP_TYPE_BYTES:  # the steady state, first
+            self._last_sip = now
+            self.stats.sips += 1
+            out.append(SipReceived(decoded, pkt, now))
+            return
         if st in (State.INIT, State.SYNC_PAUSE, State.OPEN_PAUSE):
             self.stats.ignored_packets += 1  # stale input / late replies: drained
             return

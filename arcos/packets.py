@@ -405,6 +405,27 @@ def decode_sim_laser(packet_type: int, payload: bytes) -> SimLaserPacket:
 
 def decode_sip(sip_type: int, payload: bytes) -> Sip:
     """Decode a SIP payload (bytes after the type byte) as ARIA's ``processMotorPacket``."""
+    n_payload = len(payload)
+    if n_payload >= _SIP_FIXED_SIZE:
+        # Fast path, the same values as the field-by-field reader below: the fixed part and
+        # the sonar pairs with precompiled structs, then the tail groups that are whole.
+        fixed = _SIP_FIXED_STRUCT.unpack_from(payload)
+        n = fixed[-1]
+        pos = _SIP_FIXED_SIZE
+        end = pos + 3 * n
+        if end <= n_payload:
+            sonar = tuple(_SONAR_PAIR.iter_unpack(memoryview(payload)[pos:end]))
+            pos = end
+            rest = n_payload - pos
+            if rest == 0:
+                return Sip(sip_type, *fixed[:-1], sonar)
+            k = _TAIL_WHOLE.get(rest)
+            if k is not None:
+                return Sip(sip_type, *fixed[:-1], sonar, *_TAIL_STRUCTS[k].unpack_from(payload, pos))
+    return _decode_sip_slow(sip_type, payload)
+
+
+def _decode_sip_slow(sip_type: int, payload: bytes) -> Sip:
     r = _Reader(payload)
     values: dict[str, object] = {"type": sip_type}
     for name, kind in _SIP_FIXED:
@@ -422,6 +443,20 @@ def decode_sip(sip_type: int, payload: bytes) -> Sip:
         for name, kind in group:
             values[name] = r.num(kind)
     return Sip(**values)  # type: ignore[arg-type]
+
+
+_STRUCT_CODE = {"u8": "B", "i8": "b", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
+#: fixed SIP fields + the sonar count byte
+_SIP_FIXED_STRUCT = struct.Struct("<" + "".join(_STRUCT_CODE[k] for _, k in _SIP_FIXED) + "B")
+_SIP_FIXED_SIZE = _SIP_FIXED_STRUCT.size
+#: the first k tail groups, for k = 1..len(SIP_TAIL_GROUPS)
+_TAIL_STRUCTS: dict[int, struct.Struct] = {
+    k: struct.Struct("<" + "".join(_STRUCT_CODE[kind] for g in SIP_TAIL_GROUPS[:k]
+                                   for _, kind in g))
+    for k in range(1, len(SIP_TAIL_GROUPS) + 1)}
+#: bytes after the sonar readings -> how many whole tail groups they are (exact sizes only)
+_TAIL_WHOLE: dict[int, int] = {st.size: k for k, st in _TAIL_STRUCTS.items()}
+_SONAR_PAIR = struct.Struct("<BH")  # (number u8, range u16)
 
 
 def decode_config(payload: bytes) -> ConfigPacket:

@@ -20,6 +20,7 @@ else ARIA's rule ``w = (R − L)/2 × DiffConvFactor`` (rad/s, with L, R in mm/s
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -201,6 +202,26 @@ class RobotState:
     moving: bool = False
 
 
+class _NumbersCache:
+    """The last params object's ``sonar_numbers`` (a property building a frozenset), so it is
+    computed once per robot, not once per SIP. Params are frozen, so identity is enough."""
+
+    __slots__ = ("numbers", "params")
+
+    def __init__(self) -> None:
+        self.params: object = None
+        self.numbers: Collection[int] | None = None
+
+    def of(self, params: _Params) -> Collection[int] | None:
+        if self.params is not params:
+            self.numbers = getattr(params, "sonar_numbers", None)
+            self.params = params
+        return self.numbers
+
+
+_sonar_numbers = _NumbersCache().of
+
+
 def sip_to_state(sip: Sip, params: _Params, unwrapper: OdometryUnwrapper,
                  t_s: float) -> RobotState:
     """Convert a decoded SIP with the robot's parameters (updates ``unwrapper``)."""
@@ -218,9 +239,12 @@ def sip_to_state(sip: Sip, params: _Params, unwrapper: OdometryUnwrapper,
         battery_v = sip.battery_dv / 10.0
     sb = sip.stall_bumpers & 0xFFFF
     low, high = sb & 0xFF, sb >> 8
-    numbers = getattr(params, "sonar_numbers", None)
+    numbers = _sonar_numbers(params)
     rng_m = params.range_conv / 1000.0
-    sonar_m = {n: r * rng_m for n, r in sip.sonar if numbers is None or n in numbers}
+    if numbers is None:
+        sonar_m = {n: r * rng_m for n, r in sip.sonar}
+    else:
+        sonar_m = {n: r * rng_m for n, r in sip.sonar if n in numbers}
     flags = sip.flags & 0xFFFF
     return RobotState(
         t_s=t_s,
