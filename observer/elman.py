@@ -178,6 +178,17 @@ class ElmanConfig:
         return cls(**d)
 
 
+def _flat_views(shapes: tuple[tuple[int, ...], ...]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """One zeroed float64 buffer and a contiguous view of each shape into it, in order."""
+    sizes = [math.prod(sh) for sh in shapes]
+    flat = np.zeros(sum(sizes))
+    views, pos = [], 0
+    for sh, n in zip(shapes, sizes):
+        views.append(flat[pos : pos + n].reshape(sh))
+        pos += n
+    return flat, views
+
+
 class ElmanNetwork:
     """Elman network trained online (see the module docstring for the equations).
 
@@ -192,24 +203,16 @@ class ElmanNetwork:
         self.scale = np.empty(no)
         self.scale[:] = cfg.output_scale
         self._inv_scale = 1.0 / self.scale
-        # parameters
-        self.W_s = np.zeros((nh, ni))
-        self.W_c = np.zeros((nh, nh))
-        self.b_h = np.zeros(nh)
-        self.W_o = np.zeros((no, nh))
-        self.b_o = np.zeros(no)
-        # momentum buffers (previous update)
-        self._dW_s = np.zeros_like(self.W_s)
-        self._dW_c = np.zeros_like(self.W_c)
-        self._db_h = np.zeros_like(self.b_h)
-        self._dW_o = np.zeros_like(self.W_o)
-        self._db_o = np.zeros_like(self.b_o)
-        # gradient buffers (negative gradients)
-        self._gW_s = np.zeros_like(self.W_s)
-        self._gW_c = np.zeros_like(self.W_c)
-        self._gb_h = np.zeros_like(self.b_h)
-        self._gW_o = np.zeros_like(self.W_o)
-        self._gb_o = np.zeros_like(self.b_o)
+        # parameters, momentum (previous update) and negative gradients: each set is views
+        # into one flat buffer (W_s, W_c, b_h, W_o, b_o in that order), so the update is four
+        # element-wise numpy calls over the buffer instead of four per array (same numbers)
+        shapes = ((nh, ni), (nh, nh), (nh,), (no, nh), (no,))
+        self._theta, (self.W_s, self.W_c, self.b_h, self.W_o, self.b_o) = _flat_views(shapes)
+        self._dtheta, (self._dW_s, self._dW_c, self._db_h, self._dW_o, self._db_o) = \
+            _flat_views(shapes)
+        self._gtheta, (self._gW_s, self._gW_c, self._gb_h, self._gW_o, self._gb_o) = \
+            _flat_views(shapes)
+        self._g_hidden = self._gtheta[: nh * ni + nh * nh + nh]  # gW_s, gW_c, gb_h
         self._tW_s = np.zeros_like(self.W_s)
         self._tW_c = np.zeros_like(self.W_c)
         # per-step scratch
@@ -244,13 +247,6 @@ class ElmanNetwork:
         self._a_min = np.array(-_A_MAX)
         self._alpha = np.array(cfg.learning_rate)
         self._beta = np.array(cfg.momentum)
-        self._update_sets = (
-            (self.W_s, self._dW_s, self._gW_s),
-            (self.W_c, self._dW_c, self._gW_c),
-            (self.b_h, self._db_h, self._gb_h),
-            (self.W_o, self._dW_o, self._gW_o),
-            (self.b_o, self._db_o, self._gb_o),
-        )
         self.initialize()
 
     # ------------------------------------------------------------------ state
@@ -358,9 +354,7 @@ class ElmanNetwork:
         np.subtract(ones, h_row, out=tmp)
         tmp *= h_row
         d_h *= tmp
-        self._gW_s.fill(0.0)
-        self._gW_c.fill(0.0)
-        self._gb_h.fill(0.0)
+        self._g_hidden.fill(0.0)
         idx = head
         n = self._n_hist
         for j in range(n):
@@ -389,12 +383,11 @@ class ElmanNetwork:
         loss = self.compute_gradients(target)
         alpha = self._alpha
         alpha.fill(self.learning_rate_now())
-        beta = self._beta
-        for w, dw, g in self._update_sets:
-            dw *= beta
-            g *= alpha
-            dw += g
-            w += dw
+        dw, g = self._dtheta, self._gtheta
+        dw *= self._beta
+        g *= alpha
+        dw += g
+        self._theta += dw
         self.train_steps += 1
         self.last_loss = loss
         sched = self.config.schedule
