@@ -17,6 +17,7 @@ Decoded field values are raw wire units; SI conversion lives in :mod:`arcos.unit
 
 from __future__ import annotations
 
+import operator
 import struct
 from dataclasses import dataclass
 
@@ -457,6 +458,16 @@ _TAIL_STRUCTS: dict[int, struct.Struct] = {
 #: bytes after the sonar readings -> how many whole tail groups they are (exact sizes only)
 _TAIL_WHOLE: dict[int, int] = {st.size: k for k, st in _TAIL_STRUCTS.items()}
 _SONAR_PAIR = struct.Struct("<BH")  # (number u8, range u16)
+_SIP_TYPE_BYTES = frozenset((int(PacketType.SIP_STOPPED), int(PacketType.SIP_MOVING)))
+#: type byte + fixed fields (counters as u16, wrapped by the caller) + sonar count
+_SIP_HEAD_STRUCT = struct.Struct(
+    "<B" + "".join("H" if name in _SIP_COUNTERS else _STRUCT_CODE[k] for name, k in _SIP_FIXED)
+    + "B")
+_TAIL_NAMES = tuple(name for g in SIP_TAIL_GROUPS for name, _ in g)
+_tail_values = operator.attrgetter(*_TAIL_NAMES)
+#: fields in the first k tail groups
+_TAIL_LEN = {k: sum(len(g) for g in SIP_TAIL_GROUPS[:k])
+             for k in range(1, len(SIP_TAIL_GROUPS) + 1)}
 
 
 def decode_config(payload: bytes) -> ConfigPacket:
@@ -495,6 +506,29 @@ def encode_sip(sip: Sip, max_sonar: int | None = None) -> bytes:
     At most ``max_sonar`` sonar pairs are packed (default: all); the count byte is always the
     number of pairs actually packed.
     """
+    pairs = sip.sonar if max_sonar is None else sip.sonar[: max(0, max_sonar)]
+    if sip.type in _SIP_TYPE_BYTES and len(pairs) <= 255:
+        # Fast path: precompiled structs. Any value that does not fit (struct.error) goes
+        # through the field-by-field encoder below, which names the field.
+        try:
+            out = [_SIP_HEAD_STRUCT.pack(sip.type, sip.xpos & 0xFFFF, sip.ypos & 0xFFFF,
+                                         sip.th_counts & 0xFFFF, sip.left_vel, sip.right_vel,
+                                         sip.battery_dv, sip.stall_bumpers, sip.control,
+                                         sip.flags, sip.compass, len(pairs))]
+            out.extend(_SONAR_PAIR.pack(num, rng) for num, rng in pairs)
+            tail = _tail_values(sip)
+            for k in range(len(SIP_TAIL_GROUPS), 0, -1):
+                vals = tail[: _TAIL_LEN[k]]
+                if None not in vals:
+                    out.append(_TAIL_STRUCTS[k].pack(*vals))
+                    break
+            return encode_packet(b"".join(out))
+        except struct.error:
+            pass
+    return _encode_sip_slow(sip, pairs)
+
+
+def _encode_sip_slow(sip: Sip, pairs: tuple[tuple[int, int], ...]) -> bytes:
     if sip.type not in (PacketType.SIP_STOPPED, PacketType.SIP_MOVING):
         raise ProtocolError("SIP type must be 0x32 or 0x33 (§5.1)", expected="0x32 or 0x33",
                             found=sip.type)
@@ -505,7 +539,6 @@ def encode_sip(sip: Sip, max_sonar: int | None = None) -> bytes:
             out += struct.pack("<H", value & 0xFFFF)
         else:
             out += _pack(kind, value, name)
-    pairs = sip.sonar if max_sonar is None else sip.sonar[: max(0, max_sonar)]
     if len(pairs) > 255:
         raise ProtocolError("too many sonar readings for one SIP", expected="<= 255",
                             found=len(pairs))

@@ -56,10 +56,15 @@ def truth_snapshot(firmware: Any) -> dict[str, Any]:
         t = truth()
         if dataclasses.is_dataclass(t) and not isinstance(t, type):
             names, get = _getter(type(t))
-            for k, v in zip(names, get(t)):
-                # bools and ints pass as they are; only floats may need the NaN rule
-                snap[k] = (v if _isfinite(v) else None) if type(v) is float else \
-                    v if type(v) in (bool, int, str) else _plain(v)
+            values = get(t)
+            try:  # the usual case: every value a finite float or a bool, taken as it is
+                plain = all(map(_isfinite, values))
+            except TypeError:  # a str, tuple, numpy scalar...: value by value
+                plain = False
+            if plain:
+                snap.update(zip(names, values))
+            else:
+                snap.update({k: _plain(v) for k, v in zip(names, values)})
         elif isinstance(t, dict):
             snap.update({k: _plain(v) for k, v in t.items()})
     snap.update(t_s=firmware.now, motors_enabled=firmware.motors_enabled,
