@@ -9,21 +9,32 @@
   the field log (every rx/tx packet and tick) and without any log; the CPU difference divided
   by the ticks. The simulator's cost is identical in both runs and cancels.
 
+- ``daemon_cpu_per_cycle_window``: as the issue measures it: ``powerbot run`` (linearizing,
+  ENN, full field log with packet hex) against a separate ``powerbot sim --link`` over a pty,
+  its CPU read from ``/proc`` over a window of ``WINDOW_S`` in the middle of the run, per
+  100 ms cycle. With ``POWERBOT_ARIA`` set, ARIA's ``simpleMotionCommands`` runs against a
+  second ``powerbot sim`` in the same window, and the ratio ours / ARIA's is printed;
+  without it, a line says that no ratio was possible.
+
 Run: ``.venv/bin/python -m benchmarks daemon``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import subprocess
 import sys
 import tempfile
 import time
 
+from benchmarks import _peers
+
 RT_SECONDS = 8.0
 LOCKSTEP_SECONDS = 60.0
 REPEATS = 3
+WINDOW_S = float(os.environ.get("POWERBOT_BENCH_WINDOW_S", "20"))
 
 
 def _realtime(period_s: float, tmp: pathlib.Path) -> tuple[float, float, int]:
@@ -63,18 +74,76 @@ def _lockstep_cpu(period_s: float, log_path: pathlib.Path | None) -> tuple[float
     return cpu, out.summary["ticks"], lines
 
 
+def _window_run(tmp: pathlib.Path, aria: pathlib.Path | None) -> tuple[float, float | None]:
+    """(our CPU ms per 100 ms cycle, ARIA's or None) over one shared window."""
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        sim, _ = _peers.start_sim("--link", str(tmp / "robot"))
+        procs.append(sim)
+        ours = subprocess.Popen(
+            [sys.executable, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+             str(tmp / "robot"), "--trajectory", "seed000-circle-compact", "--duration",
+             str(WINDOW_S + 10.0), "--log", str(tmp / "window.jsonl"), "--force"],
+            cwd=_peers.ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+        procs.append(ours)
+        peer = None
+        if aria is not None:
+            sim2, _ = _peers.start_sim("--link", str(tmp / "robot2"))
+            procs.append(sim2)
+            peer = _peers.aria_program(aria, "simpleMotionCommands", "-rp", str(tmp / "robot2"))
+            procs.append(peer)
+        time.sleep(5.0)  # both connected and driving
+        c0 = _peers.cpu_s(ours.pid), _peers.cpu_s(peer.pid) if peer else 0.0
+        t0 = time.monotonic()
+        time.sleep(WINDOW_S)
+        cycles = (time.monotonic() - t0) / 0.1
+        c1 = _peers.cpu_s(ours.pid), _peers.cpu_s(peer.pid) if peer else 0.0
+        ours.wait(WINDOW_S + 30)
+        return (1e3 * (c1[0] - c0[0]) / cycles,
+                1e3 * (c1[1] - c0[1]) / cycles if peer is not None else None)
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                _peers.stop(p)
+
+
 def main() -> None:
     import structlog
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(40))  # errors only
     with tempfile.TemporaryDirectory() as d:
         tmp = pathlib.Path(d)
+        aria = _peers.find_aria()
+        ours_w, peer_w = [], []
+        for i in range(REPEATS):
+            sub = tmp / f"w{i}"
+            sub.mkdir()
+            o, p = _window_run(sub, aria)
+            ours_w.append(o)
+            if p is not None:
+                peer_w.append(p)
+        print(f"daemon_cpu_per_cycle_window: {min(ours_w):.3f} ms (powerbot run, linearizing, "
+              f"ENN, full log, /proc CPU over {WINDOW_S:g} s windows, min of {REPEATS}, range "
+              f"{min(ours_w):.3f}-{max(ours_w):.3f})")
+        if aria is not None and peer_w:
+            print(f"aria_cpu_per_cycle_window: {min(peer_w):.3f} ms (simpleMotionCommands, "
+                  f"same windows, range {min(peer_w):.3f}-{max(peer_w):.3f})")
+            ratios = [o / p for o, p in zip(ours_w, peer_w) if p > 0]
+            if ratios:
+                print(f"daemon_ratio_to_aria: {min(ratios):.1f} x (ours / ARIA per window, "
+                      f"range {min(ratios):.1f}-{max(ratios):.1f})")
+        else:
+            print("daemon_ratio_to_aria: " + _peers.no_ratio("ARIA", "POWERBOT_ARIA"))
+        per_tick = {}
         for hz, period in ((10, 0.1), (50, 0.02)):
             cpu, dur, ticks = _realtime(period, tmp)
+            per_tick[hz] = cpu / ticks
             print(f"daemon_cpu_per_tick_{hz}hz: {1e3 * cpu / ticks:.3f} ms "
                   f"(real time over a pty; {ticks} ticks, a {dur:.1f} s run incl. connect "
                   "and braking)")
             print(f"daemon_cpu_load_{hz}hz: {100 * cpu / dur:.1f} % of one core")
+        print(f"daemon_per_tick_50hz_over_10hz: {per_tick[50] / per_tick[10]:.2f} x "
+              "(goal <= 2)")
         for hz, period in ((10, 0.1), (50, 0.02)):
             with_log, without = [], []
             ticks = lines = 0

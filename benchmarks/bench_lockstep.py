@@ -5,9 +5,15 @@ Figures (``name: value unit``):
 
 * ``lockstep_rtf_client`` — simulated seconds per wall second, 60 s run, 100 ms SIPs, the
   project's ``ArcosClient`` attached through the lockstep transport sending VEL+RVEL every
-  100 ms (every byte through both codecs). Target >= 200x on the 2-core machine.
+  100 ms (every byte through both codecs). Goal >= 400x on the 2-core machine.
 * ``lockstep_rtf_robot_only`` — the same robot (plant + firmware, SIPs encoded) with nobody
-  reading: the ceiling the client overhead is measured against.
+  reading: the ceiling the client overhead is measured against. Goal >= 800x.
+* ``run_lockstep_rtf_full_log`` — ``powerbot run --lockstep`` of a 600 s circle (the compact
+  seed-000 circle, lengthened) with the full field log and the truth log: simulated seconds
+  per wall second of the whole command, and per CPU second (``cpu_s`` of its summary; on a
+  shared machine the CPU figure is the one that does not depend on the neighbours).
+  Goal >= 200x.
+* ``*_cpu`` variants — the same factors per CPU second of this process.
 * ``realtime_cpu_per_sim_s`` — CPU seconds (``time.process_time``) the real-time server
   process spends per simulated second, serving a pty to a client running in another process
   (so the client's CPU is not counted). Also as a percentage of one core.
@@ -22,6 +28,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import structlog
 
@@ -107,12 +114,51 @@ def realtime_cpu(duration_s: float = 5.0) -> tuple[float, float]:
     return (c1 - c0) / (t1 - t0), t1 - t0
 
 
+def _cpu_rtf(fn: Callable[[float], float], duration_s: float) -> tuple[float, float]:
+    """(wall real-time factor, CPU real-time factor) of one run of ``fn``."""
+    c0 = time.process_time()
+    wall = fn(duration_s)
+    return wall, duration_s / (time.process_time() - c0)
+
+
+def run_lockstep_rtf(duration_s: float = 600.0) -> tuple[float, float]:
+    """``powerbot run --lockstep`` with the full log: (wall, CPU) real-time factors."""
+    import json
+    import pathlib
+    import tempfile
+
+    src = pathlib.Path(ROOT, "etc", "trajectories", "seed000-circle-compact.yaml").read_text()
+    with tempfile.TemporaryDirectory() as d:
+        traj = pathlib.Path(d, "circle.yaml")
+        traj.write_text(src.replace("duration_s: 60.0", f"duration_s: {duration_s}")
+                        .replace("name: seed000-circle-compact", "name: bench-circle"))
+        log = pathlib.Path(d, "run.jsonl")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error",
+                        "run", "--lockstep", "--trajectory", str(traj), "--duration",
+                        str(duration_s), "--log", str(log), "--force"], cwd=ROOT, check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        last = json.loads(log.read_text().splitlines()[-1])
+    return duration_s / wall, duration_s / float(last["cpu_s"])
+
+
 def main() -> None:
     _quiet()
-    rtf = max(lockstep_rtf(60.0) for _ in range(2))
-    rtf_robot = max(lockstep_rtf_robot_only(60.0) for _ in range(2))
-    print(f"lockstep_rtf_client: {rtf:.0f} x (60 s run, 100 ms SIPs, ArcosClient attached)")
-    print(f"lockstep_rtf_robot_only: {rtf_robot:.0f} x (plant + firmware + SIP encoding)")
+    client = [_cpu_rtf(lockstep_rtf, 60.0) for _ in range(2)]
+    robot = [_cpu_rtf(lockstep_rtf_robot_only, 60.0) for _ in range(2)]
+    print(f"lockstep_rtf_client: {max(w for w, _ in client):.0f} x (60 s run, 100 ms SIPs, "
+          "ArcosClient attached; best of 2; goal 400)")
+    print(f"lockstep_rtf_client_cpu: {max(c for _, c in client):.0f} x (per CPU second)")
+    print(f"lockstep_rtf_robot_only: {max(w for w, _ in robot):.0f} x (plant + firmware + SIP "
+          "encoding; best of 2; goal 800)")
+    print(f"lockstep_rtf_robot_only_cpu: {max(c for _, c in robot):.0f} x (per CPU second)")
+    runs = [run_lockstep_rtf(600.0) for _ in range(2)]
+    print(f"run_lockstep_rtf_full_log: {max(w for w, _ in runs):.0f} x (powerbot run --lockstep, "
+          "600 s circle, field log + truth log, whole command incl. start-up; best of 2; "
+          "goal 200)")
+    print(f"run_lockstep_rtf_full_log_cpu: {max(c for _, c in runs):.0f} x (600 s / the run's "
+          "cpu_s)")
     cpu, span = realtime_cpu(5.0)
     print(f"realtime_cpu_per_sim_s: {cpu * 1000:.1f} ms/s ({cpu * 100:.1f} % of one core, "
           f"pty server, client in another process, {span:.1f} s sampled)")
