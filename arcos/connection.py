@@ -482,7 +482,8 @@ class Connection:
         if st is State.CONNECTED and pkt.type in _SIP_TYPE_BYTES:  # the steady state, first
             self._last_sip = now
             self.stats.sips += 1
-            out.append(SipReceived(decoded, pkt, now))
+            if isinstance(decoded, Sip):
+                out.append(SipReceived(decoded, pkt, now))
             return
         if st in (State.INIT, State.SYNC_PAUSE, State.OPEN_PAUSE):
             self.stats.ignored_packets += 1  # stale input / late replies: drained
