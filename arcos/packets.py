@@ -20,6 +20,7 @@ from __future__ import annotations
 import operator
 import struct
 from dataclasses import dataclass
+from itertools import chain
 
 from .codec import Packet, encode_packet
 from .constants import PacketType
@@ -458,6 +459,17 @@ _TAIL_STRUCTS: dict[int, struct.Struct] = {
 #: bytes after the sonar readings -> how many whole tail groups they are (exact sizes only)
 _TAIL_WHOLE: dict[int, int] = {st.size: k for k, st in _TAIL_STRUCTS.items()}
 _SONAR_PAIR = struct.Struct("<BH")  # (number u8, range u16)
+_SONAR_STRUCTS: dict[int, struct.Struct] = {}
+
+
+def _sonar_struct(n: int) -> struct.Struct:
+    """``n`` sonar pairs in one struct (cached per count)."""
+    st = _SONAR_STRUCTS.get(n)
+    if st is None:
+        st = _SONAR_STRUCTS[n] = struct.Struct("<" + "BH" * n)
+    return st
+
+
 _SIP_TYPE_BYTES = frozenset((int(PacketType.SIP_STOPPED), int(PacketType.SIP_MOVING)))
 #: type byte + fixed fields (counters as u16, wrapped by the caller) + sonar count
 _SIP_HEAD_STRUCT = struct.Struct(
@@ -515,7 +527,8 @@ def encode_sip(sip: Sip, max_sonar: int | None = None) -> bytes:
                                          sip.th_counts & 0xFFFF, sip.left_vel, sip.right_vel,
                                          sip.battery_dv, sip.stall_bumpers, sip.control,
                                          sip.flags, sip.compass, len(pairs))]
-            out.extend(_SONAR_PAIR.pack(num, rng) for num, rng in pairs)
+            if pairs:
+                out.append(_sonar_struct(len(pairs)).pack(*chain.from_iterable(pairs)))
             tail = _tail_values(sip)
             for k in range(len(SIP_TAIL_GROUPS), 0, -1):
                 vals = tail[: _TAIL_LEN[k]]

@@ -148,8 +148,9 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     moving = max(abs(left), abs(right)) >= PlantPort.REST_M_S   # quantisation/noise is not motion
     typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
     th_counts = _clip16(wrap_angle(th) / conv.angle_conv_rad)
-    pairs = tuple((n, max(0, min(65535, round(r * 1000.0 / conv.range_conv))))
-                  for n, r in sonar)
+    rc = conv.range_conv
+    pairs = tuple((n, v if 0 <= v <= 65535 else (0 if v < 0 else 65535))
+                  for n, v in ((n, round(r * 1000.0 / rc)) for n, r in sonar))
     stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0) | (bumpers & 0xFEFE)
     batt = max(0.0, battery_v)
     fields: dict[str, Any] = dict(
