@@ -49,6 +49,7 @@ def bench_sip_processing() -> None:
     sips = [_full_sip(k) for k in range(N_SIPS)]
     unwrap = OdometryUnwrapper()
     t0 = time.perf_counter()
+    c0 = time.process_time()
     now = t
     for data in sips:
         now += 0.1
@@ -57,9 +58,11 @@ def bench_sip_processing() -> None:
             if sip is not None:
                 sip_to_state(sip, params, unwrap, now)
     dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     print(f"client_sip_processing: {N_SIPS / dt:.0f} SIPs/s (137-byte PowerBot SIPs, decode + "
           f"state machine + SI; the wire at 115200 baud carries 84/s)")
     print(f"client_sip_cost: {dt / N_SIPS * 1e6:.1f} us/SIP")
+    print(f"client_sip_cost_cpu: {cpu / N_SIPS * 1e6:.1f} us/SIP (per CPU second; goal 15)")
 
 
 def bench_virtual_handshake() -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 
 from powerbot.arcos import commands
 from powerbot.arcos.codec import Decoder
@@ -51,13 +52,14 @@ def _chunks(data: bytes, rng: random.Random) -> list[bytes]:
     return out
 
 
-def _decode_rate(chunks: list[bytes]) -> tuple[float, int, dict[str, int]]:
+def _decode_rate(chunks: list[bytes], timer: Callable[[], float] = time.perf_counter
+                 ) -> tuple[float, int, dict[str, int]]:
     d = Decoder()
-    t0 = time.perf_counter()
+    t0 = timer()
     n = 0
     for i, c in enumerate(chunks):
         n += len(d.feed(c, now=i * 1e-3))
-    dt = time.perf_counter() - t0
+    dt = timer() - t0
     return n / dt, n, d.rejected
 
 
@@ -69,9 +71,12 @@ def main() -> None:
     print(f"wire_limit_115200_baud: {wire_sips:.0f} SIPs/s")
 
     clean = _stream(0.0, rng)
-    rate, n, rej = _decode_rate(_chunks(clean, rng))
+    chunks = _chunks(clean, rng)
+    rate, n, rej = _decode_rate(chunks)
     assert n == N_PACKETS, (n, rej)
     print(f"decode_clean: {rate:.0f} packets/s ({rate / wire_sips:.0f}x wire limit)")
+    cpu = max(_decode_rate(chunks, time.process_time)[0] for _ in range(3))
+    print(f"decode_clean_cpu: {cpu:.0f} packets/s (per CPU second, best of 3; goal 250000)")
 
     noisy = _stream(0.10, rng)
     frac = 1 - len(clean) / len(noisy)
@@ -82,6 +87,9 @@ def main() -> None:
     one_byte = [clean[i : i + 1] for i in range(137 * 2000)]
     rate, n, _ = _decode_rate(one_byte)
     print(f"decode_one_byte_per_feed: {rate:.0f} packets/s")
+    cpu = max(_decode_rate(one_byte, time.process_time)[0] for _ in range(3))
+    print(f"decode_one_byte_per_feed_cpu: {cpu:.0f} packets/s (per CPU second, best of 3; "
+          "goal 10000)")
 
     t0 = time.perf_counter()
     m = 50000
