@@ -90,7 +90,7 @@ def free_port() -> int:
 
 def start_sim(*args: str) -> tuple[subprocess.Popen[str], dict[str, object]]:
     """``powerbot sim ARGS`` as a child; returns it and its ``ready`` line."""
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error",
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error",
                              "sim", *args], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True)
     assert proc.stdout is not None

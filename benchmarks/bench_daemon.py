@@ -81,7 +81,7 @@ def _window_run(tmp: pathlib.Path, aria: pathlib.Path | None) -> tuple[float, fl
         sim, _ = _peers.start_sim("--link", str(tmp / "robot"))
         procs.append(sim)
         ours = subprocess.Popen(
-            [sys.executable, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+            [sys.executable, "-m", "powerbot.app.cli", "--log-level", "error", "run",
              str(tmp / "robot"), "--trajectory", "seed000-circle-compact", "--duration",
              str(WINDOW_S + 10.0), "--log", str(tmp / "window.jsonl"), "--force"],
             cwd=_peers.ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)

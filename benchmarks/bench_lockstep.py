@@ -134,7 +134,7 @@ def run_lockstep_rtf(duration_s: float = 600.0) -> tuple[float, float]:
                         .replace("name: seed000-circle-compact", "name: bench-circle"))
         log = pathlib.Path(d, "run.jsonl")
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error",
+        subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error",
                         "run", "--lockstep", "--trajectory", str(traj), "--duration",
                         str(duration_s), "--log", str(log), "--force"], cwd=ROOT, check=True,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -10,7 +10,7 @@ import dataclasses
 import json
 import math
 
-from powerbot.control.fieldlog import FieldLog, read_log, validate_log
+from powerbot.app.fieldlog import FieldLog, read_log, validate_log
 from powerbot.control.records import TickRecord
 
 
