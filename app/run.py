@@ -107,6 +107,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--laser", action="store_true",
                         help="ask the simulator for its laser after connecting (-90..90 deg "
                              "at 1 deg, 0x61 packets); the field log records them as rx")
+    parser.add_argument("--robot-variant", action="append", default=[], metavar="KIND[:VALUE]",
+                        help="embedded simulator only: make the simulated robot differ from "
+                             "the model, e.g. mobilesim, latency:2, payload:30, "
+                             "wheel-radius:-5 (sim/variants.py; docs/sim.md; repeatable)")
 
 
 def _preset_names() -> list[str]:
@@ -297,7 +301,8 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
 
 
 def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
-                       sim_map: str | None = None) -> tuple[Any, Callable[[PacketHooks], Any]]:
+                       sim_map: str | None = None, variants: list[str] | None = None
+                       ) -> tuple[Any, Callable[[PacketHooks], Any]]:
     """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
     fed by the firmware's tick hook, as in ``powerbot sim --truth-log``. ``sim_map`` is an
     ARIA map for its world (``sim.mapfile``; raises ``MapError``). It carries the param
@@ -320,7 +325,8 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
         pose = m.start_pose()
     robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, world=world,
                           initial_pose=pose, params=params,
-                          laser=SimLaser(LaserConfig.from_params(params), seed=cfg.sim.seed))
+                          laser=SimLaser(LaserConfig.from_params(params), seed=cfg.sim.seed),
+                          variants=variants or ())
     if sim_map is not None:
         robot.plant.reset_odometry()    # at the map's home, odometry 0 (as powerbot sim --map)
     if truth is not None:
@@ -372,7 +378,7 @@ class ChildSim:
     """A child ``powerbot sim`` on a pty; stopped (SIGTERM, then SIGKILL) on close."""
 
     def __init__(self, cfg: Config, faults: list[str], truth: pathlib.Path | None,
-                 sim_args: list[str] | None = None) -> None:
+                 sim_args: list[str] | None = None, variants: list[str] | None = None) -> None:
         # a symlink that follows the pty: a hangup makes a new pty, reconnects use the link
         self._dir = tempfile.mkdtemp(prefix="powerbot-sim-")
         link = os.path.join(self._dir, "robot")
@@ -383,6 +389,8 @@ class ChildSim:
         for f in faults:
             cmd += ["--fault", f]
         cmd += list(sim_args or ())
+        for v in variants or ():
+            cmd += ["--robot-variant", v]
         self.cmd = cmd
         # own process group: a terminal's SIGINT reaches us, and we stop the child last
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
@@ -468,6 +476,18 @@ def run(args: argparse.Namespace) -> int:
                 except ValueError as exc:
                     raise ConfigError("<command line>", "--sim-fault", "a fault spec",
                                       str(exc)) from exc
+        if args.robot_variant:
+            if cfg.link.url is not None:
+                raise ConfigError("<command line>", "--robot-variant",
+                                  "no URL (variants apply to the embedded simulator)",
+                                  cfg.link.url)
+            from powerbot.sim.variants import parse_variants
+
+            try:
+                parse_variants(args.robot_variant)
+            except ValueError as exc:
+                raise ConfigError("<command line>", "--robot-variant", "a robot variant",
+                                  str(exc)) from exc
     except ConfigError as exc:
         print(f"powerbot run: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -500,7 +520,7 @@ def run(args: argparse.Namespace) -> int:
 
                 truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
             clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth,
-                                                args.sim_map)
+                                                args.sim_map, list(args.robot_variant))
             extra["url"] = "lockstep"
             extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
@@ -511,7 +531,8 @@ def run(args: argparse.Namespace) -> int:
             if embedded:
                 try:
                     child = ChildSim(cfg, list(args.sim_fault), truth_path,
-                                     ["--map", args.sim_map] if args.sim_map else None)
+                                     ["--map", args.sim_map] if args.sim_map else None,
+                                     list(args.robot_variant))
                 except (OSError, ConnectionError) as exc:
                     flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
                     print(f"powerbot run: {exc}", file=sys.stderr)
@@ -529,6 +550,8 @@ def run(args: argparse.Namespace) -> int:
         if args.laser:
             connect = with_sim_laser(connect)
             extra["laser"] = dict(LASER_REQUEST)
+        if args.robot_variant:
+            extra["robot_variants"] = list(args.robot_variant)
         daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
                         make_controller=make_controller, make_velocity_source=make_source,
                         fieldlog=flog, should_stop=stop, progress=progress,

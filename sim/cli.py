@@ -91,6 +91,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                      help="Gaussian range noise, standard deviation in metres (default 0)")
     las.add_argument("--laser-range", type=float, default=32.0, metavar="M",
                      help="maximum laser range in metres (default 32)")
+    from .variants import help_text
+
+    p.add_argument("--robot-variant", action="append", default=[], metavar="KIND[:VALUE]",
+                   help="make the robot differ from the model (repeatable or comma-separated; "
+                        "docs/sim.md 'Robot variants'): " + help_text().replace("%", "%%"))
     f = parser.add_argument_group("faults and logs")
     f.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, e.g. drop:0.05, corrupt:0.01, delay:0.2, "
@@ -123,7 +128,12 @@ def run(args: argparse.Namespace) -> int:
                              quirks=parse_quirks(args.firmware_quirks))
         walls = [parse_wall(w) for w in args.wall]
         world_map = load_map(args.map) if args.map else None
-        faults = FaultInjector(args.fault, seed=args.seed)
+        from .lockstep import variant_faults
+        from .variants import parse_variants
+
+        parse_variants(args.robot_variant)
+        faults = FaultInjector([*args.fault, *variant_faults(args.robot_variant)],
+                               seed=args.seed)
         clock = ScaledClock(args.speed)
     except (FirmwareError, WorldError, FaultError, ValueError) as exc:
         print(f"powerbot sim: {exc}", file=sys.stderr)
@@ -141,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     params = load_firmware_params(cfg.subclass)
     try:
         plant = make_plant(args.physics, initial_pose=pose, seed=args.seed,
-                           dist_conv_mm=Conversions.from_params(params).dist_conv_mm)
+                           dist_conv_mm=Conversions.from_params(params).dist_conv_mm,
+                           variants=args.robot_variant, sip_cycle_s=cfg.sip_cycle_s)
     except SimError as exc:  # an unknown preset, a missing or malformed physics file
         print(f"powerbot sim: --physics: {exc}", file=sys.stderr)
         return 2
@@ -181,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     ready = {"event": "ready", **endpoint.describe(), "name": cfg.name,
              "subclass": cfg.subclass, "sip_cycle_s": cfg.sip_cycle_s, "speed": args.speed,
-             "quirks": sorted(cfg.quirks),
+             "quirks": sorted(cfg.quirks), "robot_variants": list(args.robot_variant),
              "pose": [round(pose[0], 4), round(pose[1], 4), round(math.degrees(pose[2]), 3)],
              "odometry_at_zero": odometry_at_zero}
     if world_map is not None:

@@ -10,6 +10,7 @@ Spec syntax: ``KIND[:VALUE][@START]`` with times in seconds from the start of th
     drop:0.05          drop each packet (either direction) with probability 0.05
     corrupt:0.01       flip one bit of a packet with probability 0.01 (checksum then fails)
     delay:0.2          deliver every robot->client packet 0.2 s late
+    jitter:0.02        deliver each robot->client packet 0..0.02 s late (uniform, order kept)
     sip-blackout:5@10  send no SIPs from t=10 s for 5 s (sessions stay open)
     hangup@12          hang up the pty / reset the TCP connection at t=12 s (one shot)
     stall-left@3       stall the left wheel from t=3 s (VALUE = duration, default forever)
@@ -17,7 +18,7 @@ Spec syntax: ``KIND[:VALUE][@START]`` with times in seconds from the start of th
     estop@4            press the e-stop button at t=4 s (VALUE = hold time, default forever)
     battery-low@2      battery reads low from t=2 s (VALUE = volts, default 0.8 x nominal)
 
-``drop``/``corrupt``/``delay`` accept ``@START`` too (active from START on). Every activation
+``drop``/``corrupt``/``delay``/``jitter`` accept ``@START`` too (active from START on). Every activation
 and expiry is logged through structlog with its simulated time (event ``fault``).
 
 Exceptions: :class:`FaultError` (a ``ValueError``) for a malformed spec.
@@ -43,6 +44,7 @@ KINDS: dict[str, str] = {
     "drop": "probability per packet",
     "corrupt": "probability per packet",
     "delay": "seconds of latency (robot->client)",
+    "jitter": "largest extra latency in seconds, uniform per packet (robot->client)",
     "sip-blackout": "duration in seconds",
     "hangup": "(none)",
     "stall-left": "duration in seconds (default: forever)",
@@ -50,7 +52,7 @@ KINDS: dict[str, str] = {
     "estop": "hold time in seconds (default: forever)",
     "battery-low": "volts (default 0.8 x nominal)",
 }
-_LINK = ("drop", "corrupt", "delay")
+_LINK = ("drop", "corrupt", "delay", "jitter")
 _PROB = ("drop", "corrupt")
 
 
@@ -99,7 +101,7 @@ def parse_fault(text: str) -> FaultSpec:
                              f"found {val!r}") from None
     if kind in _PROB and (value is None or not 0.0 <= value <= 1.0):
         raise FaultError(f"fault {text!r}: expected a probability in [0, 1], found {value!r}")
-    if kind in ("delay", "sip-blackout") and (value is None or value < 0):
+    if kind in ("delay", "jitter", "sip-blackout") and (value is None or value < 0):
         raise FaultError(f"fault {text!r}: expected a non-negative duration, found {value!r}")
     if start < 0 or not math.isfinite(start):
         raise FaultError(f"fault {text!r}: expected a start time >= 0, found {start!r}")
@@ -141,6 +143,7 @@ class FaultInjector:
         self._faults: list[_Active] = []
         self._hangups_due = 0
         self.counts: dict[str, int] = {"dropped": 0, "corrupted": 0, "delayed": 0, "hangups": 0}
+        self._last_due = -math.inf      # latest delivery time handed out (jitter keeps order)
         for s in specs:
             self.add(s)
 
@@ -258,6 +261,7 @@ class FaultInjector:
         """Robot->client packets: returns ``(deliver_at, bytes)`` after drop/corrupt/delay."""
         t = self._rel(now)
         delay = self._link_value("delay", t)
+        jitter = self._link_value("jitter", t)
         out = []
         for p in packets:
             q = self._mangle(p, t, "tx")
@@ -265,7 +269,13 @@ class FaultInjector:
                 continue
             if delay:
                 self.counts["delayed"] += 1
-            out.append((now + delay, q))
+            due = now + delay
+            if jitter:
+                # a random extra latency, never overtaking an earlier packet (a byte stream)
+                due = max(due + self._rng.uniform(0.0, jitter), self._last_due)
+                self.counts["jittered"] = self.counts.get("jittered", 0) + 1  # only if used
+            self._last_due = max(self._last_due, due)
+            out.append((due, q))
         return out
 
     def incoming(self, data: bytes, now: float) -> bytes:

@@ -37,7 +37,7 @@ from .laser import SimLaser
 from .truthlog import truth_snapshot
 from .world import World
 
-__all__ = ["LockstepRobot", "LockstepTransport", "VirtualClock", "make_plant"]
+__all__ = ["LockstepRobot", "LockstepTransport", "VirtualClock", "make_plant", "variant_faults"]
 
 log = structlog.get_logger(__name__)
 
@@ -91,7 +91,8 @@ class VirtualClock:
 
 def make_plant(physics: str | Any = "default", *,
                initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-               dist_conv_mm: float | None = None, **plant_config: Any) -> Any:
+               dist_conv_mm: float | None = None, variants: Iterable[str] = (),
+               sip_cycle_s: float = 0.1, **plant_config: Any) -> Any:
     """Build a ``sim.plant.Plant``.
 
     Args:
@@ -100,6 +101,9 @@ def make_plant(physics: str | Any = "default", *,
         initial_pose: true axle pose (m, m, rad) at start; odometry starts there too.
         seed: plant noise seed.
         dist_conv_mm: encoder quantum (the robot parameter the firmware reports with).
+        variants: robot-variant specs (``sim.variants``), applied after ``plant_config``;
+            their link part (``sip-jitter``) is not a plant's: see :func:`variant_faults`.
+        sip_cycle_s: the firmware's SIP cycle (the ``latency`` variant counts in it).
         **plant_config: overrides of ``sim.plant.PlantConfig`` fields.
     """
     import dataclasses
@@ -126,7 +130,25 @@ def make_plant(physics: str | Any = "default", *,
     if dist_conv_mm is not None:
         over["dist_conv_mm"] = dist_conv_mm
     pcfg = dataclasses.replace(pcfg, **over)
+    specs = tuple(variants)
+    if specs:
+        from .variants import apply_variants
+
+        build = apply_variants(specs, params, pcfg, sip_cycle_s=sip_cycle_s)
+        params, pcfg = build.physical, build.plant
     return Plant(params, pcfg, initial_pose=initial_pose)
+
+
+def variant_faults(variants: Iterable[str]) -> list[str]:
+    """The link faults (``sim.faults`` specs) the robot variants ask for (``sip-jitter``)."""
+    from .model import PhysicalParams
+    from .plant import PlantConfig
+    from .variants import apply_variants
+
+    specs = tuple(variants)
+    if not specs:
+        return []
+    return list(apply_variants(specs, PhysicalParams(), PlantConfig()).faults)
 
 
 class LockstepTransport:
@@ -227,6 +249,8 @@ class LockstepRobot:
         seed: seeds the plant noise and the fault RNG.
         latency_s: one-way link delay robot->client (s); 0 = ideal link.
         laser: a ``sim.laser.SimLaser`` for the built firmware (None = no laser).
+        variants: robot-variant specs (``sim.variants``; docs/sim.md "Robot variants") for
+            the built plant, their link faults added to ``faults``.
     """
 
     def __init__(self, clock: VirtualClock, plant: Any | None = None,
@@ -238,8 +262,9 @@ class LockstepRobot:
                  on_truth: Callable[[dict[str, Any]], None] | None = None,
                  params: Any | None = None, seed: int = 0, latency_s: float = 0.0,
                  plant_options: dict[str, Any] | None = None,
-                 laser: SimLaser | None = None) -> None:
+                 laser: SimLaser | None = None, variants: Iterable[str] = ()) -> None:
         self.clock = clock
+        self.variants = tuple(variants)
         if firmware is None:
             config = config or FirmwareConfig()
             if params is None:
@@ -247,15 +272,20 @@ class LockstepRobot:
             if plant is None:
                 plant = make_plant(physics, initial_pose=initial_pose, seed=seed,
                                    dist_conv_mm=Conversions.from_params(params).dist_conv_mm,
+                                   variants=self.variants, sip_cycle_s=config.sip_cycle_s,
                                    **(plant_options or {}))
             firmware = Firmware(plant, config, params=params, world=world, start=clock.now(),
                                 laser=laser)
         self.firmware = firmware
         self.plant = firmware.plant.plant
+        link_faults = variant_faults(self.variants)
         if isinstance(faults, FaultInjector):
             self.faults = faults
+            for spec in link_faults:
+                faults.add(spec)
         else:
-            self.faults = FaultInjector(list(faults or ()), seed=seed, t0=clock.now())
+            self.faults = FaultInjector([*list(faults or ()), *link_faults], seed=seed,
+                                        t0=clock.now())
         self.on_truth = on_truth
         if on_truth is not None:
             firmware.on_tick = lambda t, fw: on_truth(self.truth())

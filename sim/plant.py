@@ -57,6 +57,7 @@ from __future__ import annotations
 import math
 import pathlib
 import random
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
@@ -137,6 +138,15 @@ class PlantConfig:
     ahead of the ground; braking: behind), so odometry drifts under hard acceleration or an
     e-stop; the body's motion keeps the no-slip model. Disabled motors give no drive torque,
     only a light dynamic brake ``disabled_damping_nm_s`` per wheel.
+
+    Robot variants (``sim.variants``, docs/sim.md "Robot variants"):
+    ``command_delay_s`` holds every motion command (VEL/RVEL/VEL2/STOP/HEAD/MOVE setpoints)
+    that long before the profile sees it (rounded to whole control periods; E-stop, ENABLE
+    and paper-mode torques act at once): the command-to-response latency of a robot whose
+    firmware reacts later than ours. ``kinematic`` removes the dynamics as a MobileSim-like
+    simulator does: the wheels turn at the profiled references exactly (no PID, no torque,
+    no inertia); the pose is integrated with the same model's kinematics (``sim.model``)
+    and sensed through the same encoders.
     """
 
     control_period_s: float = 0.01
@@ -171,6 +181,8 @@ class PlantConfig:
     move_gain_s: float = 2.0
     heading_tolerance_rad: float = math.radians(0.5)
     move_tolerance_m: float = 0.002
+    command_delay_s: float = 0.0
+    kinematic: bool = False
 
     def __post_init__(self) -> None:
         positive = ("control_period_s", "physics_dt_s", "max_vel_m_s", "max_rot_vel_rad_s",
@@ -183,7 +195,7 @@ class PlantConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                     math.isfinite(v) and v > 0):
                 raise PlantError("PlantConfig", name, "a finite number > 0", v)
-        for name in ("speed_noise_std_m_s",
+        for name in ("speed_noise_std_m_s", "command_delay_s",
                      "encoder_noise_std_counts", "saturation_slip_ratio", "stall_speed_m_s",
                      "disabled_damping_nm_s",
                      "heading_tolerance_rad", "move_tolerance_m"):
@@ -276,9 +288,9 @@ def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, A
         if key not in known:
             raise PlantError(source, f"plant.{key}", f"a PlantConfig field ({', '.join(known)})",
                              value)
-        if key == "pid_feedforward":
+        if key in ("pid_feedforward", "kinematic"):
             if not isinstance(value, bool):
-                raise PlantError(source, "plant.pid_feedforward", "true or false", value)
+                raise PlantError(source, f"plant.{key}", "true or false", value)
         elif key == "seed":
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PlantError(source, "plant.seed", "an integer", value)
@@ -471,6 +483,10 @@ class Plant:
         self._tau_w = (0.0, 0.0)
         self._tau_m = (0.0, 0.0)
         self._meas = [0.0, 0.0]           # reported rim speeds (m/s), right, left
+        # command latency (robot variant): (due tick, command, args), applied in _tick
+        self._delay_ticks = round(c.command_delay_s / c.control_period_s)
+        self._pending: deque[tuple[int, Callable[..., None], tuple[float, ...]]] = deque()
+        self._replaying = False
 
     # ------------------------------------------------------------------------- time
     @property
@@ -493,6 +509,8 @@ class Plant:
     # ------------------------------------------------------------------------- commands
     def set_velocity(self, v_m_s: float, w_rad_s: float) -> None:
         """VEL + RVEL: body speed and yaw rate setpoints (clamped to the maxima)."""
+        if self._defer(self.set_velocity, (v_m_s, w_rad_s)):
+            return
         self._enter_body()
         self._v_cmd, self._w_cmd = float(v_m_s), float(w_rad_s)
         self._head_goal = None
@@ -500,18 +518,24 @@ class Plant:
 
     def set_trans_velocity(self, v_m_s: float) -> None:
         """VEL alone (the rotational channel keeps its mode)."""
+        if self._defer(self.set_trans_velocity, (v_m_s,)):
+            return
         self._enter_body()
         self._v_cmd = float(v_m_s)
         self._move = None
 
     def set_rot_velocity(self, w_rad_s: float) -> None:
         """RVEL / ROTATE alone (the translational channel keeps its mode)."""
+        if self._defer(self.set_rot_velocity, (w_rad_s,)):
+            return
         self._enter_body()
         self._w_cmd = float(w_rad_s)
         self._head_goal = None
 
     def set_wheel_velocities(self, left_m_s: float, right_m_s: float) -> None:
         """VEL2: per-wheel rim speed setpoints (each profiled with the trans accel/decel)."""
+        if self._defer(self.set_wheel_velocities, (left_m_s, right_m_s)):
+            return
         if self._mode != "wheels":
             if self._mode == "torque":
                 self._reset_controller()
@@ -525,6 +549,8 @@ class Plant:
 
     def set_heading_target(self, th_rad: float) -> None:
         """HEAD: turn to an absolute odometry heading (rotational position mode)."""
+        if self._defer(self.set_heading_target, (th_rad,)):
+            return
         self._enter_body()
         self._head_goal = float(th_rad)
 
@@ -534,9 +560,29 @@ class Plant:
 
     def set_move_target(self, d_m: float) -> None:
         """MOVE: translate ``d_m`` along the current heading (translational position mode)."""
+        if self._defer(self.set_move_target, (d_m,)):
+            return
         self._enter_body()
         x, y, th = self._odo
         self._move = (x, y, th, float(d_m))
+
+    def _defer(self, command: Callable[..., None], args: tuple[float, ...]) -> bool:
+        """Queue a motion command for ``command_delay_s`` (True: queued, do nothing now)."""
+        if self._delay_ticks <= 0 or self._replaying:
+            return False
+        self._pending.append((self._ticks + self._delay_ticks, command, args))
+        return True
+
+    def _release_due(self) -> None:
+        """Apply the queued motion commands whose latency has passed (start of a tick)."""
+        pending = self._pending
+        while pending and pending[0][0] <= self._ticks:
+            _, command, args = pending.popleft()
+            self._replaying = True
+            try:
+                command(*args)
+            finally:
+                self._replaying = False
 
     @property
     def motion_done(self) -> bool:
@@ -549,6 +595,8 @@ class Plant:
 
     def stop(self) -> None:
         """STOP: all setpoints to zero, decelerating at the configured decel."""
+        if self._defer(self.stop, ()):
+            return
         if self._mode == "wheels":
             self._l_cmd = self._r_cmd = 0.0
         else:
@@ -560,6 +608,7 @@ class Plant:
     def emergency_stop(self) -> None:
         """E_STOP: drop the profile to zero at once; the wheels brake as hard as the torque
         limit allows (pure speed control until at rest, no position catch-up)."""
+        self._pending.clear()   # commands still in the latency pipeline never act
         self._enter_body()
         self._v_cmd = self._w_cmd = self._v_sp = self._w_sp = 0.0
         self._l_cmd = self._r_cmd = self._l_sp = self._r_sp = 0.0
@@ -575,6 +624,7 @@ class Plant:
         if on == self._enabled:
             return
         self._enabled = on
+        self._pending.clear()
         self._v_cmd = self._w_cmd = self._v_sp = self._w_sp = 0.0
         self._l_cmd = self._r_cmd = self._l_sp = self._r_sp = 0.0
         self._head_goal = None
@@ -775,6 +825,11 @@ class Plant:
     def _tick(self) -> None:
         c = self.config
         dt = c.control_period_s
+        if self._pending:
+            self._release_due()
+        if c.kinematic and self._mode != "torque":
+            self._tick_kinematic(dt)
+            return
         model = self.model
         lim = self._tau_m_lim
         kg = self._k_gear
@@ -866,6 +921,44 @@ class Plant:
         if self._overlaps is not None:
             state = self._collide(state)
         self._state = state
+        self._ticks += 1
+        self._sense(dt)
+
+    def _tick_kinematic(self, dt: float) -> None:
+        """``kinematic``: the wheels turn at the profiled references (firmware radians) over
+        the tick; the pose follows the model's own kinematics (its derivative with the wheel
+        rates held, RK4); no torque, no inertia, no PID."""
+        if self._enabled:
+            refs = self._targets(dt)
+            if self._braking:       # E-stop: a kinematic robot stops at once
+                self._braking = False
+            w_r, w_l = refs[0] / self._r_fw, refs[1] / self._r_fw
+        else:
+            w_r = w_l = 0.0
+        if self._blocked[0]:
+            w_r = 0.0
+        if self._blocked[1]:
+            w_l = 0.0
+        self._tau_w = self._tau_m = (0.0, 0.0)
+        self._sat = [False, False]
+        x0 = self._state
+        s0 = (x0[0], x0[1], x0[2], x0[3], x0[4], w_r, w_l)
+        deriv = self.model.derivative
+        h = self.config.physics_dt_s
+        state = s0
+        for _ in range(self._nsub):
+            def f(x: tuple[float, ...]) -> tuple[float, ...]:
+                d = deriv((*x[:5], w_r, w_l), (0.0, 0.0))
+                return (d[0], d[1], d[2], d[3], d[4], 0.0, 0.0)
+            k1 = f(state)
+            k2 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k1)))
+            k3 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k2)))
+            k4 = f(tuple(a + h * b for a, b in zip(state, k3)))
+            state = tuple(a + h / 6 * (p + 2 * q + 2 * r + w)
+                          for a, p, q, r, w in zip(state, k1, k2, k3, k4))
+        if self._overlaps is not None:
+            state = self._collide(state)
+        self._state = state  # type: ignore[assignment]
         self._ticks += 1
         self._sense(dt)
 
