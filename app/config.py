@@ -136,10 +136,24 @@ class KanayamaGains:
     kth: float = field(default=6.0, metadata=_rng(0.0, 1000.0, lo_open=True))
 
 
+LATENCY_MODES = ("auto", "off", "fixed")
+
+
+@dataclass(frozen=True, slots=True)
+class LatencyConfig:
+    """Latency compensation (``control.latency``): identify the delay online and predict."""
+
+    compensation: str = field(default="auto", metadata=_rng(choices=LATENCY_MODES))
+    delay_s: float = field(default=0.0, metadata=_rng(0.0, 2.0))
+    lead_periods: float = field(default=0.5, metadata=_rng(0.0, 3.0))
+    max_delay_s: float = field(default=0.5, metadata=_rng(0.01, 2.0))
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
     linearizing: LinearizingGains = field(default_factory=LinearizingGains)
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
+    latency: LatencyConfig = field(default_factory=LatencyConfig)
 
 
 @dataclass(frozen=True, slots=True)

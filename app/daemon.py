@@ -38,9 +38,10 @@ from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
 from powerbot.app.config import Config
 from powerbot.app.errors import AppError
 from powerbot.app.fieldlog import FieldLog, TrackStats
+from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
-from powerbot.control.safety import limits_for
+from powerbot.control.safety import Limits, limits_for
 
 log = structlog.get_logger(__name__)
 
@@ -233,6 +234,19 @@ class PacketHooks:
     on_tx: Callable[[bytes, float], None]
 
 
+def _geometry(controller: Any) -> tuple[float, float]:
+    """(wheel radius, half track) the controller maps (v, w) with: its model's
+    (``LinearizingController.params``) or its own (``KanayamaController``)."""
+    from powerbot.control.kanayama import KanayamaController
+    from powerbot.control.linearizing import LinearizingController
+
+    if isinstance(controller, LinearizingController):
+        return controller.params.wheel_radius_m, controller.params.half_track_m
+    if isinstance(controller, KanayamaController):
+        return controller.wheel_radius_m, controller.half_track_m
+    return 0.135, 0.313     # the PowerBot's (model.md §1.4)
+
+
 def _stats_dict(obj: Any) -> dict[str, Any]:
     if obj is None:
         return {}
@@ -339,6 +353,10 @@ class Daemon:
         self._frame: Frame | None = None
         self._wall0 = time.time()
         self._cpu0 = time.process_time()
+        lat = config.controller.latency
+        #: the identified delay outlives a reconnection (the robot is the same)
+        self._identifier = DelayIdentifier(max_delay_s=lat.max_delay_s)
+        self._compensator: LatencyCompensator | None = None
 
     # ---------------------------------------------------------------- packet hooks
     def _t(self, t: float | None = None) -> float:
@@ -550,6 +568,10 @@ class Daemon:
             d = rec.to_dict()
             d["t"] = round(t, 6)
             d["t_ref"] = round(t_ref, 6)
+            comp = self._compensator
+            if comp is not None:
+                d["delay_s"] = round(comp.identified_delay_s, 4)
+                d["horizon_s"] = round(comp.horizon_s, 4)
             self.fieldlog.tick(d)
             if self._last_tick is not None and rec.tick > self._last_tick + 1:
                 self.fieldlog.warning("overrun", f"skipped {rec.tick - self._last_tick - 1} "
@@ -568,6 +590,10 @@ class Daemon:
         if self.progress is not None and t >= self._progress_next:
             self._progress_next = t + 0.5
             self._say(self._progress_line(t))
+
+    def _on_delay(self, delay_s: float) -> None:
+        # the field log carries it in every tick (delay_s) and in the summary (latency)
+        log.debug("latency_identified", delay_s=round(delay_s, 4), t=self._t())
 
     def _on_stale(self, holding: bool, age: float) -> None:
         if holding:
@@ -641,6 +667,10 @@ class Daemon:
             "wall_s": round(time.time() - self._wall0, 6),
             "cpu_s": round(time.process_time() - self._cpu0, 6),
             "message": outcome.message,
+            "latency": {"compensation": self.cfg.controller.latency.compensation,
+                        "identified_delay_s": round(self._identifier.delay_s, 4),
+                        "identified": self._identifier.identified,
+                        "sips": self._identifier.samples},
         }
         outcome.summary = s
         if self.fieldlog is not None:
@@ -717,7 +747,15 @@ class Daemon:
                 duration = cfg.run.duration_s - self._ref_offset
                 if duration <= 1e-9:
                     return Outcome(EXIT_OK, "duration", "duration reached")
-            controller = StaleGuard(self.make_controller(client), client, self.clock,
+            inner = self.make_controller(client)
+            lat = cfg.controller.latency
+            self._compensator = LatencyCompensator(
+                inner, client, self.clock, ref, Limits(), period_s=cfg.run.period_s,
+                mode=lat.compensation, fixed_delay_s=lat.delay_s,
+                lead_periods=lat.lead_periods, max_delay_s=lat.max_delay_s,
+                wheel_radius_m=_geometry(inner)[0], half_track_m=_geometry(inner)[1],
+                on_delay=self._on_delay, identifier=self._identifier)
+            controller = StaleGuard(self._compensator, client, self.clock,
                                     cfg.link.stale_stop_s, self._on_stale)
             source = self.make_velocity_source(client)
             loop = ControlLoop(self.clock, client, controller, ref, source,
@@ -726,6 +764,7 @@ class Daemon:
                                convergence_s=cfg.run.settle_s,
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)
+            self._compensator.set_limits(loop.limits)
             self._check_reference_speed(ref, loop.limits)
             self._sess_offset = None
             self._last_tick = None

@@ -212,9 +212,14 @@ def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
     p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
     kind = cfg.run.velocity_source
 
-    def make(_client: Any) -> Any:
+    def make(client: Any) -> Any:
+        from powerbot.control.loop import DEFAULT_SIP_CYCLE_S, sip_cycle_from_config
+
+        # estimators take the SIPs on the robot's SIP grid (control.velocity.SipTimestamps)
+        cycle = sip_cycle_from_config(getattr(client, "config", None)) or DEFAULT_SIP_CYCLE_S
         return make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
-                                    half_track_m=p.half_track_m)
+                                    half_track_m=p.half_track_m,
+                                    sip_cycle_s=cycle if kind != "sip" else None)
     make(None)
     return make
 

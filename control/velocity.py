@@ -10,6 +10,13 @@ the wheel rates ``(w_r, w_l)`` in rad/s the controllers need. Kinds:
 An estimator is fed each SIP once: calling ``update`` again with the same state (a tick with
 no fresh SIP) returns the previous estimate instead of feeding a zero-length step.
 
+Receive times jitter (serial buffering, scheduling, a busy host), and an estimator that
+differentiates poses turns 10 ms of jitter at 0.3 m/s into 3 mm of apparent motion. With
+``sip_cycle_s`` given, :class:`SipTimestamps` puts each SIP back on the robot's own grid: the
+firmware sends a SIP every cycle, so the receive time is ``t0 + n T + latency + jitter`` with
+jitter >= 0; the estimate is ``t0 + n T +`` the least ``latency + jitter`` seen over the last
+``window`` SIPs (never later than the receipt; restarted after a gap of more than 2 T).
+
 Imports: ``observer`` (lazily, so ``sip`` works without it), stdlib.
 """
 
@@ -27,6 +34,7 @@ if TYPE_CHECKING:
 __all__ = [
     "VELOCITY_KINDS",
     "EstimatorVelocitySource",
+    "SipTimestamps",
     "SipVelocitySource",
     "VelocitySource",
     "VelocitySourceError",
@@ -84,6 +92,45 @@ class SipVelocitySource:
         pass
 
 
+class SipTimestamps:
+    """De-jittered SIP times on the robot's SIP grid (see the module docstring).
+
+    ``correct(t)`` is idempotent for the same ``t`` (several users may ask for one SIP).
+    """
+
+    def __init__(self, sip_cycle_s: float, *, window: int = 50) -> None:
+        if not (math.isfinite(sip_cycle_s) and sip_cycle_s > 0):
+            raise VelocitySourceError(f"sip_cycle_s: expected a finite number > 0, found "
+                                      f"{sip_cycle_s!r}")
+        self.period_s = float(sip_cycle_s)
+        self.window = int(window)
+        self.reset()
+
+    def reset(self) -> None:
+        self._t0: float | None = None
+        self._offsets: list[float] = []
+        self._last_in: float | None = None
+        self._last_out = -math.inf
+        self._out = 0.0
+
+    def correct(self, t: float) -> float:
+        if t == self._last_in:
+            return self._out
+        T = self.period_s
+        if self._t0 is None or (self._last_in is not None and t - self._last_in > 2.0 * T):
+            self._t0, self._offsets = t, []
+        self._last_in = t
+        n = round((t - self._t0) / T)
+        offset = t - self._t0 - n * T
+        self._offsets.append(offset)
+        if len(self._offsets) > self.window:
+            del self._offsets[0]
+        out = self._t0 + n * T + min(self._offsets)
+        out = min(t, max(out, self._last_out + 1e-6))
+        self._last_out = self._out = out
+        return out
+
+
 class EstimatorVelocitySource:
     """Wheel rates from an ``observer`` estimator fed with the SIP's pose and receive time.
 
@@ -92,15 +139,19 @@ class EstimatorVelocitySource:
             ``reset()`` (see ``docs/interfaces.md``, observer).
         wheel_radius_m, half_track_m: the geometry the estimator was built with, m.
         kind: its name, for logs.
+        timestamps: a :class:`SipTimestamps` to de-jitter the receive times (None: as
+            received).
     """
 
     def __init__(self, estimator: VelocityEstimator, *, wheel_radius_m: float,
-                 half_track_m: float, kind: str = "estimator") -> None:
+                 half_track_m: float, kind: str = "estimator",
+                 timestamps: SipTimestamps | None = None) -> None:
         _check_geometry(wheel_radius_m, half_track_m)
         self.estimator = estimator
         self.wheel_radius_m = float(wheel_radius_m)
         self.half_track_m = float(half_track_m)
         self.kind = kind
+        self.timestamps = timestamps
         self._last_t: float | None = None
         self._last: tuple[float, float] = (0.0, 0.0)
 
@@ -108,25 +159,31 @@ class EstimatorVelocitySource:
         t = float(state.t_s)
         if self._last_t is not None and t <= self._last_t:
             return self._last  # same SIP as last tick (or out of order): no new information
-        est = self.estimator.update(t, float(state.x_m), float(state.y_m), float(state.th_rad))
+        t_est = self.timestamps.correct(t) if self.timestamps is not None else t
+        est = self.estimator.update(t_est, float(state.x_m), float(state.y_m),
+                                    float(state.th_rad))
         self._last_t = t
         self._last = (float(est.w_r), float(est.w_l))
         return self._last
 
     def reset(self) -> None:
         self.estimator.reset()
+        if self.timestamps is not None:
+            self.timestamps.reset()
         self._last_t = None
         self._last = (0.0, 0.0)
 
 
 def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: float,
-                         **kw: object) -> VelocitySource:
+                         sip_cycle_s: float | None = None, **kw: object) -> VelocitySource:
     """Build a velocity source by name.
 
     Args:
         kind: one of ``enn``, ``kalman``, ``finite-difference``, ``sip``.
         wheel_radius_m: drive-wheel radius r, m.
         half_track_m: half the wheel separation b, m.
+        sip_cycle_s: the robot's SIP cycle: estimator kinds then de-jitter the receive times
+            (:class:`SipTimestamps`); None feeds them as received.
         **kw: passed to ``observer.make_estimator`` (estimator kinds only).
 
     Raises:
@@ -144,5 +201,6 @@ def make_velocity_source(kind: str, *, wheel_radius_m: float, half_track_m: floa
     from powerbot.observer import make_estimator  # lazy: observer is optional for the 'sip' source
 
     est = make_estimator(kind, wheel_radius_m=wheel_radius_m, half_track_m=half_track_m, **kw)
+    stamps = SipTimestamps(sip_cycle_s) if sip_cycle_s is not None else None
     return EstimatorVelocitySource(est, wheel_radius_m=wheel_radius_m,
-                                   half_track_m=half_track_m, kind=kind)
+                                   half_track_m=half_track_m, kind=kind, timestamps=stamps)

@@ -39,6 +39,14 @@ controller:
     kx: 0.27                 # 1/s
     ky: 30.0                 # 1/m^2
     kth: 6.0                 # 1/m
+  latency:                   # control.latency: the command-to-response delay (docs/control.md)
+    compensation: auto       # auto: identify it online from the SIPs and predict the state
+                             # over it; fixed: predict over delay_s; off: no prediction (the
+                             # delay is still identified and logged)
+    delay_s: 0.0             # the delay for compensation: fixed (s)
+    lead_periods: 0.5        # predict this many control periods beyond the delay (the
+                             # zero-order hold acts on average half a period late)
+    max_delay_s: 0.5         # largest delay the identification considers (s)
 
 limits:                      # command limits; null = the robot's current CONFIG/params limit.
                              # Values above its absolute (CONFIG "Top") limits are lowered to
