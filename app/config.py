@@ -154,6 +154,9 @@ class ControllerConfig:
     linearizing: LinearizingGains = field(default_factory=LinearizingGains)
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
     latency: LatencyConfig = field(default_factory=LatencyConfig)
+    #: auto (scale down to the actuators, keeping the ratios), seed (as configured), or a
+    #: YAML file of gains (control.gains)
+    gains: str = "auto"
 
 
 @dataclass(frozen=True, slots=True)

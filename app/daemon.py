@@ -357,6 +357,8 @@ class Daemon:
         #: the identified delay outlives a reconnection (the robot is the same)
         self._identifier = DelayIdentifier(max_delay_s=lat.max_delay_s)
         self._compensator: LatencyCompensator | None = None
+        self.gain_check: Any = None      # control.gains.GainCheck of the last connection
+        self.gains_used: Any = None
 
     # ---------------------------------------------------------------- packet hooks
     def _t(self, t: float | None = None) -> float:
@@ -397,6 +399,38 @@ class Daemon:
                        f"{limits.v_max_m_s:.2f} m/s: the robot cannot catch up and will trail it "
                        f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
                        peak_m_s=round(peak, 4), v_max_m_s=limits.v_max_m_s)
+
+    def _check_gains(self, controller: Any, ref: Any, loop: ControlLoop) -> None:
+        """``controller.gains``: check the controller's closed-loop bandwidth against the
+        loop's acceleration limits and the SIP rate (control.gains); warn with the numbers
+        when it is too fast and, with ``auto``, scale every pole down by one factor."""
+        from powerbot.control.gains import check_gains, scale_gains
+        from powerbot.control.kanayama import KanayamaController
+        from powerbot.control.linearizing import LinearizingController
+
+        if not isinstance(controller, (KanayamaController, LinearizingController)):
+            return
+        horizon = min(float(getattr(ref, "duration_s", 60.0) or 60.0), 600.0)
+        v_ref = max((abs(ref.sample(0.1 * k).v_m_s) for k in range(int(horizon * 10) + 1)),
+                    default=0.0)
+        lat = self.cfg.controller.latency
+        delay = lat.delay_s if lat.compensation == "fixed" else 0.0
+        ell = controller.ell if isinstance(controller, LinearizingController) else 0.43
+        check = check_gains(controller.gains, loop.limits, period_s=loop.period_s,
+                            v_ref_m_s=v_ref, delay_s=delay, lookahead_m=ell)
+        mode = self.cfg.controller.gains
+        self.gain_check = check
+        self.gains_used = controller.gains
+        if check.ok:
+            return
+        if mode == "auto":
+            controller.gains = scale_gains(controller.gains, check.scale)
+            self.gains_used = controller.gains
+            self._warn("gains_scaled", check.message() + f"; --gains auto: scaled to "
+                       f"{controller.gains}", check=check.to_dict())
+        else:
+            self._warn("gains_too_fast", check.message() + f"; --gains {mode}: kept (pass "
+                       "--gains auto to scale)", check=check.to_dict())
 
     def _check_robot_model(self, client: Any) -> None:
         """Warn when the robot is not one the controllers' model describes: the dynamic model
@@ -667,6 +701,9 @@ class Daemon:
             "wall_s": round(time.time() - self._wall0, 6),
             "cpu_s": round(time.process_time() - self._cpu0, 6),
             "message": outcome.message,
+            "gains": {"mode": self.cfg.controller.gains,
+                      "used": _as_dict(self.gains_used),
+                      "check": self.gain_check.to_dict() if self.gain_check else None},
             "latency": {"compensation": self.cfg.controller.latency.compensation,
                         "identified_delay_s": round(self._identifier.delay_s, 4),
                         "identified": self._identifier.identified,
@@ -765,6 +802,7 @@ class Daemon:
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)
             self._compensator.set_limits(loop.limits)
+            self._check_gains(inner, ref, loop)
             self._check_reference_speed(ref, loop.limits)
             self._sess_offset = None
             self._last_tick = None

@@ -80,6 +80,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="wheel-rate estimate fed to the controller: "
                              f"{', '.join(VELOCITY_SOURCES)} (default: the config's "
                              f"run.velocity_source, {defaults.velocity_source} as shipped)")
+    parser.add_argument("--gains", metavar="auto|seed|FILE.yaml",
+                        help="controller gains (controller.gains): auto = check the closed-loop "
+                             "bandwidth against the robot's acceleration limits and SIP rate and "
+                             "scale every pole down by one factor if needed (default); seed = "
+                             "the configured seed values, warn only; FILE = gains from YAML "
+                             "(docs/robustness.md)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--period", type=float, metavar="S", help="control period (s)")
     parser.add_argument("--log", metavar="PATH.jsonl", help="field log (docs/log-format.md)")
@@ -130,6 +136,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "run.trajectory": args.trajectory,
         "run.controller": args.controller,
         "run.velocity_source": args.velocity_source,
+        "controller.gains": args.gains,
         "run.duration_s": args.duration,
         "run.period_s": args.period,
         "log.path": args.log,
@@ -184,11 +191,23 @@ def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller
         controller never winds up against a clamp it doesn't know about."""
         robot = client.limits if client is not None else None
         return limits_for(cfg.limits, robot) or robot
+    gains_file = cfg.controller.gains if cfg.controller.gains not in ("auto", "seed") else None
+    if gains_file is not None:
+        from powerbot.control.gains import GainsError, load_gains_file
+
+        try:
+            file_gains = load_gains_file(gains_file, cfg.run.controller)
+        except GainsError as exc:
+            raise ConfigError("<command line/config>", "controller.gains",
+                              "auto, seed or a readable gains YAML", str(exc)) from exc
     if cfg.run.controller == "linearizing":
         from powerbot.control.linearizing import LinearizingController, LinearizingGains
 
         g = cfg.controller.linearizing
         gains = LinearizingGains(g.kp, g.kv)
+        if gains_file is not None:
+            assert isinstance(file_gains, LinearizingGains)
+            gains = file_gains
 
         def make(client: ArcosClient | None) -> Controller:
             return LinearizingController(params, gains, limits=robot_limits(client))
@@ -196,6 +215,9 @@ def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller
         from powerbot.control.kanayama import KanayamaController, KanayamaGains
 
         kgains = KanayamaGains.from_config(cfg.controller.kanayama)
+        if gains_file is not None:
+            assert isinstance(file_gains, KanayamaGains)
+            kgains = file_gains
 
         def make(client: ArcosClient | None) -> Controller:
             return KanayamaController(kgains, limits=robot_limits(client),

@@ -42,8 +42,8 @@ class Cell:
 
 def run_cell(controller: str, reference: str, variants: Sequence[str], *,
              duration_s: float = 40.0, overrides: Mapping[str, Any] | None = None,
-             variant_name: str = "") -> Cell:
-    """One lockstep daemon run; ``reference`` is a preset name."""
+             variant_name: str = "", log_path: str | None = None) -> Cell:
+    """One lockstep daemon run; ``reference`` is a preset name; ``log_path``: a field log."""
     from powerbot.control.config import load_config
     from powerbot.control.daemon import Daemon
     from powerbot.control.run import (
@@ -56,13 +56,20 @@ def run_cell(controller: str, reference: str, variants: Sequence[str], *,
     over: dict[str, Any] = {"run.trajectory": reference, "run.controller": controller,
                             "run.duration_s": duration_s, "sim.lockstep": True}
     over.update(overrides or {})
+    from powerbot.control.fieldlog import FieldLog
+
     cfg = load_config(None, over)
     clock, connect = lockstep_connector(cfg, [], None, variants=list(variants))
+    flog = FieldLog(log_path, force=True) if log_path is not None else None
     daemon = Daemon(cfg, clock=clock, connect=connect, reference=build_reference(reference),
                     make_controller=controller_factory(cfg),
-                    make_velocity_source=velocity_source_factory(cfg), fieldlog=None,
+                    make_velocity_source=velocity_source_factory(cfg), fieldlog=flog,
                     session_extra={"url": "lockstep", "robot_variants": list(variants)})
-    outcome = daemon.run()
+    try:
+        outcome = daemon.run()
+    finally:
+        if flog is not None:
+            flog.close()
     s = outcome.summary
     rmse = s.get("rmse_track")
     mx = s.get("max_track")

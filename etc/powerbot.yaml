@@ -31,6 +31,13 @@ run:
                              # (SIP speeds ~0) before disabling the motors (they free-wheel)
 
 controller:
+  gains: auto                # auto: check the gains' closed-loop bandwidth against the
+                             # robot's acceleration limits and the SIP rate at every start and
+                             # scale every pole down by one factor if it is too fast (the
+                             # ratios, so the damping, are kept; never up); seed: use the
+                             # values below as they are (warn only); or FILE.yaml with
+                             # kanayama: {kx, ky, kth} / linearizing: {kp, kv} (warn only).
+                             # docs/robustness.md
   linearizing:               # seed 000, model.md §3
     kp: 3.0                  # outer-loop position gain (1/s^2)
     kv: 7.0                  # outer-loop velocity gain (1/s)
@@ -39,7 +46,7 @@ controller:
     kx: 0.27                 # 1/s
     ky: 30.0                 # 1/m^2
     kth: 6.0                 # 1/m
-  latency:                   # control.latency: the command-to-response delay (docs/control.md)
+  latency:                   # control.latency: the command-to-response delay (docs/robustness.md)
     compensation: auto       # auto: identify it online from the SIPs and predict the state
                              # over it; fixed: predict over delay_s; off: no prediction (the
                              # delay is still identified and logged)
