@@ -30,7 +30,7 @@ from powerbot.app.errors import AppError
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
-VELOCITY_SOURCES = ("enn", "kalman", "finite-difference", "sip")
+VELOCITY_SOURCES = ("enn", "enn-sg", "kalman", "finite-difference", "sip")
 #: the default config (documented, every key commented), found by powerbot.arcos.datafiles
 DEFAULT_CONFIG_NAME = "powerbot.yaml"
 
@@ -91,7 +91,7 @@ class RunConfig:
 
     trajectory: str = "seed000-circle"
     controller: str = field(default="linearizing", metadata=_rng(choices=CONTROLLERS))
-    velocity_source: str = field(default="enn", metadata=_rng(choices=VELOCITY_SOURCES))
+    velocity_source: str = field(default="enn-sg", metadata=_rng(choices=VELOCITY_SOURCES))
     duration_s: float | None = field(default=None, metadata=_rng(0.0, 86400.0, lo_open=True))
     period_s: float = field(default=0.1, metadata=_rng(0.005, 1.0))
     settle_s: float = field(default=10.0, metadata=_rng(0.0, 86400.0))

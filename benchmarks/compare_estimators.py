@@ -70,6 +70,7 @@ def _sources(model: PhysicalParams) -> list[tuple[str, Callable[[], Any]]]:
         ("true", lambda: "true"),
         ("enn", lambda: make_estimator("enn", **geo)),
         ("enn a0.8->0.1", lambda: make_estimator("enn", schedule=decay, **geo)),
+        ("enn-sg", lambda: make_estimator("enn-sg", **geo)),
         ("kalman", lambda: make_estimator("kalman", **geo)),
         ("finite-difference", lambda: make_estimator("finite-difference", **geo)),
     ]
@@ -153,6 +154,41 @@ def robustness_table() -> list[str]:
     return lines
 
 
+def section_7_5_table() -> list[str]:
+    """model.md §7.5: every parameter +-10 % in controller and observer, 1 mm / 1 mrad noise.
+
+    The estimate error is against the wheel rates the true body motion has in the
+    observer's model, (v +- b_model w) / r_model (a pose-only observer cannot know the true
+    radius, model.md §7.3 item 14); the tracking error is that of the controller's own P
+    (P_model); the last column is the true point's.
+    """
+    head = HEADER.replace("tracking", "tracking (P_model)").replace(
+        "estimate RMS rad/s", "estimate RMS vs model-consistent rad/s")
+    head = head[:-1] + "| tracking RMS mm (true P) |"
+    lines = [head, RULE + " --- |"]
+    for factor in (1.1, 0.9):
+        model = PLANT.perturbed(factor, "all")
+        for ref_name, ref in _references()[:2]:
+            for src_name, make in _sources(model):
+                run = run_paper(ref, plant_params=PLANT, model_params=model,
+                                velocity_source=make(), pose_noise_m=1e-3, pose_noise_rad=1e-3,
+                                seed=1)
+                m = _metrics(run, use_model_point=True)
+                t = run.t
+                me = t >= 5.0
+                mc = np.stack([(run.v + model.half_track_m * run.w) / model.wheel_radius_m,
+                               (run.v - model.half_track_m * run.w) / model.wheel_radius_m], 1)
+                d = run.wheel_rates_est[me] - mc[me]
+                m["est_rms"] = float(np.sqrt(np.mean(d * d))) if src_name != "true" else 0.0
+                m["est_max"] = float(np.max(np.abs(d))) if src_name != "true" else 0.0
+                m["w_mean"] = float(np.mean(np.abs(mc[me])))
+                e = np.hypot(run.error[:, 0], run.error[:, 1])[t >= 10.0]
+                pct = f"{100 * (factor - 1):+.0f} %"
+                row = _fmt_metrics(src_name, ref_name, f"1 mm, {pct}", m)
+                lines.append(row + f" {1000 * float(np.sqrt(np.mean(e * e))):.2f} |")
+    return lines
+
+
 def _wire_references() -> list[tuple[str, Any]]:
     """Line and eight as in paper mode; the circle is seed 000's compact reading.
 
@@ -233,6 +269,7 @@ def _wire_rows() -> tuple[list[str], str]:
         ("sip", "sip", {}),
         ("enn", "enn", {}),
         ("enn a0.8->0.1", "enn", {"schedule": decay}),
+        ("enn-sg", "enn-sg", {}),
         ("kalman", "kalman", {}),
         ("finite-difference", "finite-difference", {}),
     ]
@@ -251,6 +288,8 @@ def build(argv: Sequence[str] | None = None) -> str:
     out = ["## Paper mode (T_s = 10 ms, exact parameters)", "", *paper_table(), ""]
     out += ["## Paper mode, every parameter +10 % in controller and observer, 0.1 mm noise",
             "", *robustness_table(), ""]
+    out += ["## model.md §7.5: every parameter ±10 %, 1 mm / 1 mrad pose noise (paper mode)",
+            "", *section_7_5_table(), ""]
     rows, note = _wire_rows()
     out += ["## Full ARCOS path (lockstep PowerBot, 100 ms SIPs)", ""]
     if rows:

@@ -41,7 +41,7 @@ __all__ = [
     "make_velocity_source",
 ]
 
-VELOCITY_KINDS = ("enn", "kalman", "finite-difference", "sip")
+VELOCITY_KINDS = ("enn", "enn-sg", "kalman", "finite-difference", "sip")
 
 
 class VelocitySourceError(ControlError, ValueError):

@@ -23,7 +23,9 @@ reconnect:
 run:
   trajectory: seed000-circle # a preset name (any etc/trajectories/ file; `powerbot run --help` lists them) or FILE.yaml
   controller: linearizing    # linearizing | kanayama
-  velocity_source: enn       # enn | kalman | finite-difference | sip
+  velocity_source: enn-sg    # enn-sg | enn | kalman | finite-difference | sip; enn-sg is
+                             # seed 000's ENN with a Savitzky-Golay teacher (model.md §7.5
+                             # under 1 mm pose noise); enn is the seed's exact observer
   duration_s: null           # stop after this long; null = the reference's own duration
   period_s: 0.1              # control period (0.1 s = the default SIP cycle)
   settle_s: 10.0             # summary rmse_track/max_track use ticks with t_ref >= settle_s

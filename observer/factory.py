@@ -1,6 +1,7 @@
 """``make_estimator(kind, **kw)``: build an estimator by its configuration name.
 
-Owns the name table ``ESTIMATOR_KINDS`` (``enn``, ``kalman``, ``finite-difference``).
+Owns the name table ``ESTIMATOR_KINDS`` (``enn``: seed 000's exact observer, ``enn-sg``: the
+same network with a Savitzky-Golay teacher, ``kalman``, ``finite-difference``).
 The ``sip`` source (firmware-measured wheel speeds) is not an estimator of the pose stream
 and lives in ``control.velocity``.
 """
@@ -12,12 +13,14 @@ from typing import Any
 from powerbot.observer.base import PoseStreamEstimator
 from powerbot.observer.baselines import FiniteDifferenceEstimator, KalmanEstimator
 from powerbot.observer.enn import EnnObserver
+from powerbot.observer.enn_smooth import SmoothedEnnObserver
 from powerbot.observer.errors import ObserverConfigError
 
 __all__ = ["ESTIMATOR_KINDS", "make_estimator"]
 
 ESTIMATOR_KINDS: dict[str, type[PoseStreamEstimator]] = {
     "enn": EnnObserver,
+    "enn-sg": SmoothedEnnObserver,
     "kalman": KalmanEstimator,
     "finite-difference": FiniteDifferenceEstimator,
 }

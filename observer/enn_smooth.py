@@ -1,0 +1,145 @@
+"""The ENN observer with a smoothed teacher: seed 000's idea under pose noise (issue 15).
+
+Owns ``SmoothedEnnObserver`` (kind ``enn-sg``). Seed 000's ENN (``observer.enn``) learns, on
+line, to predict the next interval's wheel rates from the one-step finite difference of the
+measured pose; with 1 mm / 1 mrad of pose noise at 100 Hz that difference carries about
+1 rad/s of noise (49 % of the line's cruise rate) and the network, at alpha 0.8, passes it
+on (58 %, docs/estimators.md). This variant keeps everything that makes the observer the
+seed's -- pose-only learning, the same Elman network, the same normalised inputs ``(v, b w)
+/ V_s`` and output scale ``V_s / r``, online back-propagation with momentum -- and changes
+only what the network hears:
+
+* **Savitzky-Golay teacher and input.** Over the poses of the last ``window_s`` seconds (at
+  least ``min_points``), ``x(t)``, ``y(t)`` and the unwrapped heading are fitted by least
+  squares with a polynomial of degree ``degree`` in the actual sample times; the fit's
+  derivative at the newest sample gives ``(x', y', th')``, hence ``v = x' cos th + y' sin th``
+  and ``w = th'`` (an end-point Savitzky-Golay differentiator). Degree 2 is exact under
+  constant acceleration, so the smoothing adds no lag on the seed's ramps and circles; its
+  noise falls as ``window^-1.5``. A window holding fewer than ``min_points`` poses (the
+  wire's 10 Hz SIPs: 3-4 poses in 0.3 s, where a fit would be noisier than the difference)
+  falls back to the seed's step, so on the wire this *is* seed 000's ENN.
+* **Adaptive learning rate.** ``alpha_k = learning_rate / (1 + (|eps| / eps_ref)^2)``: a
+  large prediction error (a transient the teacher has not yet smoothed, an outlier) trains
+  less, not more.
+
+``SmoothedEnnObserver(..., window_s=0, adaptive=False)`` is seed 000's ENN exactly (the
+parent's ``_step``). The seed's configuration stays the ``enn`` kind.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from powerbot.observer.enn import EnnObserver
+from powerbot.observer.errors import ObserverConfigError
+
+__all__ = ["SmoothedEnnObserver"]
+
+
+class SmoothedEnnObserver(EnnObserver):
+    """``EnnObserver`` with a Savitzky-Golay teacher/input and an adaptive rate.
+
+    Args (beyond ``EnnObserver``'s):
+        window_s: length of the fitting window, s (0: the seed's one-step difference).
+        degree: polynomial degree of the fit (1 or 2).
+        min_points: fewest poses the window must hold for the fit; with fewer (a slow pose
+            stream, e.g. 10 Hz SIPs: 3-4 poses in 0.3 s) the step is the seed's.
+        adaptive: scale the learning rate down with the prediction error.
+        error_ref_rad_s: eps_ref of the adaptive rate, rad/s.
+    """
+
+    kind = "enn-sg"
+
+    def __init__(self, wheel_radius_m: float, half_track_m: float, *, window_s: float = 0.3,
+                 degree: int = 2, min_points: int = 6, adaptive: bool = False,
+                 error_ref_rad_s: float = 1.0, learning_rate: float = 0.8,
+                 **kw: object) -> None:
+        if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)
+                and window_s >= 0):
+            raise ObserverConfigError("window_s", "a duration >= 0 in seconds", window_s)
+        if degree not in (1, 2):
+            raise ObserverConfigError("degree", "1 or 2", degree)
+        if not (isinstance(min_points, int) and min_points >= degree + 2):
+            raise ObserverConfigError("min_points", f"an integer >= {degree + 2}", min_points)
+        if not (isinstance(error_ref_rad_s, (int, float)) and error_ref_rad_s > 0):
+            raise ObserverConfigError("error_ref_rad_s", "a rate > 0 in rad/s", error_ref_rad_s)
+        self.window_s = float(window_s)
+        self.degree = int(degree)
+        self.min_points = int(min_points)
+        self.adaptive = bool(adaptive)
+        self.error_ref_rad_s = float(error_ref_rad_s)
+        self._buf: deque[tuple[float, float, float, float]] = deque()
+        self._th_unwrapped = 0.0
+        self.last_rate_factor = 1.0
+        super().__init__(wheel_radius_m, half_track_m, learning_rate=learning_rate,
+                         **kw)  # type: ignore[arg-type]
+
+    def _reset_model(self) -> None:
+        super()._reset_model()
+        self._buf = deque()
+
+    def _start(self, t_s: float, x_m: float, y_m: float, th_rad: float) -> None:
+        super()._start(t_s, x_m, y_m, th_rad)
+        self._buf = deque([(t_s, x_m, y_m, th_rad)])
+        self._th_unwrapped = th_rad
+
+    def _fit(self) -> tuple[float, float] | None:
+        """(v, w) of the axle from the polynomial fit's derivative at the newest pose."""
+        buf = self._buf
+        if len(buf) < self.min_points:
+            return None
+        a = np.asarray(buf)
+        t = a[:, 0] - a[-1, 0]
+        scale = max(-t[0], 1e-9)
+        tn = t / scale
+        cols = [np.ones_like(tn), tn] + ([tn * tn] if self.degree == 2 else [])
+        vand = np.stack(cols, axis=1)
+        coef, *_ = np.linalg.lstsq(vand, a[:, 1:4], rcond=None)
+        dx, dy, dth = coef[1] / scale            # derivative at t = 0 (the newest sample)
+        th = coef[0][2]
+        # a point e ahead of the axle moves at v along the heading (and e*w across it)
+        v = dx * math.cos(th) + dy * math.sin(th)
+        return float(v), float(dth)
+
+    def _step(self, t_s: float, dt_s: float, x_m: float, y_m: float, th_rad: float,
+              dth_rad: float) -> tuple[float, float]:
+        if self.window_s <= 0:
+            return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
+        self._th_unwrapped += dth_rad
+        buf = self._buf
+        buf.append((t_s, x_m, y_m, self._th_unwrapped))
+        while buf[-1][0] - buf[0][0] > self.window_s + 1e-9:
+            buf.popleft()
+        fit = self._fit()
+        if fit is None:      # too few poses yet: the seed's one-step difference
+            return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
+        v, w = fit
+        bw = self.half_track_m * w
+        r = self.wheel_radius_m
+        tgt = self._target
+        tgt[0] = (v + bw) / r
+        tgt[1] = (v - bw) / r
+        self.teacher = (tgt[0], tgt[1])
+        net = self.net
+        if self._has_output and self.training:
+            if self.adaptive:
+                # the gradient of E = 1/2 |eps|^2 is linear in eps: training on the error
+                # scaled by k is one step at alpha k (the network's own rate untouched)
+                y_prev = net.output
+                eps = tgt - y_prev
+                err = float(np.max(np.abs(eps)))
+                k = 1.0 / (1.0 + (err / self.error_ref_rad_s) ** 2)
+                self.last_rate_factor = k
+                self.last_loss = net.train(y_prev + k * eps)
+            else:
+                self.last_loss = net.train(tgt)
+        s = self._s
+        inv_vs = 1.0 / self.velocity_scale_m_s
+        s[0] = v * inv_vs
+        s[1] = bw * inv_vs
+        y = net.forward(s)
+        self._has_output = True
+        return float(y[0]), float(y[1])
