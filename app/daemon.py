@@ -42,6 +42,7 @@ from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
 from powerbot.control.safety import Limits, limits_for
+from powerbot.control.velocity import SipTimestamps
 
 log = structlog.get_logger(__name__)
 
@@ -802,6 +803,7 @@ class Daemon:
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)
             self._compensator.set_limits(loop.limits)
+            self._compensator.timestamps = SipTimestamps(loop.sip_cycle_s)
             self._check_gains(inner, ref, loop)
             self._check_reference_speed(ref, loop.limits)
             self._sess_offset = None

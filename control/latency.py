@@ -30,7 +30,7 @@ the model supplies only what the delay hides), and the reference sampled at the 
 The command it returns is recorded for the forward model. ``delay_s`` is the identified delay
 (the daemon logs it in every tick and in the summary).
 
-Imports: ``control.safety`` (``Limits``), stdlib.
+Imports: ``control.safety`` (``Limits``), ``control.velocity`` (``SipTimestamps``), stdlib.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from typing import Any
 
 from powerbot.control.errors import ControlError
 from powerbot.control.safety import Limits
+from powerbot.control.velocity import SipTimestamps
 
 __all__ = ["COMPENSATION_MODES", "DelayIdentifier", "LatencyCompensator", "LatencyError",
            "ProfileModel"]
@@ -230,6 +231,8 @@ class LatencyCompensator:
         wheel_radius_m, half_track_m: the controller's geometry (rates <-> (v, w)).
         on_delay: called with the new delay when the identified value moves by > 5 ms.
         identifier: a :class:`DelayIdentifier` to use (e.g. one kept across reconnections).
+        timestamps: a ``control.velocity.SipTimestamps``: the SIP times are taken on the
+            robot's SIP grid (receive jitter removed), as the estimators take them.
     """
 
     def __init__(self, inner: Any, client: Any, clock: Any, reference: Any, limits: Limits,
@@ -237,7 +240,8 @@ class LatencyCompensator:
                  lead_periods: float = 0.5, max_delay_s: float = 0.5,
                  wheel_radius_m: float = 0.135, half_track_m: float = 0.313,
                  on_delay: Callable[[float], None] | None = None,
-                 identifier: DelayIdentifier | None = None) -> None:
+                 identifier: DelayIdentifier | None = None,
+                 timestamps: SipTimestamps | None = None) -> None:
         if mode not in COMPENSATION_MODES:
             raise LatencyError(f"latency compensation: expected one of "
                                f"{', '.join(COMPENSATION_MODES)}, found {mode!r}")
@@ -255,6 +259,7 @@ class LatencyCompensator:
         self.identifier = identifier if identifier is not None else DelayIdentifier(
             max_delay_s=max_delay_s, half_track_m=half_track_m)
         self._on_delay = on_delay
+        self.timestamps = timestamps
         self._reported = math.nan
         self._last_sip_t: float | None = None
         self.horizon_s = 0.0
@@ -276,6 +281,8 @@ class LatencyCompensator:
 
     def reset(self, t_s: float, pose: Any, wheel_rates: Any) -> None:
         self.model.reset()
+        if self.timestamps is not None:
+            self.timestamps.reset()
         self._last_sip_t = None
         self.identifier._last = None    # keep what was learnt, forget the pose pair
         self._inner.reset(t_s, pose, wheel_rates)
@@ -285,12 +292,16 @@ class LatencyCompensator:
         self.model.extend(now)
         if st is not None and (self._last_sip_t is None or st.t_s > self._last_sip_t):
             self._last_sip_t = st.t_s
-            self.identifier.observe(self.model, st.t_s, st.x_m, st.y_m, st.th_rad)
+            self.identifier.observe(self.model, self._sip_time(st.t_s), st.x_m, st.y_m,
+                                    st.th_rad)
             d = self.identifier.delay_s
             if self._on_delay is not None and not abs(d - self._reported) <= 0.005:
                 self._reported = d
                 self._on_delay(d)
         return st
+
+    def _sip_time(self, t_s: float) -> float:
+        return self.timestamps.correct(t_s) if self.timestamps is not None else t_s
 
     def update(self, t_s: float, dt_s: float, pose: Any, wheel_rates: Any, ref: Any
                ) -> tuple[float, float]:
@@ -302,7 +313,7 @@ class LatencyCompensator:
             self.model.command(now, float(v), float(w))
             return v, w
         d = self.delay_s
-        t_meas = float(st.t_s)
+        t_meas = self._sip_time(float(st.t_s))
         t_pred = now + d + self.lead_periods * self.period_s
         horizon = t_pred - t_meas
         self.horizon_s = horizon
