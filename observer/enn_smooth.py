@@ -18,11 +18,14 @@ only what the network hears:
   noise falls as ``window^-1.5``. A window holding fewer than ``min_points`` poses (the
   wire's 10 Hz SIPs: 3-4 poses in 0.3 s, where a fit would be noisier than the difference)
   falls back to the seed's step, so on the wire this *is* seed 000's ENN.
-* **Adaptive learning rate.** ``alpha_k = learning_rate / (1 + (|eps| / eps_ref)^2)``: a
-  large prediction error (a transient the teacher has not yet smoothed, an outlier) trains
-  less, not more.
+* **Adaptive learning rate** (option ``adaptive``, off by default). ``alpha_k = alpha (f +
+  (1 - f) min(1, (|eps| / eps_ref)^2))``: the full rate while the prediction error is large
+  (a transient), down to ``f`` = ``rate_floor`` (0.125: 0.8 -> 0.1, model.md §7.5's
+  schedule, but driven by the error instead of the clock) while the network predicts within
+  the noise. Applied by training on the error scaled by the factor, which is one step at
+  that rate. It also acts at 10 Hz (where the fit falls back to the seed's step).
 
-``SmoothedEnnObserver(..., window_s=0, adaptive=False)`` is seed 000's ENN exactly (the
+``SmoothedEnnObserver(..., window_s=0)`` (adaptive off) is seed 000's ENN exactly (the
 parent's ``_step``). The seed's configuration stays the ``enn`` kind.
 """
 
@@ -35,6 +38,7 @@ import numpy as np
 
 from powerbot.observer.enn import EnnObserver
 from powerbot.observer.errors import ObserverConfigError
+from powerbot.observer.kinematics import body_finite_difference
 
 __all__ = ["SmoothedEnnObserver"]
 
@@ -47,16 +51,17 @@ class SmoothedEnnObserver(EnnObserver):
         degree: polynomial degree of the fit (1 or 2).
         min_points: fewest poses the window must hold for the fit; with fewer (a slow pose
             stream, e.g. 10 Hz SIPs: 3-4 poses in 0.3 s) the step is the seed's.
-        adaptive: scale the learning rate down with the prediction error.
+        adaptive: tie the learning rate to the prediction error (module docstring).
         error_ref_rad_s: eps_ref of the adaptive rate, rad/s.
+        rate_floor: the adaptive rate's smallest factor f.
     """
 
     kind = "enn-sg"
 
     def __init__(self, wheel_radius_m: float, half_track_m: float, *, window_s: float = 0.3,
                  degree: int = 2, min_points: int = 6, adaptive: bool = False,
-                 error_ref_rad_s: float = 1.0, learning_rate: float = 0.8,
-                 **kw: object) -> None:
+                 error_ref_rad_s: float = 1.0, rate_floor: float = 0.125,
+                 learning_rate: float = 0.8, **kw: object) -> None:
         if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)
                 and window_s >= 0):
             raise ObserverConfigError("window_s", "a duration >= 0 in seconds", window_s)
@@ -71,6 +76,9 @@ class SmoothedEnnObserver(EnnObserver):
         self.min_points = int(min_points)
         self.adaptive = bool(adaptive)
         self.error_ref_rad_s = float(error_ref_rad_s)
+        if not (isinstance(rate_floor, (int, float)) and 0 < rate_floor <= 1):
+            raise ObserverConfigError("rate_floor", "a factor in (0, 1]", rate_floor)
+        self.rate_floor = float(rate_floor)
         self._buf: deque[tuple[float, float, float, float]] = deque()
         self._th_unwrapped = 0.0
         self.last_rate_factor = 1.0
@@ -106,16 +114,19 @@ class SmoothedEnnObserver(EnnObserver):
 
     def _step(self, t_s: float, dt_s: float, x_m: float, y_m: float, th_rad: float,
               dth_rad: float) -> tuple[float, float]:
-        if self.window_s <= 0:
+        if self.window_s <= 0 and not self.adaptive:
             return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
         self._th_unwrapped += dth_rad
         buf = self._buf
         buf.append((t_s, x_m, y_m, self._th_unwrapped))
         while buf[-1][0] - buf[0][0] > self.window_s + 1e-9:
             buf.popleft()
-        fit = self._fit()
-        if fit is None:      # too few poses yet: the seed's one-step difference
-            return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
+        fit = self._fit() if self.window_s > 0 else None
+        if fit is None:      # too few poses: the seed's one-step difference
+            if not self.adaptive:
+                return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
+            fit = body_finite_difference(x_m - self._x, y_m - self._y, dth_rad, th_rad, dt_s,
+                                         self.half_track_m, self.point_offset_m)
         v, w = fit
         bw = self.half_track_m * w
         r = self.wheel_radius_m
@@ -131,7 +142,8 @@ class SmoothedEnnObserver(EnnObserver):
                 y_prev = net.output
                 eps = tgt - y_prev
                 err = float(np.max(np.abs(eps)))
-                k = 1.0 / (1.0 + (err / self.error_ref_rad_s) ** 2)
+                q = min(1.0, (err / self.error_ref_rad_s) ** 2)
+                k = self.rate_floor + (1.0 - self.rate_floor) * q
                 self.last_rate_factor = k
                 self.last_loss = net.train(y_prev + k * eps)
             else:
