@@ -540,6 +540,10 @@ class Daemon:
         t0 = extra.pop("truth_t0_clock", None)
         if t0 is not None:  # log time at which the truth log's t_s is 0
             extra["truth_t0_s"] = round(t0 - self._t_start, 6)
+        lat = self.cfg.controller.latency
+        extra["latency"] = {"compensation": lat.compensation,
+                            "delay_s_at_start": round(self._identifier.delay_s, 4),
+                            "max_delay_s": lat.max_delay_s, "lead_periods": lat.lead_periods}
         self.fieldlog.session(version=self.version, config=self.cfg.to_dict(), identity=ident,
                               robot_config=_as_dict(getattr(client, "config", None)),
                               params=_as_dict(getattr(client, "params", None)),
