@@ -118,14 +118,14 @@ def check_gains(gains: Gains, limits: Limits, *, period_s: float, v_ref_m_s: flo
         wn = v * math.sqrt(gains.k_y)
         zeta = gains.k_theta / (2 * math.sqrt(gains.k_y))
         bw = max(wn, gains.k_x)
-        rot = math.sqrt(limits.rot_accel / (2 * zeta * THETA_E_RAD))
+        rot = math.sqrt(limits.rot_accel_rad_s2 / (2 * zeta * THETA_E_RAD))
         return GainCheck("kanayama", bw, zeta, {"sip_rate": sip, "rot_accel": rot}, v_ref_m_s)
     kp, kv = gains.k_p, gains.k_v
     bw = 0.5 * (kv + math.sqrt(max(kv * kv - 4 * kp, 0.0)))
     if kv * kv < 4 * kp:
         bw = math.sqrt(kp)
     zeta = kv / (2 * math.sqrt(kp))
-    acc = math.sqrt(min(limits.accel, lookahead_m * limits.rot_accel) / E_POS_M)
+    acc = math.sqrt(min(limits.accel_m_s2, lookahead_m * limits.rot_accel_rad_s2) / E_POS_M)
     # the acceleration limit bounds the natural frequency sqrt(k_p); the SIP rate the pole
     wn = math.sqrt(kp)
     allowed = {"sip_rate": sip, "accel": acc * bw / wn}

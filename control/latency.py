@@ -96,7 +96,8 @@ class ProfileModel:
         """A command sent at ``t`` (held until the next)."""
         self.extend(t)
         lim = self.limits
-        self._cmd = (max(-lim.v_max, min(lim.v_max, v)), max(-lim.w_max, min(lim.w_max, w)))
+        self._cmd = (max(-lim.v_max_m_s, min(lim.v_max_m_s, v)),
+                     max(-lim.w_max_rad_s, min(lim.w_max_rad_s, w)))
 
     def extend(self, t: float) -> None:
         """Profile the current command up to ``t``."""
@@ -110,8 +111,8 @@ class ProfileModel:
         n_target = math.floor((t - self._t0) / h + 1e-9)
         while len(self._v) - 1 < n_target:
             v0, w0 = self._v[-1], self._w[-1]
-            v1 = _ramp(v0, self._cmd[0], lim.accel, lim.decel, h)
-            w1 = _ramp(w0, self._cmd[1], lim.rot_accel, lim.rot_decel, h)
+            v1 = _ramp(v0, self._cmd[0], lim.accel_m_s2, lim.decel_m_s2, h)
+            w1 = _ramp(w0, self._cmd[1], lim.rot_accel_rad_s2, lim.rot_decel_rad_s2, h)
             self._cv.append(self._cv[-1] + 0.5 * (v0 + v1) * h)
             self._cw.append(self._cw[-1] + 0.5 * (w0 + w1) * h)
             self._v.append(v1)
@@ -154,7 +155,7 @@ class DelayIdentifier:
         if not (0 < step_s <= max_delay_s <= 2.0):
             raise LatencyError(f"DelayIdentifier: expected 0 < step_s <= max_delay_s <= 2 s, "
                                f"found step_s={step_s!r}, max_delay_s={max_delay_s!r}")
-        self.candidates = [i * step_s for i in range(int(round(max_delay_s / step_s)) + 1)]
+        self.candidates = [i * step_s for i in range(round(max_delay_s / step_s) + 1)]
         self.step_s = float(step_s)
         self.prior_s = float(prior_s)
         self.memory_s = float(memory_s)

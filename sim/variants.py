@@ -200,9 +200,8 @@ def apply_variants(variants: str | list[str] | tuple[str, ...] | tuple[RobotVari
         elif v.kind == "encoder-noise":
             c = dataclasses.replace(c, encoder_noise_std_counts=value,
                                     speed_noise_std_m_s=0.005 if value > 0 else 0.0)
-        elif v.kind == "sip-jitter":
-            if value > 0:
-                faults.append(f"jitter:{value:g}")
+        elif v.kind == "sip-jitter" and value > 0:
+            faults.append(f"jitter:{value:g}")
     if delay_set:
         c = dataclasses.replace(c, command_delay_s=latency_cycles * sip_cycle_s + reaction_s)
     return VariantBuild(p, c, tuple(faults), parsed)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from powerbot.control.config import Config
 from powerbot.control.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_circle_compact, seed000_line

@@ -3,12 +3,12 @@ command latency and the kinematic plant, SIP jitter (issue 15)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
 
 import pytest
-
 from powerbot.sim.faults import FaultInjector
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant, variant_faults
 from powerbot.sim.model import PhysicalParams
@@ -101,7 +101,7 @@ def test_sip_jitter_delays_packets_without_reordering():
     for k in range(200):
         dues += [d for d, _ in inj.outgoing([bytes([k])], 0.1 * k)]
     late = [d - 0.1 * k for k, d in enumerate(dues)]
-    assert all(b >= a for a, b in zip(dues, dues[1:]))
+    assert all(b >= a for a, b in itertools.pairwise(dues))
     assert 0.0 <= min(late) and max(late) <= 0.02 + 1e-12 and max(late) > 0.015
     assert variant_faults(["sip-jitter:0.02"]) == ["jitter:0.02"]
 
@@ -116,7 +116,7 @@ def test_lockstep_robot_takes_variants():
 def test_sim_cli_rejects_a_bad_variant_with_one_line():
     p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "sim", "--tcp",
                         "127.0.0.1:0", "--robot-variant", "latency:9"],
-                       capture_output=True, text=True, timeout=30)
+                       check=False, capture_output=True, text=True, timeout=30)
     assert p.returncode == 2
     assert "latency:9" in p.stderr and "Traceback" not in p.stderr
 
@@ -125,8 +125,8 @@ def test_run_cli_rejects_a_bad_variant_and_a_variant_with_a_url(tmp_path):
     base = [sys.executable, "-m", "powerbot.control.cli", "run", "--log",
             str(tmp_path / "r.jsonl")]
     p = subprocess.run([*base, "--lockstep", "--robot-variant", "payload:99"],
-                       capture_output=True, text=True, timeout=30)
+                       check=False, capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "--robot-variant" in p.stderr and "Traceback" not in p.stderr
     p = subprocess.run([*base, "tcp://127.0.0.1:9", "--robot-variant", "mobilesim"],
-                       capture_output=True, text=True, timeout=30)
+                       check=False, capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "embedded simulator" in p.stderr
