@@ -401,7 +401,8 @@ class Daemon:
                        f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
                        peak_m_s=round(peak, 4), v_max_m_s=limits.v_max_m_s)
 
-    def _check_gains(self, controller: Any, ref: Any, loop: ControlLoop) -> None:
+    def _check_gains(self, controller: object, ref: FramedReference, loop: ControlLoop
+                     ) -> None:
         """``controller.gains``: check the controller's closed-loop bandwidth against the
         loop's acceleration limits and the SIP rate (control.gains); warn with the numbers
         when it is too fast and, with ``auto``, scale every pole down by one factor."""
@@ -411,7 +412,7 @@ class Daemon:
 
         if not isinstance(controller, (KanayamaController, LinearizingController)):
             return
-        horizon = min(float(getattr(ref, "duration_s", 60.0) or 60.0), 600.0)
+        horizon = min(float(ref.duration_s or 60.0), 600.0)
         v_ref = max((abs(ref.sample(0.1 * k).v_m_s) for k in range(int(horizon * 10) + 1)),
                     default=0.0)
         lat = self.cfg.controller.latency

@@ -38,11 +38,20 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
+from powerbot.arcos.angles import wrap_angle
 from powerbot.control.errors import ControlError
 from powerbot.control.safety import Limits
 from powerbot.control.velocity import SipTimestamps
+
+if TYPE_CHECKING:
+    from powerbot.arcos.clock import Clock
+    from powerbot.arcos.units import RobotState
+    from powerbot.control.loop import Controller, Reference, RobotLink
+    from powerbot.control.references import RefSample
+
+Pose = tuple[float, float, float]
 
 __all__ = ["COMPENSATION_MODES", "DelayIdentifier", "LatencyCompensator", "LatencyError",
            "ProfileModel"]
@@ -53,10 +62,6 @@ COMPENSATION_MODES = ("auto", "off", "fixed")
 
 class LatencyError(ControlError, ValueError):
     """Bad latency-compensation settings."""
-
-
-def _wrap(a: float) -> float:
-    return math.remainder(a, 2 * math.pi)
 
 
 def _ramp(cur: float, target: float, up: float, down: float, dt: float) -> float:
@@ -179,9 +184,9 @@ class DelayIdentifier:
             return
         t0, x0, y0, th0 = last
         dt = t_s - t0
-        mid = th0 + 0.5 * _wrap(th - th0)
+        mid = th0 + 0.5 * wrap_angle(th - th0)
         ds = (x - x0) * math.cos(mid) + (y - y0) * math.sin(mid)
-        dth = _wrap(th - th0)
+        dth = wrap_angle(th - th0)
         lam = math.exp(-dt / self.memory_s)
         b = self.b
         moved = abs(ds) + b * abs(dth)
@@ -236,7 +241,8 @@ class LatencyCompensator:
             robot's SIP grid (receive jitter removed), as the estimators take them.
     """
 
-    def __init__(self, inner: Any, client: Any, clock: Any, reference: Any, limits: Limits,
+    def __init__(self, inner: Controller, client: RobotLink, clock: Clock,
+                 reference: Reference, limits: Limits,
                  *, period_s: float, mode: str = "auto", fixed_delay_s: float = 0.0,
                  lead_periods: float = 0.5, max_delay_s: float = 0.5,
                  wheel_radius_m: float = 0.135, half_track_m: float = 0.313,
@@ -265,8 +271,16 @@ class LatencyCompensator:
         self._last_sip_t: float | None = None
         self.horizon_s = 0.0
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> object:
+        # everything else (gains, params, lookahead ...) is the wrapped controller's
         return getattr(self._inner, name)
+
+    @property
+    def inner(self) -> Controller:
+        return self._inner
+
+    def controlled_point(self, pose: Pose) -> tuple[float, float]:
+        return self._inner.controlled_point(pose)
 
     @property
     def delay_s(self) -> float:
@@ -280,7 +294,7 @@ class LatencyCompensator:
     def set_limits(self, limits: Limits) -> None:
         self.model.limits = limits
 
-    def reset(self, t_s: float, pose: Any, wheel_rates: Any) -> None:
+    def reset(self, t_s: float, pose: Pose, wheel_rates: tuple[float, float]) -> None:
         self.model.reset()
         if self.timestamps is not None:
             self.timestamps.reset()
@@ -288,7 +302,7 @@ class LatencyCompensator:
         self.identifier._last = None    # keep what was learnt, forget the pose pair
         self._inner.reset(t_s, pose, wheel_rates)
 
-    def _observe(self, now: float) -> Any:
+    def _observe(self, now: float) -> RobotState | None:
         st = self._client.state
         self.model.extend(now)
         if st is not None and (self._last_sip_t is None or st.t_s > self._last_sip_t):
@@ -304,8 +318,8 @@ class LatencyCompensator:
     def _sip_time(self, t_s: float) -> float:
         return self.timestamps.correct(t_s) if self.timestamps is not None else t_s
 
-    def update(self, t_s: float, dt_s: float, pose: Any, wheel_rates: Any, ref: Any
-               ) -> tuple[float, float]:
+    def update(self, t_s: float, dt_s: float, pose: Pose, wheel_rates: tuple[float, float],
+               ref: RefSample) -> tuple[float, float]:
         now = self._clock.now()
         st = self._observe(now)
         if self.mode == "off" or st is None:
@@ -334,7 +348,7 @@ class LatencyCompensator:
             y += ds * math.sin(mid)
             th += dth
             sv0, sw0 = sv1, sw1
-        th = _wrap(th)
+        th = wrap_angle(th)
         # wheel rates: the source's (at t_meas) + the model's change of speed since then
         v_then, w_then = self.model.velocity(t_meas - d)
         v_pred, w_pred = self.model.velocity(t_pred - d)
