@@ -334,8 +334,16 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()
+    # as the daemon builds it: estimators take the SIPs on the robot's SIP grid
+    # (control.velocity.SipTimestamps), the cycle from the logged CONFIG (ms)
+    sess = contents.session or {}
+    rc = sess.get("robot_config") or {}
+    cycle_ms = rc.get("sip_cycle_ms") if isinstance(rc, dict) else None
+    cycle = float(cycle_ms) / 1000.0 if isinstance(cycle_ms, (int, float)) and cycle_ms > 0 \
+        else 0.1
     src = make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
-                               half_track_m=p.half_track_m)
+                               half_track_m=p.half_track_m,
+                               sip_cycle_s=cycle if kind != "sip" else None)
     states = states_from_log(contents)
     ticks = contents.of("tick")
     if ticks:  # online, the source saw the SIPs from the first tick's on (reset at loop start)

@@ -176,8 +176,8 @@ def test_estimate_reruns_sources_offline(recorded, tmp_path):
         assert p.returncode == 0, p.stderr
         return json.loads(p.stdout)
 
-    enn = est("enn")                                 # the source the run used
-    assert enn["logged_kind"] == "enn" and enn["compared"] >= 50
+    enn = est("enn-sg")                              # the source the run used (the default)
+    assert enn["logged_kind"] == "enn-sg" and enn["compared"] >= 50
     assert max(enn["rms_vs_logged_estimate_rad_s"].values()) < 1e-6  # reproduced exactly
     assert enn["truth_log"] is not None and min(enn["rms_vs_truth_rad_s"].values()) > 0
     sip = est("sip")
