@@ -44,9 +44,9 @@ def run_cell(controller: str, reference: str, variants: Sequence[str], *,
              duration_s: float = 40.0, overrides: Mapping[str, Any] | None = None,
              variant_name: str = "", log_path: str | None = None) -> Cell:
     """One lockstep daemon run; ``reference`` is a preset name; ``log_path``: a field log."""
-    from powerbot.control.config import load_config
-    from powerbot.control.daemon import Daemon
-    from powerbot.control.run import (
+    from powerbot.app.config import load_config
+    from powerbot.app.daemon import Daemon
+    from powerbot.app.run import (
         build_reference,
         controller_factory,
         lockstep_connector,
@@ -56,7 +56,7 @@ def run_cell(controller: str, reference: str, variants: Sequence[str], *,
     over: dict[str, Any] = {"run.trajectory": reference, "run.controller": controller,
                             "run.duration_s": duration_s, "sim.lockstep": True}
     over.update(overrides or {})
-    from powerbot.control.fieldlog import FieldLog
+    from powerbot.app.fieldlog import FieldLog
 
     cfg = load_config(None, over)
     clock, connect = lockstep_connector(cfg, [], None, variants=list(variants))

@@ -145,7 +145,7 @@ class PlantConfig:
     and paper-mode torques act at once): the command-to-response latency of a robot whose
     firmware reacts later than ours. ``kinematic`` removes the dynamics as a MobileSim-like
     simulator does: the wheels turn at the profiled references exactly (no PID, no torque,
-    no inertia); the pose is integrated with the same model's kinematics (``sim.model``)
+    no inertia); the pose is integrated with the same model's kinematics (``model.robot``)
     and sensed through the same encoders.
     """
 

@@ -1,9 +1,9 @@
 """Robot variants: documented, composable ways in which the simulated robot differs from the model.
 
-A real PowerBot is not ``sim.model``'s default robot: its latency, motor dynamics and mass are
+A real PowerBot is not ``model.robot``'s default robot: its latency, motor dynamics and mass are
 unknown until it drives. A *variant* changes the simulated robot (never the controller's
 model) so that robustness can be tested. Every variant is a parameter of the one physics
-model (``sim.model.PhysicalParams``), of the plant (``sim.plant.PlantConfig``) or of the link
+model (``model.robot.PhysicalParams``), of the plant (``sim.plant.PlantConfig``) or of the link
 (a ``sim.faults`` spec); there is no second model.
 
 Spec syntax ``KIND[:VALUE]`` (``--robot-variant``, repeatable, or comma-separated), applied
@@ -40,7 +40,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from powerbot.sim.model import PhysicalParams, SimError
+from powerbot.model.robot import PhysicalParams
+from powerbot.sim.errors import SimError
 from powerbot.sim.plant import PlantConfig
 
 __all__ = ["KINDS", "MATRIX", "RobotVariant", "VariantBuild", "VariantError", "apply_variants",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from powerbot.control.fieldlog import read_log, validate_log
+from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.control.gains import (
     GainsError,
     check_gains,

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from powerbot.control.config import Config
-from powerbot.control.paper import run_paper
+from powerbot.app.config import Config
+from powerbot.experiments.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_circle_compact, seed000_line
 from powerbot.observer import make_estimator
-from powerbot.sim.model import PhysicalParams
+from powerbot.model.robot import PhysicalParams
 
 PLANT = PhysicalParams()
 REFS = {"line": lambda: seed000_line(0.3, 30.0),

@@ -11,7 +11,7 @@ import sys
 import pytest
 from powerbot.sim.faults import FaultInjector
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant, variant_faults
-from powerbot.sim.model import PhysicalParams
+from powerbot.model.robot import PhysicalParams
 from powerbot.sim.plant import Plant, PlantConfig
 from powerbot.sim.variants import MATRIX, VariantError, apply_variants, parse_variants
 
@@ -114,7 +114,7 @@ def test_lockstep_robot_takes_variants():
 
 
 def test_sim_cli_rejects_a_bad_variant_with_one_line():
-    p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "sim", "--tcp",
+    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "sim", "--tcp",
                         "127.0.0.1:0", "--robot-variant", "latency:9"],
                        check=False, capture_output=True, text=True, timeout=30)
     assert p.returncode == 2
@@ -122,7 +122,7 @@ def test_sim_cli_rejects_a_bad_variant_with_one_line():
 
 
 def test_run_cli_rejects_a_bad_variant_and_a_variant_with_a_url(tmp_path):
-    base = [sys.executable, "-m", "powerbot.control.cli", "run", "--log",
+    base = [sys.executable, "-m", "powerbot.app.cli", "run", "--log",
             str(tmp_path / "r.jsonl")]
     p = subprocess.run([*base, "--lockstep", "--robot-variant", "payload:99"],
                        check=False, capture_output=True, text=True, timeout=30)
