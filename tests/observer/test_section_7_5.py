@@ -19,10 +19,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from powerbot.app.config import Config
-from powerbot.experiments.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_circle_compact, seed000_line
-from powerbot.observer import make_estimator
+from powerbot.experiments.paper import run_paper
 from powerbot.model.robot import PhysicalParams
+from powerbot.observer import make_estimator
 
 PLANT = PhysicalParams()
 REFS = {"line": lambda: seed000_line(0.3, 30.0),

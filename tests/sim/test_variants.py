@@ -9,9 +9,9 @@ import subprocess
 import sys
 
 import pytest
+from powerbot.model.robot import PhysicalParams
 from powerbot.sim.faults import FaultInjector
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant, variant_faults
-from powerbot.model.robot import PhysicalParams
 from powerbot.sim.plant import Plant, PlantConfig
 from powerbot.sim.variants import MATRIX, VariantError, apply_variants, parse_variants
 
