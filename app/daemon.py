@@ -796,6 +796,7 @@ class Daemon:
                 inner, client, self.clock, ref, Limits(), period_s=cfg.run.period_s,
                 mode=lat.compensation, fixed_delay_s=lat.delay_s,
                 lead_periods=lat.lead_periods, max_delay_s=lat.max_delay_s,
+                min_delay_s=lat.min_delay_s,
                 wheel_radius_m=_geometry(inner)[0], half_track_m=_geometry(inner)[1],
                 on_delay=self._on_delay, identifier=self._identifier)
             controller = StaleGuard(self._compensator, client, self.clock,

@@ -234,6 +234,9 @@ class LatencyCompensator:
             identification still runs and is logged).
         lead_periods: predict ``lead_periods`` x T beyond the delay (the zero-order hold of
             one command over the period acts on average half a period late).
+        min_delay_s: ``auto`` predicts only once the identified delay is at least this long
+            (0: always). Docs/robustness.md has the trade-off: 0.02 s helps under odometry
+            noise and costs the half-period lead on fast references.
         wheel_radius_m, half_track_m: the controller's geometry (rates <-> (v, w)).
         on_delay: called with the new delay when the identified value moves by > 5 ms.
         identifier: a :class:`DelayIdentifier` to use (e.g. one kept across reconnections).
@@ -245,7 +248,7 @@ class LatencyCompensator:
                  reference: Reference, limits: Limits,
                  *, period_s: float, mode: str = "auto", fixed_delay_s: float = 0.0,
                  lead_periods: float = 0.5, max_delay_s: float = 0.5,
-                 wheel_radius_m: float = 0.135, half_track_m: float = 0.313,
+                 min_delay_s: float = 0.0, wheel_radius_m: float = 0.135, half_track_m: float = 0.313,
                  on_delay: Callable[[float], None] | None = None,
                  identifier: DelayIdentifier | None = None,
                  timestamps: SipTimestamps | None = None) -> None:
@@ -259,6 +262,7 @@ class LatencyCompensator:
         self.mode = mode
         self.fixed_delay_s = float(fixed_delay_s)
         self.lead_periods = float(lead_periods)
+        self.min_delay_s = float(min_delay_s)
         self.period_s = float(period_s)
         self.r = float(wheel_radius_m)
         self.b = float(half_track_m)
@@ -322,7 +326,8 @@ class LatencyCompensator:
                ref: RefSample) -> tuple[float, float]:
         now = self._clock.now()
         st = self._observe(now)
-        if self.mode == "off" or st is None:
+        if self.mode == "off" or st is None or (
+                self.mode == "auto" and self.identifier.delay_s < self.min_delay_s):
             self.horizon_s = 0.0
             v, w = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
             self.model.command(now, float(v), float(w))
