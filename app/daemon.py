@@ -38,9 +38,11 @@ from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
 from powerbot.app.config import Config
 from powerbot.app.errors import AppError
 from powerbot.app.fieldlog import FieldLog, TrackStats
+from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
-from powerbot.control.safety import limits_for
+from powerbot.control.safety import Limits, limits_for
+from powerbot.control.velocity import SipTimestamps
 
 log = structlog.get_logger(__name__)
 
@@ -233,6 +235,19 @@ class PacketHooks:
     on_tx: Callable[[bytes, float], None]
 
 
+def _geometry(controller: Any) -> tuple[float, float]:
+    """(wheel radius, half track) the controller maps (v, w) with: its model's
+    (``LinearizingController.params``) or its own (``KanayamaController``)."""
+    from powerbot.control.kanayama import KanayamaController
+    from powerbot.control.linearizing import LinearizingController
+
+    if isinstance(controller, LinearizingController):
+        return controller.params.wheel_radius_m, controller.params.half_track_m
+    if isinstance(controller, KanayamaController):
+        return controller.wheel_radius_m, controller.half_track_m
+    return 0.135, 0.313     # the PowerBot's (model.md §1.4)
+
+
 def _stats_dict(obj: Any) -> dict[str, Any]:
     if obj is None:
         return {}
@@ -339,6 +354,12 @@ class Daemon:
         self._frame: Frame | None = None
         self._wall0 = time.time()
         self._cpu0 = time.process_time()
+        lat = config.controller.latency
+        #: the identified delay outlives a reconnection (the robot is the same)
+        self._identifier = DelayIdentifier(max_delay_s=lat.max_delay_s)
+        self._compensator: LatencyCompensator | None = None
+        self.gain_check: Any = None      # control.gains.GainCheck of the last connection
+        self.gains_used: Any = None
 
     # ---------------------------------------------------------------- packet hooks
     def _t(self, t: float | None = None) -> float:
@@ -379,6 +400,39 @@ class Daemon:
                        f"{limits.v_max_m_s:.2f} m/s: the robot cannot catch up and will trail it "
                        f"(raise limits.v_max_m_s / --v-max, within the robot's absolute limit)",
                        peak_m_s=round(peak, 4), v_max_m_s=limits.v_max_m_s)
+
+    def _check_gains(self, controller: object, ref: FramedReference, loop: ControlLoop
+                     ) -> None:
+        """``controller.gains``: check the controller's closed-loop bandwidth against the
+        loop's acceleration limits and the SIP rate (control.gains); warn with the numbers
+        when it is too fast and, with ``auto``, scale every pole down by one factor."""
+        from powerbot.control.gains import check_gains, scale_gains
+        from powerbot.control.kanayama import KanayamaController
+        from powerbot.control.linearizing import LinearizingController
+
+        if not isinstance(controller, (KanayamaController, LinearizingController)):
+            return
+        horizon = min(float(ref.duration_s or 60.0), 600.0)
+        v_ref = max((abs(ref.sample(0.1 * k).v_m_s) for k in range(int(horizon * 10) + 1)),
+                    default=0.0)
+        lat = self.cfg.controller.latency
+        delay = lat.delay_s if lat.compensation == "fixed" else 0.0
+        ell = controller.ell if isinstance(controller, LinearizingController) else 0.43
+        check = check_gains(controller.gains, loop.limits, period_s=loop.period_s,
+                            v_ref_m_s=v_ref, delay_s=delay, lookahead_m=ell)
+        mode = self.cfg.controller.gains
+        self.gain_check = check
+        self.gains_used = controller.gains
+        if check.ok:
+            return
+        if mode == "auto":
+            controller.gains = scale_gains(controller.gains, check.scale)
+            self.gains_used = controller.gains
+            self._warn("gains_scaled", check.message() + f"; --gains auto: scaled to "
+                       f"{controller.gains}", check=check.to_dict())
+        else:
+            self._warn("gains_too_fast", check.message() + f"; --gains {mode}: kept (pass "
+                       "--gains auto to scale)", check=check.to_dict())
 
     def _check_robot_model(self, client: Any) -> None:
         """Warn when the robot is not one the controllers' model describes: the dynamic model
@@ -487,6 +541,10 @@ class Daemon:
         t0 = extra.pop("truth_t0_clock", None)
         if t0 is not None:  # log time at which the truth log's t_s is 0
             extra["truth_t0_s"] = round(t0 - self._t_start, 6)
+        lat = self.cfg.controller.latency
+        extra["latency"] = {"compensation": lat.compensation,
+                            "delay_s_at_start": round(self._identifier.delay_s, 4),
+                            "max_delay_s": lat.max_delay_s, "lead_periods": lat.lead_periods}
         self.fieldlog.session(version=self.version, config=self.cfg.to_dict(), identity=ident,
                               robot_config=_as_dict(getattr(client, "config", None)),
                               params=_as_dict(getattr(client, "params", None)),
@@ -550,6 +608,10 @@ class Daemon:
             d = rec.to_dict()
             d["t"] = round(t, 6)
             d["t_ref"] = round(t_ref, 6)
+            comp = self._compensator
+            if comp is not None:
+                d["delay_s"] = round(comp.identified_delay_s, 4)
+                d["horizon_s"] = round(comp.horizon_s, 4)
             self.fieldlog.tick(d)
             if self._last_tick is not None and rec.tick > self._last_tick + 1:
                 self.fieldlog.warning("overrun", f"skipped {rec.tick - self._last_tick - 1} "
@@ -568,6 +630,10 @@ class Daemon:
         if self.progress is not None and t >= self._progress_next:
             self._progress_next = t + 0.5
             self._say(self._progress_line(t))
+
+    def _on_delay(self, delay_s: float) -> None:
+        # the field log carries it in every tick (delay_s) and in the summary (latency)
+        log.debug("latency_identified", delay_s=round(delay_s, 4), t=self._t())
 
     def _on_stale(self, holding: bool, age: float) -> None:
         if holding:
@@ -641,6 +707,13 @@ class Daemon:
             "wall_s": round(time.time() - self._wall0, 6),
             "cpu_s": round(time.process_time() - self._cpu0, 6),
             "message": outcome.message,
+            "gains": {"mode": self.cfg.controller.gains,
+                      "used": _as_dict(self.gains_used),
+                      "check": self.gain_check.to_dict() if self.gain_check else None},
+            "latency": {"compensation": self.cfg.controller.latency.compensation,
+                        "identified_delay_s": round(self._identifier.delay_s, 4),
+                        "identified": self._identifier.identified,
+                        "sips": self._identifier.samples},
         }
         outcome.summary = s
         if self.fieldlog is not None:
@@ -717,7 +790,16 @@ class Daemon:
                 duration = cfg.run.duration_s - self._ref_offset
                 if duration <= 1e-9:
                     return Outcome(EXIT_OK, "duration", "duration reached")
-            controller = StaleGuard(self.make_controller(client), client, self.clock,
+            inner = self.make_controller(client)
+            lat = cfg.controller.latency
+            self._compensator = LatencyCompensator(
+                inner, client, self.clock, ref, Limits(), period_s=cfg.run.period_s,
+                mode=lat.compensation, fixed_delay_s=lat.delay_s,
+                lead_periods=lat.lead_periods, max_delay_s=lat.max_delay_s,
+                min_delay_s=lat.min_delay_s,
+                wheel_radius_m=_geometry(inner)[0], half_track_m=_geometry(inner)[1],
+                on_delay=self._on_delay, identifier=self._identifier)
+            controller = StaleGuard(self._compensator, client, self.clock,
                                     cfg.link.stale_stop_s, self._on_stale)
             source = self.make_velocity_source(client)
             loop = ControlLoop(self.clock, client, controller, ref, source,
@@ -726,6 +808,9 @@ class Daemon:
                                convergence_s=cfg.run.settle_s,
                                first_state_timeout_s=cfg.link.link_timeout_s,
                                **self.loop_options)
+            self._compensator.set_limits(loop.limits)
+            self._compensator.timestamps = SipTimestamps(loop.sip_cycle_s)
+            self._check_gains(inner, ref, loop)
             self._check_reference_speed(ref, loop.limits)
             self._sess_offset = None
             self._last_tick = None

@@ -23,7 +23,9 @@ reconnect:
 run:
   trajectory: seed000-circle # a preset name (any etc/trajectories/ file; `powerbot run --help` lists them) or FILE.yaml
   controller: linearizing    # linearizing | kanayama
-  velocity_source: enn       # enn | kalman | finite-difference | sip
+  velocity_source: enn-sg    # enn-sg | enn | kalman | finite-difference | sip; enn-sg is
+                             # seed 000's ENN with a Savitzky-Golay teacher (model.md §7.5
+                             # under 1 mm pose noise); enn is the seed's exact observer
   duration_s: null           # stop after this long; null = the reference's own duration
   period_s: 0.1              # control period (0.1 s = the default SIP cycle)
   settle_s: 10.0             # summary rmse_track/max_track use ticks with t_ref >= settle_s
@@ -31,6 +33,13 @@ run:
                              # (SIP speeds ~0) before disabling the motors (they free-wheel)
 
 controller:
+  gains: auto                # auto: check the gains' closed-loop bandwidth against the
+                             # robot's acceleration limits and the SIP rate at every start and
+                             # scale every pole down by one factor if it is too fast (the
+                             # ratios, so the damping, are kept; never up); seed: use the
+                             # values below as they are (warn only); or FILE.yaml with
+                             # kanayama: {kx, ky, kth} / linearizing: {kp, kv} (warn only).
+                             # docs/robustness.md
   linearizing:               # seed 000, model.md §3
     kp: 3.0                  # outer-loop position gain (1/s^2)
     kv: 7.0                  # outer-loop velocity gain (1/s)
@@ -39,6 +48,17 @@ controller:
     kx: 0.27                 # 1/s
     ky: 30.0                 # 1/m^2
     kth: 6.0                 # 1/m
+  latency:                   # control.latency: the command-to-response delay (docs/robustness.md)
+    compensation: auto       # auto: identify it online from the SIPs and predict the state
+                             # over it; fixed: predict over delay_s; off: no prediction (the
+                             # delay is still identified and logged)
+    delay_s: 0.0             # the delay for compensation: fixed (s)
+    lead_periods: 0.5        # predict this many control periods beyond the delay (the
+                             # zero-order hold acts on average half a period late)
+    max_delay_s: 0.5         # largest delay the identification considers (s)
+    min_delay_s: 0.0         # auto predicts only over an identified delay at least this long
+                             # (s). 0.02 helps under odometry noise but drops the half-period
+                             # lead that keeps Kanayama on the R 31 m circle (docs/robustness.md)
 
 limits:                      # command limits; null = the robot's current CONFIG/params limit.
                              # Values above its absolute (CONFIG "Top") limits are lowered to
