@@ -162,6 +162,9 @@ class ArcosClient:
         self._braking = False
         self._sip_bytes_max = 0
         self._load_warned = False
+        # the line load is judged only at the link's final baud: a SIP that arrives during the
+        # HOSTBAUD switch (still at the old, slower rate) must not count (issue 17)
+        self._load_live = False
         self._prev_sigterm: Any = None
         self._sigterm_installed = False
 
@@ -547,7 +550,7 @@ class ArcosClient:
                 self._recompute_limits()
             elif isinstance(e, Connected):
                 self._unwrapper = OdometryUnwrapper()
-                self._sip_bytes_max, self._load_warned = 0, False
+                self._sip_bytes_max, self._load_warned, self._load_live = 0, False, True
                 self._recompute_limits()
                 log.info("arcos client connected", url=self.url, identity=repr(e.identity),
                          baud=e.baud, limits=repr(self._limits))
@@ -566,7 +569,7 @@ class ArcosClient:
         params = self._conn.params
         if params is None:  # SIP before params are chosen cannot be converted
             return
-        if len(e.packet.raw) > self._sip_bytes_max:
+        if self._load_live and len(e.packet.raw) > self._sip_bytes_max:
             self._sip_bytes_max = len(e.packet.raw)
             load = self.line_load
             if load is not None and load > LINE_LOAD_WARN and not self._load_warned:

@@ -70,3 +70,80 @@ def test_no_baud_no_load():
     c.poll(0.3)
     assert c.state is not None and c.line_load is None   # in-process link: no line speed
     c.close()
+
+
+class _AsSerialLine:
+    """The lockstep link presented as a 9600-baud serial line, so the client runs the HOSTBAUD
+    switch (the lockstep link itself has no baud and the client skips the switch on it)."""
+
+    is_serial = True
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.baud = 9600
+
+    def write(self, data: bytes) -> None:
+        self.inner.write(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        return self.inner.read(timeout_s)
+
+    def set_baud(self, baud: int) -> None:
+        self.baud = baud
+        self.inner.set_baud(baud)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def _handshake_over_serial_lockstep(start_s: float):
+    """Connect over a lockstep 'serial' link with the clock starting at ``start_s``; returns
+    (client, virtual time HOSTBAUD went out, SIPs that arrived while the switch was under way)."""
+    from powerbot.arcos import commands as cmds
+    from powerbot.arcos.connection import State
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+
+    clock = VirtualClock(start=start_s)
+    robot = LockstepRobot(clock)
+    t_hostbaud: list[float] = []
+    during_switch: list[float] = []
+    hostbaud = cmds.hostbaud(38400)
+    c: ArcosClient
+
+    def on_tx(data: bytes, t: float) -> None:
+        if data == hostbaud:
+            t_hostbaud.append(t)
+
+    def on_rx(pkt, t: float) -> None:
+        if pkt.type in (0x32, 0x33) and c.connection.state is State.BAUD:
+            during_switch.append(t)
+
+    c = ArcosClient(_AsSerialLine(robot.transport()), clock=clock, on_tx=on_tx, on_rx=on_rx)
+    c.connect(timeout_s=5.0)
+    return c, t_hostbaud, during_switch
+
+
+def test_a_sip_during_the_baud_switch_is_not_judged_at_the_old_baud():
+    """Lockstep, deterministic: the clock is phased so that a 137-byte SIP arrives 5 ms after
+    HOSTBAUD, before the client moves the line to 38400. At 9600 that SIP would be 143 % of the
+    line; the client must judge the load at the final baud only, and not warn."""
+    probe, t_h, _ = _handshake_over_serial_lockstep(0.0)
+    probe.close()
+    assert len(t_h) == 1, "the client did not attempt the HOSTBAUD switch"
+    handshake_s = t_h[0]
+    cycle_s = FirmwareConfig().sip_cycle_s
+    # SIPs go out on the k x cycle grid; put HOSTBAUD 5 ms before a grid point (switch: +10 ms)
+    start = (cycle_s - 0.005 - handshake_s) % cycle_s
+    with capture_logs() as logs:
+        c, t_h, during_switch = _handshake_over_serial_lockstep(start)
+        try:
+            assert during_switch, (f"setup: no SIP arrived during the switch (HOSTBAUD at "
+                                   f"{t_h[0]:.4f} s)")
+            assert during_switch[0] - t_h[0] < 0.01
+            c.poll(0.5)
+            assert c.baud == 38400
+            load = c.line_load
+            assert load is not None and load < LINE_LOAD_WARN
+        finally:
+            c.close()
+    assert [e for e in logs if "line saturated" in e["event"]] == []
