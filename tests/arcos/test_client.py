@@ -389,6 +389,7 @@ def test_a_packet_split_across_reads_survives_a_slow_application():
         os.close(slave)
 
 
+@pytest.mark.timeout(10)  # virtual time: ignoring the hangup spins forever (issue 17)
 def test_peer_hanging_up_during_the_handshake_is_a_connect_error():
     c, peer, tr, clock = _client(PeerScript(hangup_at_s=1000.2, drop_replies={1: 99}),
                                  connect=False)
