@@ -160,6 +160,7 @@ def test_validate_log_order_rules(tmp_path):
     assert any("session" in q for q in probs) and any("last" in q for q in probs)
 
 
+@pytest.mark.slow
 def test_sigkill_leaves_a_valid_prefix(tmp_path):
     p = tmp_path / "k.jsonl"
     code = (
@@ -179,6 +180,43 @@ def test_sigkill_leaves_a_valid_prefix(tmp_path):
     c = read_log(p)
     assert len(c.of("rx")) > 10
     assert validate_log(c, require_summary=False) == []
+
+
+@pytest.mark.slow
+def test_sigkill_right_after_a_small_write_keeps_that_record(tmp_path):
+    # one short line, then the writer is killed: it must already be in the file (a flush per
+    # line), not in an 8 KiB buffer that dies with the process
+    p = tmp_path / "k1.jsonl"
+    code = (
+        "import sys, time; from powerbot.app.fieldlog import FieldLog\n"
+        "log = FieldLog(sys.argv[1])\n"
+        "log.session(version='0', config={}, identity=None, robot_config=None)\n"
+        "log.rx(0.25, bytes.fromhex('c0ffee'), 'SIP')\n"
+        "print('written', flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, str(p)], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout.readline().strip() == b"written"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+        proc.stdout.close()
+    c = read_log(p)
+    assert [(r["t"], r["hex"]) for r in c.of("rx")] == [(0.25, "c0ffee")]
+    assert c.session is not None
+    assert validate_log(c, require_summary=False) == []
+
+
+def test_tick_time_going_backwards_is_a_problem(tmp_path):
+    p = tmp_path / "b.jsonl"
+    with FieldLog(p) as log:
+        log.session(version="0", config={}, identity=None, robot_config=None)
+        log.tick(dict(TICK, t=0.2))
+        log.tick(dict(TICK, t=0.2))  # equal is fine
+        log.tick(dict(TICK, t=0.1))
+        log.summary(**SUMMARY)
+    assert validate_log(read_log(p)) == ["record 5: tick t went backwards (0.1 < 0.2)"]
 
 
 def test_track_stats_window():

@@ -57,5 +57,21 @@ def test_manual_clock():
 
 
 def test_both_satisfy_the_protocol():
-    assert isinstance(MonotonicClock(), Clock)
-    assert isinstance(ManualClock(), Clock)
+    # the shape (runtime_checkable only checks the method names) and the behaviour: now() is
+    # the clock's own time and moves by what sleep()/sleep_until() ask for
+    real = MonotonicClock()
+    assert isinstance(real, Clock)
+    t0 = real.now()
+    assert isinstance(t0, float) and abs(t0 - time.monotonic()) < 0.5
+    real.sleep(0.01)
+    t1 = real.now()
+    assert t1 - t0 >= 0.01
+    real.sleep_until(t1 + 0.01)
+    assert real.now() >= t1 + 0.01
+    manual = ManualClock(2.0)
+    assert isinstance(manual, Clock)
+    assert manual.now() == 2.0
+    manual.sleep(0.25)
+    assert manual.now() == 2.25
+    manual.sleep_until(3.0)
+    assert manual.now() == 3.0

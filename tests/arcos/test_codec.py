@@ -118,6 +118,21 @@ def test_resync_after_garbage(garbage: bytes) -> None:
     assert good in [p.raw for p in out]
 
 
+def test_skipped_runs_are_counted_once_as_bad_header_including_trailing_ones() -> None:
+    good = GOLDEN_BYTES["SIP example"]
+    none = {"bad_header": 0, "bad_checksum": 0, "bad_length": 0, "truncated": 0}
+    d = Decoder()
+    assert [p.raw for p in d.feed(b"WMS2\r" + good + b"\x00" * 300)] == [good]
+    assert d.rejected == dict(none, bad_header=2) and d.pending == 0  # in front, and trailing
+    d = Decoder()
+    d.feed(good + b"\x00\x01\xfa")  # a trailing FA may start the next header: kept, pending
+    assert d.rejected == dict(none, bad_header=1) and d.pending == 1
+    d.feed(b"\x00")  # it did not
+    assert d.rejected == dict(none, bad_header=2) and d.pending == 0
+    d.feed(b"\xfb")  # a lone FB is skipped too
+    assert d.rejected == dict(none, bad_header=3) and d.pending == 0
+
+
 def test_fa_fa_fb_header_is_found() -> None:
     # More liberal than ARIA: the byte that fails the FB test is re-tested as FA.
     d = Decoder()

@@ -179,13 +179,24 @@ def test_missing_device_is_a_clear_error(tmp_path):
         open_transport(path)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may open anything")
+#: a file that even root cannot open read/write: a read-only sysfs attribute (kernfs refuses
+#: a writable open of a file without a write method with EACCES, whoever asks)
+_ROOT_PROOF = "/sys/kernel/notes"
+
+
 def test_permission_denied_is_a_clear_error(tmp_path):
-    p = tmp_path / "ttyLOCKED"
-    p.write_bytes(b"")
-    p.chmod(0)
-    with pytest.raises(TransportError, match="permission denied"):
-        open_transport(str(p))
+    if os.geteuid() == 0:  # root passes mode checks (CI runs as root): use a kernel file
+        if not os.path.exists(_ROOT_PROOF):
+            pytest.skip(f"running as root and {_ROOT_PROOF} is absent (no sysfs)")
+        path = _ROOT_PROOF
+    else:
+        p = tmp_path / "ttyLOCKED"
+        p.write_bytes(b"")
+        p.chmod(0)
+        path = str(p)
+    with pytest.raises(TransportError, match="permission denied") as ei:
+        open_transport(path)
+    assert path in str(ei.value) and "\n" not in str(ei.value)
 
 
 def test_not_a_tty_is_a_clear_error(tmp_path):

@@ -137,17 +137,30 @@ def test_waypoints_rejects_bad_input(pts, msg):
         WaypointReference(pts)
 
 
+def _proper_polyline(pts: list[tuple[float, float]]) -> bool:
+    """No two consecutive points coincide and the path never exactly reverses (the inputs
+    the constructor rejects, tested above), with a margin from both rules' thresholds."""
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+        if math.hypot(x1 - x0, y1 - y0) <= 1e-6:
+            return False
+    for a, b, c in zip(pts, pts[1:], pts[2:]):
+        h0 = math.atan2(b[1] - a[1], b[0] - a[0])
+        h1 = math.atan2(c[1] - b[1], c[0] - b[0])
+        turn = math.atan2(math.sin(h1 - h0), math.cos(h1 - h0))
+        if abs(abs(turn) - math.pi) < 1e-3:
+            return False
+    return True
+
+
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=2, max_size=6))
+@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=2, max_size=6)
+       .filter(_proper_polyline))
 # found by hypothesis: a 1 mm blend arc fell between the speed profile's probe points
 @example(pts=[(0.0, 0.0), (0.0, 0.001953125), (1.0, 0.0)])
 def test_waypoints_property_limits(pts):
-    # skip degenerate inputs (the constructor rejects them, tested above)
-    try:
-        ref = WaypointReference(pts, v_max_m_s=0.4, a_max_m_s2=0.2, blend_radius_m=0.3,
-                                ds_m=0.01)
-    except ValueError:
-        return
+    # every one of the 25 cases runs: a proper polyline must be accepted
+    ref = WaypointReference(pts, v_max_m_s=0.4, a_max_m_s2=0.2, blend_radius_m=0.3,
+                            ds_m=0.01)
     for t in np.linspace(0, ref.duration_s, 400):
         s = ref.sample(float(t))
         assert s.v_m_s <= 0.4 + 1e-9

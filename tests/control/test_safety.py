@@ -75,6 +75,27 @@ def test_nonfinite_command_is_a_stop_and_a_fault(bad):
     assert [(e["event"], e["log_level"]) for e in logs] == [("fault", "error")] * 2
 
 
+def test_after_a_nonfinite_fault_the_next_command_ramps_up_from_rest():
+    # the fault sent a stop: the next good command must not jump back to the old speed
+    gate = SafetyGate(LIM)
+    gate.reset(0.8, 1.5)
+    assert gate.apply(math.nan, 0.0, 0.1).fault
+    r = gate.apply(0.8, 1.5, 0.1)
+    assert r.v == pytest.approx(LIM.accel * 0.1) and r.w == pytest.approx(LIM.rot_accel * 0.1)
+    assert r.clamps == ("accel", "rot_accel")
+
+
+@pytest.mark.parametrize("dt", [-1.0, -1e-3])
+def test_a_negative_dt_allows_no_change(dt):
+    # a clock that stepped back gives no time to accelerate or brake in
+    gate = SafetyGate(LIM)
+    r = gate.apply(1.0, 2.0, dt)
+    assert (r.v, r.w) == (0.0, 0.0) and r.clamps == ("accel", "rot_accel")
+    gate.reset(0.5, -1.0)
+    r = gate.apply(0.0, 0.0, dt)
+    assert (r.v, r.w) == (0.5, -1.0) and r.clamps == ("decel", "rot_decel")
+
+
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.lists(st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(0.001, 0.5)),
                 min_size=1, max_size=30))

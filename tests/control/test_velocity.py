@@ -86,6 +86,7 @@ def test_observer_kinds_estimate_wheel_rates_on_a_circle(kind):
         t = 0.1 * k
         th = w * t
         est = src.update(State(t, 2 * math.sin(th), 2 - 2 * math.cos(th), th))
-    tol = 0.05 if kind != "enn" else 0.15
+    # noise-free SIPs: every kind is within 1e-4 here; 2 % still fails a 12 % scale error
+    tol = 0.02
     assert est[0] == pytest.approx(wr_true, rel=tol)
     assert est[1] == pytest.approx(wl_true, rel=tol)

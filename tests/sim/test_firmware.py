@@ -132,6 +132,23 @@ def test_motion_needs_enable_and_sip_type_follows_motion():
     assert not s.flags & 0x01
 
 
+@pytest.mark.parametrize("before", [
+    C.vel(0.5), C.rvel(math.radians(30)), bytes.fromhex("FAFB06201BF604161F"),  # VEL2
+    C.head(math.radians(90)), C.move(1.0)], ids=["VEL", "RVEL", "VEL2", "HEAD", "MOVE"])
+def test_enable_does_not_apply_a_setpoint_sent_before_it(before):
+    # motors off: a setpoint then is dropped; ENABLE 1 starts from rest, nothing resumes
+    h = Harness()
+    h.open(enable=False)
+    h.send(before)
+    h.run(0.3)
+    h.send(C.enable(True))
+    s = h.sips(1.5)[-1]
+    assert s.flags & 0x01
+    assert abs(s.left_vel) < 5 and abs(s.right_vel) < 5 and abs(s.rotvel_ddeg_s) < 5
+    x, y, th = h.fw.odometry()
+    assert math.hypot(x, y) < 0.005 and abs(th) < math.radians(0.5)
+
+
 def test_setv_caps_vel():
     h = Harness()
     h.open()
