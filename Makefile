@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test test-fast bench mutate coverage clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -19,6 +19,16 @@ demo: venv
 
 test: venv
 	$(BIN)/pytest -q
+
+# the fast subset: no real-time, subprocess or peer tests (README, Tests)
+test-fast: venv
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# mutation testing (cosmic-ray) of the wire and safety modules; edits sources in place while
+# it runs, so use a checkout you are not editing. Not part of `make test`. MODULES=... limits it.
+mutate: venv
+	$(BIN)/pip install -q -e '.[mutate]'
+	$(BIN)/python tools/mutate.py $(MODULES)
 
 bench: venv
 	$(BIN)/python -m benchmarks
