@@ -16,6 +16,7 @@ def _powerbot(*args):
                           text=True, timeout=30)
 
 
+@pytest.mark.slow
 def test_version_is_the_installed_package_version():
     p = _powerbot("--version")
     assert p.returncode == 0
@@ -35,6 +36,7 @@ def test_unknown_subcommand_is_a_usage_error():
     assert e.value.code == 2
 
 
+@pytest.mark.slow
 def test_the_session_record_carries_the_same_version(tmp_path):
     p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                         "--lockstep", "--duration", "0.5", "--log", str(tmp_path / "r.jsonl")],

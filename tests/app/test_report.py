@@ -96,6 +96,7 @@ def test_log_without_ticks_is_an_error(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing.jsonl")]) == 2
 
 
+@pytest.mark.slow
 def test_missing_matplotlib_gives_a_clear_message(tmp_path):
     log = tmp_path / "run.jsonl"
     _circle_log(log, n=20)

@@ -266,6 +266,7 @@ def _pty():
     return master, os.ttyname(slave), slave
 
 
+@pytest.mark.slow
 def test_end_to_end_over_a_real_pty():
     master, path, slave = _pty()
     peer = ScriptedPeer()
@@ -291,6 +292,7 @@ def test_end_to_end_over_a_real_pty():
         os.close(slave)
 
 
+@pytest.mark.slow
 def test_end_to_end_over_tcp_on_an_ephemeral_port():
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))
@@ -310,6 +312,7 @@ def test_end_to_end_over_tcp_on_an_ephemeral_port():
         srv.close()
 
 
+@pytest.mark.slow
 def test_pty_hangup_mid_stream_raises_link_lost():
     master, path, slave = _pty()
     peer = ScriptedPeer(PeerScript(hangup_at_s=0.9))
@@ -351,6 +354,7 @@ def test_client_drives_the_lockstep_robot_in_virtual_time():
     assert clock.now() < 30.0
 
 
+@pytest.mark.slow
 def test_a_late_poll_reads_the_backlog_before_judging_the_link():
     # the application was busy for 3 s while SIPs kept arriving: that is not a lost link
     master, path, slave = _pty()
@@ -366,6 +370,7 @@ def test_a_late_poll_reads_the_backlog_before_judging_the_link():
         os.close(slave)
 
 
+@pytest.mark.slow
 def test_a_packet_split_across_reads_survives_a_slow_application():
     # bytes are stamped when read: 150 ms of application work between the two halves of one
     # SIP must not look like a mid-packet stall

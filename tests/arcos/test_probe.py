@@ -38,6 +38,7 @@ def pty_pair():
             pass
 
 
+@pytest.mark.slow
 def test_probe_json_against_the_peer_on_a_pty(pty_pair, capsys):
     master, path = pty_pair
     peer = ScriptedPeer()
@@ -63,6 +64,7 @@ def test_probe_json_against_the_peer_on_a_pty(pty_pair, capsys):
     assert (4, 1) not in cmds
 
 
+@pytest.mark.slow
 def test_probe_text_output(pty_pair, capsys):
     master, path = pty_pair
     with PeerRunner(ScriptedPeer(), fd=master):
@@ -75,6 +77,7 @@ def test_probe_text_output(pty_pair, capsys):
     assert out.splitlines()[-1].startswith("summary: ")
 
 
+@pytest.mark.slow
 def test_probe_against_nothing_says_what_it_tried_and_heard(pty_pair, capsys):
     _, path = pty_pair
     rc = main(["probe", path, "--seconds", "1", "--timeout", "1.5"])
@@ -87,6 +90,7 @@ def test_probe_against_nothing_says_what_it_tried_and_heard(pty_pair, capsys):
     assert re.search(r"tried SYNC0 ×[12]\b", lines[0]) and "heard nothing" in lines[0]
 
 
+@pytest.mark.slow
 def test_probe_against_a_tcp_port_that_never_answers(capsys):
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
@@ -113,6 +117,7 @@ def test_probe_bad_url_is_one_line_exit_2(url, fragment, capsys):
     assert err.count("\n") == 1 and fragment in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_probe_connection_refused_from_the_real_command_line():
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
@@ -126,6 +131,7 @@ def test_probe_connection_refused_from_the_real_command_line():
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_probe_link_lost_mid_stream_exit_3(pty_pair, capsys):
     master, path = pty_pair
     with PeerRunner(ScriptedPeer(PeerScript(hangup_at_s=1.0)), fd=master):
@@ -155,6 +161,7 @@ def sim_pty():
             proc.kill()
 
 
+@pytest.mark.slow
 def test_probe_reads_powerbot_sim_over_a_pty(sim_pty, capsys):
     rc = main(["probe", sim_pty, "--seconds", "1", "--json"])
     out, err = capsys.readouterr()
@@ -168,6 +175,7 @@ def test_probe_reads_powerbot_sim_over_a_pty(sim_pty, capsys):
     assert lines[-1]["type"] == "summary" and lines[-1]["rx_rejected"] == {}
 
 
+@pytest.mark.slow
 def test_probe_piped_into_head_exits_cleanly(pty_pair):
     master, path = pty_pair
     with PeerRunner(ScriptedPeer(), fd=master) as runner:

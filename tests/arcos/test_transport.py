@@ -93,6 +93,7 @@ def test_pty_hangup_raises_link_lost(pty_pair):
         t.close()
 
 
+@pytest.mark.slow
 def test_tcp_url_reads_writes_and_detects_peer_close(server):
     port = server.getsockname()[1]
     t = open_transport(f"tcp://127.0.0.1:{port}")
@@ -112,6 +113,7 @@ def test_tcp_url_reads_writes_and_detects_peer_close(server):
         t.close()
 
 
+@pytest.mark.slow
 def test_tcp_reset_raises_link_lost(server):
     import struct
 

@@ -14,6 +14,8 @@ import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 
+pytestmark = pytest.mark.slow  # real-time pty runs and `powerbot` subprocesses
+
 PY = sys.executable
 RMS_BOUND_M = 0.02  # issue 4: < 2 cm RMS on the circle after 10 s (linearizing controller)
 

@@ -39,6 +39,7 @@ def pty_robot():
 
 
 @pytest.mark.parametrize("switch, baud, warned", [(False, 9600, True), (True, 38400, False)])
+@pytest.mark.slow
 def test_saturated_line_is_warned_once(pty_robot, switch, baud, warned):
     with capture_logs() as logs:
         sizes = []

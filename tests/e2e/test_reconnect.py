@@ -13,6 +13,8 @@ import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 
+pytestmark = pytest.mark.slow  # `powerbot` subprocesses
+
 PY = sys.executable
 ENABLE_1 = "fafb06043b0100053b"
 

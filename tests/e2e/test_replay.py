@@ -94,6 +94,8 @@ import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 
+pytestmark = pytest.mark.slow  # `powerbot` subprocesses and real-time replays
+
 PY = sys.executable
 
 

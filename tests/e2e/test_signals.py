@@ -15,6 +15,8 @@ import pytest
 from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.app.report import summarize
 
+pytestmark = pytest.mark.slow  # signals to real-time `powerbot` subprocesses
+
 PY = sys.executable
 STOPPED_RAD_S = 0.05      # |wheel rate| below this counts as stopped (7 mm/s at the rim;
                           # the PID settles with a small overshoot, cruise is ~2 rad/s)

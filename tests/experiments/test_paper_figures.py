@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("matplotlib")
+pytestmark = pytest.mark.slow  # renders the figure set (closed-loop runs + matplotlib)
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an installed package

@@ -43,6 +43,7 @@ def _est_err(run) -> np.ndarray:
     return np.max(np.abs(run.wheel_rates_est - run.wheel_rates), axis=1)
 
 
+@pytest.mark.slow
 def test_item13_line_noise_free_ten_initialisations() -> None:
     ref = seed000_line(0.3, 20.0)
     for seed in range(10):

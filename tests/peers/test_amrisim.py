@@ -26,6 +26,7 @@ from powerbot.arcos.client import ArcosClient
 AMRISIM = os.environ.get("POWERBOT_AMRISIM")
 pytestmark = [
     pytest.mark.peer,
+    pytest.mark.slow,
     pytest.mark.skipif(
         not AMRISIM or not pathlib.Path(AMRISIM, "AMRISim").exists()
         or shutil.which("xvfb-run") is None,

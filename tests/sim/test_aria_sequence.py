@@ -187,7 +187,7 @@ def aria_connect(link, *, serial_link: bool, name: str) -> ConfigPacket:
     return cfg
 
 
-@pytest.fixture(params=["lockstep", "pty"])
+@pytest.fixture(params=["lockstep", pytest.param("pty", marks=pytest.mark.slow)])
 def link(request):
     cfg = FirmwareConfig(name="MobileSim")  # exercise the byte-exact §1.6 SYNC2 reply
     lk = LockstepLink(cfg) if request.param == "lockstep" else PtyLink(cfg)

@@ -22,6 +22,8 @@ from powerbot.sim.firmware import Firmware, FirmwareConfig
 from powerbot.sim.lockstep import make_plant
 from powerbot.sim.serve import PtyEndpoint, Server, TcpEndpoint
 
+pytestmark = pytest.mark.slow  # real-time serving over ptys and TCP
+
 
 class Sim:
     def __init__(self, kind: str, *, faults=(), link=None, config=None) -> None:

@@ -14,6 +14,8 @@ import pytest
 
 from powerbot.arcos.client import ArcosClient
 
+pytestmark = pytest.mark.slow  # `powerbot sim` subprocesses
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
