@@ -18,7 +18,7 @@ from powerbot.arcos.packets import Sip, encode_sip
 from powerbot.arcos.units import OdometryUnwrapper, sip_to_state
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from tests.arcos.peers import (  # noqa: E402 - test helpers, not library code
+from tests.arcos.scripted_peer import (  # noqa: E402 - test helpers, not library code
     FakeClock,
     PeerRunner,
     PeerScript,

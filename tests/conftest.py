@@ -35,6 +35,16 @@ sys.meta_path.insert(0, _BareProjectNames())
 if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an installed package
     sys.path.insert(0, str(ROOT))
 
+from .support import close_fds, open_pty  # noqa: E402
+
+
+@pytest.fixture
+def pty_pair():
+    """(master fd, slave path) of a fresh pty pair; both ends closed afterwards."""
+    master, slave, path = open_pty()
+    yield master, path
+    close_fds(master, slave)
+
 
 @pytest.fixture(autouse=True)
 def _isolate_structlog_config():

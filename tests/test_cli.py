@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from importlib.metadata import version
 
 import pytest
 
 from powerbot.app.cli import SUBCOMMANDS, main
 
+from .support import powerbot
+
 
 def _powerbot(*args):
-    return subprocess.run([sys.executable, "-m", "powerbot.app.cli", *args], capture_output=True,
-                          text=True, timeout=30)
+    return powerbot(*args, log_level=None, timeout=30)
 
 
 @pytest.mark.slow
@@ -38,9 +37,7 @@ def test_unknown_subcommand_is_a_usage_error():
 
 @pytest.mark.slow
 def test_the_session_record_carries_the_same_version(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error", "run",
-                        "--lockstep", "--duration", "0.5", "--log", str(tmp_path / "r.jsonl")],
-                       capture_output=True, text=True, timeout=60)
+    p = powerbot("run", "--lockstep", "--duration", "0.5", "--log", tmp_path / "r.jsonl")
     assert p.returncode == 0, p.stderr
     from powerbot.app.fieldlog import read_log
 

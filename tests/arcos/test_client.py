@@ -20,7 +20,15 @@ from powerbot.arcos.connection import State
 from powerbot.arcos.constants import Command
 from powerbot.arcos.errors import ArcosError, ConnectError, LinkLost
 
-from .peers import FakeClock, PeerRunner, PeerScript, PeerTransport, ScriptedPeer, make_config
+from ..support import lockstep_session, open_pty
+from .scripted_peer import (
+    FakeClock,
+    PeerRunner,
+    PeerScript,
+    PeerTransport,
+    ScriptedPeer,
+    make_config,
+)
 
 
 def _client(script: PeerScript | None = None, *, connect: bool = True, **kw):
@@ -261,14 +269,9 @@ def test_limits_without_config_come_from_params():
 
 
 # --- end to end over real links --------------------------------------------------------------
-def _pty():
-    master, slave = os.openpty()
-    return master, os.ttyname(slave), slave
-
-
 @pytest.mark.slow
 def test_end_to_end_over_a_real_pty():
-    master, path, slave = _pty()
+    master, slave, path = open_pty()
     peer = ScriptedPeer()
     try:
         with PeerRunner(peer, fd=master) as runner:
@@ -314,7 +317,7 @@ def test_end_to_end_over_tcp_on_an_ephemeral_port():
 
 @pytest.mark.slow
 def test_pty_hangup_mid_stream_raises_link_lost():
-    master, path, slave = _pty()
+    master, slave, path = open_pty()
     peer = ScriptedPeer(PeerScript(hangup_at_s=0.9))
     try:
         with PeerRunner(peer, fd=master):
@@ -332,11 +335,9 @@ def test_pty_hangup_mid_stream_raises_link_lost():
 
 # --- against the simulated PowerBot (sim, issue 3) ---------------------------------------------
 def test_client_drives_the_lockstep_robot_in_virtual_time():
-    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-
-    clock = VirtualClock(start=0.0)
-    robot = LockstepRobot(clock)
-    with ArcosClient(robot.transport(), clock=clock) as c:
+    s = lockstep_session()
+    clock = s.clock
+    with s.client as c:
         assert c.identity.subclass == "powerbot" and c.config is not None
         c.enable_motors(True)
         c.poll(0.5)
@@ -357,7 +358,7 @@ def test_client_drives_the_lockstep_robot_in_virtual_time():
 @pytest.mark.slow
 def test_a_late_poll_reads_the_backlog_before_judging_the_link():
     # the application was busy for 3 s while SIPs kept arriving: that is not a lost link
-    master, path, slave = _pty()
+    master, slave, path = open_pty()
     try:
         with PeerRunner(ScriptedPeer(), fd=master):
             c = ArcosClient.open(path)
@@ -376,7 +377,7 @@ def test_a_packet_split_across_reads_survives_a_slow_application():
     # SIP must not look like a mid-packet stall
     from powerbot.arcos.packets import Sip, encode_sip
 
-    master, path, slave = _pty()
+    master, slave, path = open_pty()
     try:
         with PeerRunner(ScriptedPeer(PeerScript(sip_period_s=1000.0)), fd=master):
             c = ArcosClient.open(path)
@@ -425,14 +426,9 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
 
 def test_close_while_moving_brakes_to_rest_before_disabling_motors():
     """ENABLE 0 on a moving robot lets it coast; close() first stops and waits for rest."""
-    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-
-    clock = VirtualClock(start=0.0)
-    robot = LockstepRobot(clock)
     sent: list[tuple[float, bytes]] = []
-    c = ArcosClient(robot.transport(), clock=clock, on_tx=lambda data, t: sent.append((t, data)))
-    c.connect(timeout_s=5)
-    c.enable_motors(True)
+    s = lockstep_session(enable=True, client_kw={"on_tx": lambda data, t: sent.append((t, data))})
+    robot, c = s.robot, s.client
     c.set_velocity(0.8, 0.0)
     for _ in c.stream(4.0):
         pass

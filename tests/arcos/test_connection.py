@@ -29,7 +29,7 @@ from powerbot.arcos.connection import (
 from powerbot.arcos.constants import Command
 from powerbot.arcos.errors import ArcosError, LinkLost
 
-from .peers import PeerScript, ScriptedPeer, deliver, make_config, pump
+from .scripted_peer import PeerScript, ScriptedPeer, deliver, make_config, pump
 
 T0 = 100.0
 PARAMS = dataclasses.replace(load_robot_params("powerbot"), switch_to_baud=38400)

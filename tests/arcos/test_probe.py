@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import select
 import signal
@@ -16,7 +15,7 @@ import structlog
 
 from powerbot.app.cli import main
 
-from .peers import PeerRunner, PeerScript, ScriptedPeer
+from .scripted_peer import PeerRunner, PeerScript, ScriptedPeer
 
 
 @pytest.fixture(autouse=True)
@@ -25,17 +24,6 @@ def _restore_structlog():
     saved = structlog.get_config()
     yield
     structlog.configure(**saved)
-
-
-@pytest.fixture
-def pty_pair():
-    master, slave = os.openpty()
-    yield master, os.ttyname(slave)
-    for fd in (master, slave):
-        try:
-            os.close(fd)
-        except OSError:
-            pass
 
 
 @pytest.mark.slow

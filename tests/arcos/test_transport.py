@@ -14,18 +14,6 @@ from powerbot.arcos.transport import SerialTransport, Transport, open_transport
 
 
 @pytest.fixture
-def pty_pair():
-    master, slave = os.openpty()
-    path = os.ttyname(slave)
-    yield master, path
-    for fd in (master, slave):
-        try:
-            os.close(fd)
-        except OSError:
-            pass
-
-
-@pytest.fixture
 def server():
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))

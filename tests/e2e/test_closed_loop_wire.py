@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import pytest
 
-from powerbot.arcos.client import ArcosClient
 from powerbot.control.kanayama import KanayamaController
 from powerbot.control.linearizing import LinearizingController
 from powerbot.control.loop import ControlLoop
@@ -36,8 +35,9 @@ from powerbot.control.references import (
 )
 from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import make_velocity_source
-from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 from powerbot.model.robot import preset
+
+from ..support import lockstep_session
 
 CONV_S = 10.0
 LIMITS = os.environ.get("POWERBOT_TEST_LIMITS", "absolute")
@@ -96,16 +96,19 @@ REFERENCES = {
 }
 
 
+def _connected(start, **robot_kw):
+    """The lockstep PowerBot (these tests' physics, seed 1) at ``start``, client connected,
+    motors enabled, first state in."""
+    s = lockstep_session(physics=PARAMS, initial_pose=start, seed=1, connect_timeout_s=10.0,
+                         enable=True, settle_s=0.3, **robot_kw)
+    return s.clock, s.robot, s.client
+
+
 def run_wire(controller_kind: str, ref_name: str, limits_kind: str = "absolute"):
     """One closed-loop run; returns (summary, records, truth after the robot has stopped)."""
     ref = REFERENCES[ref_name]()
     start = ref.initial_pose.axle(PARAMS.com_offset_m)
-    clock = VirtualClock()
-    robot = LockstepRobot(clock, physics=PARAMS, initial_pose=start, seed=1)
-    client = ArcosClient(robot.transport(), clock=clock)
-    client.connect(timeout_s=10.0)
-    client.enable_motors(True)
-    client.poll(0.3)
+    clock, robot, client = _connected(start)
     st = client.state
     frame = Frame.between(start, (st.x_m, st.y_m, st.th_rad))
     if limits_kind == "absolute":  # raised to the CONFIG "Top" values; the loop sends them
@@ -181,12 +184,7 @@ def test_tracks_over_the_wire(controller, ref, limits):
 def _wire_setup(faults=()):
     ref = seed000_line(duration_s=30.0)
     start = ref.initial_pose.axle(PARAMS.com_offset_m)
-    clock = VirtualClock()
-    robot = LockstepRobot(clock, physics=PARAMS, initial_pose=start, seed=1, faults=faults)
-    client = ArcosClient(robot.transport(), clock=clock)
-    client.connect(timeout_s=10.0)
-    client.enable_motors(True)
-    client.poll(0.3)
+    clock, robot, client = _connected(start, faults=faults)
     st = client.state
     frame = Frame.between(start, (st.x_m, st.y_m, st.th_rad))
     controller = LinearizingController(PARAMS)

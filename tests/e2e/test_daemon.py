@@ -8,21 +8,18 @@ import os
 import select
 import signal
 import subprocess
-import sys
 
 import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 
+from ..support import PY, open_pty, powerbot
+
 pytestmark = pytest.mark.slow  # real-time pty runs and `powerbot` subprocesses
 
-PY = sys.executable
 RMS_BOUND_M = 0.02  # issue 4: < 2 cm RMS on the circle after 10 s (linearizing controller)
 
 
-def powerbot(*args, cwd, timeout=60, **kw):
-    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
-                          cwd=cwd, capture_output=True, text=True, timeout=timeout, **kw)
 
 
 def _check_log(path, *, exit_kind):
@@ -83,10 +80,6 @@ def test_realtime_run_over_a_pty_with_the_child_simulator(tmp_path):
 
 # ------------------------------------------------------------------------ refusals
 
-def _quiet_pty():
-    """A pty pair: the slave path is the 'robot'; whatever a client writes shows up on master."""
-    master, slave = os.openpty()
-    return master, slave, os.ttyname(slave)
 
 
 def _bytes_sent(master, wait_s=0.3):
@@ -104,7 +97,7 @@ def _bytes_sent(master, wait_s=0.3):
 def test_bad_config_exits_2_and_sends_nothing(tmp_path, yaml_text, key):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(yaml_text)
-    master, slave, path = _quiet_pty()
+    master, slave, path = open_pty()  # the slave is the 'robot': writes show on master
     try:
         p = powerbot("run", path, "--config", cfg, "--log", "x.jsonl", cwd=tmp_path)
         assert p.returncode == 2
@@ -120,7 +113,7 @@ def test_bad_config_exits_2_and_sends_nothing(tmp_path, yaml_text, key):
 
 
 def test_bad_flags_and_existing_log_exit_2_before_connecting(tmp_path):
-    master, slave, path = _quiet_pty()
+    master, slave, path = open_pty()  # the slave is the 'robot': writes show on master
     try:
         p = powerbot("run", path, "--duration", "-3", "--log", "x.jsonl", cwd=tmp_path)
         assert p.returncode == 2 and "<command line>" in p.stderr and "run.duration_s" in p.stderr
@@ -140,7 +133,7 @@ def test_bad_flags_and_existing_log_exit_2_before_connecting(tmp_path):
 def test_no_robot_answering_is_a_clear_error(tmp_path):
     cfg = tmp_path / "fast.yaml"
     cfg.write_text("link:\n  connect_timeout_s: 1.0\n")
-    master, slave, path = _quiet_pty()
+    master, slave, path = open_pty()  # the slave is the 'robot': writes show on master
     try:
         p = powerbot("run", path, "--config", cfg, "--log", "n.jsonl", cwd=tmp_path)
         assert p.returncode == 3, p.stderr

@@ -16,6 +16,8 @@ from powerbot.sim.firmware import Firmware, FirmwareConfig
 from powerbot.sim.lockstep import make_plant
 from powerbot.sim.serve import PtyEndpoint, Server
 
+from ..support import lockstep_session
+
 
 def test_line_load_figures():
     # the peer survey: 115200 baud carries about 84 full 137-byte PowerBot SIPs per second
@@ -62,13 +64,7 @@ def test_saturated_line_is_warned_once(pty_robot, switch, baud, warned):
 
 
 def test_no_baud_no_load():
-    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
-
-    clock = VirtualClock(start=0.0)
-    robot = LockstepRobot(clock)
-    c = ArcosClient(robot.transport(), clock=clock)
-    c.connect(timeout_s=5.0)
-    c.poll(0.3)
+    c = lockstep_session(settle_s=0.3).client
     assert c.state is not None and c.line_load is None   # in-process link: no line speed
     c.close()
 

@@ -7,21 +7,18 @@ import json
 import math
 import signal
 import subprocess
-import sys
 
 import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 
+from ..support import PY, powerbot
+
 pytestmark = pytest.mark.slow  # `powerbot` subprocesses
 
-PY = sys.executable
 ENABLE_1 = "fafb06043b0100053b"
 
 
-def powerbot(*args, cwd, timeout=60):
-    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
-                          cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def _run(tmp_path, *extra, realtime=False):

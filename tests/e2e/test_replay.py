@@ -92,16 +92,9 @@ def test_log_without_handshake_is_refused(tmp_path):
 import json  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 
-pytestmark = pytest.mark.slow  # `powerbot` subprocesses and real-time replays
-
-PY = sys.executable
-
-
-def _powerbot(*args, cwd, timeout=60):
-    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", *map(str, args)],
-                          cwd=cwd, capture_output=True, text=True, timeout=timeout)
+from ..support import PY  # noqa: E402
+from ..support import powerbot as _powerbot  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -135,6 +128,7 @@ def _logged_poses(recorded):
     return [(round(s.x_m, 4), round(s.y_m, 4)) for s in states_from_log(read_log(recorded))]
 
 
+@pytest.mark.slow  # `powerbot` subprocesses
 def test_replay_as_robot_on_a_pty_serves_probe_twice(recorded, tmp_path):
     link = tmp_path / "robot"
     proc, ready = _serve(recorded, "--link", str(link))
@@ -160,6 +154,7 @@ def test_replay_as_robot_on_a_pty_serves_probe_twice(recorded, tmp_path):
     assert not link.exists()
 
 
+@pytest.mark.slow  # `powerbot` subprocesses
 def test_replay_as_robot_on_tcp(recorded, tmp_path):
     proc, ready = _serve(recorded, "--tcp", "127.0.0.1:0", "--sessions", "1")
     try:
@@ -172,6 +167,7 @@ def test_replay_as_robot_on_tcp(recorded, tmp_path):
             proc.kill()
 
 
+@pytest.mark.slow  # `powerbot` subprocesses
 def test_estimate_reruns_sources_offline(recorded, tmp_path):
     def est(kind):
         p = _powerbot("replay", recorded, "--estimate", kind, "--json", cwd=tmp_path)
@@ -189,6 +185,7 @@ def test_estimate_reruns_sources_offline(recorded, tmp_path):
     assert max(fd["rms_vs_logged_estimate_rad_s"].values()) > 1e-3  # a different source
 
 
+@pytest.mark.slow  # `powerbot` subprocesses
 def test_replay_refuses_a_log_without_packets(tmp_path):
     p = tmp_path / "empty.jsonl"
     FieldLog(p).close()

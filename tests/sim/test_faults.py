@@ -11,6 +11,8 @@ from powerbot.arcos.errors import LinkLost
 from powerbot.sim.faults import FaultError, FaultInjector, FaultSpec, parse_fault
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
+from ..support import lockstep_session
+
 
 @pytest.mark.parametrize("text,spec", [
     ("drop:0.05", FaultSpec("drop", 0.05, 0.0)),
@@ -36,11 +38,8 @@ def test_parse_errors_say_expected_and_found(bad):
 
 
 def _session(faults, seed=0, **kw):
-    clock = VirtualClock()
-    robot = LockstepRobot(clock, faults=faults, seed=seed, **kw)
-    client = ArcosClient(robot.transport(), clock=clock, link_timeout_s=3.0)
-    client.connect(timeout_s=5.0)
-    return clock, robot, client
+    s = lockstep_session(faults=faults, seed=seed, client_kw={"link_timeout_s": 3.0}, **kw)
+    return s.clock, s.robot, s.client
 
 
 def _run(client, clock, until):

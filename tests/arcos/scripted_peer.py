@@ -1,4 +1,5 @@
-"""A small scripted ARCOS robot for the client tests (the tests' own; not the simulator).
+"""A small scripted ARCOS robot for the client tests (the tests' own fake peer; neither the
+simulator nor the real external peers of ``tests/peers/``).
 
 :class:`ScriptedPeer` is sans-IO like the client's :class:`arcos.connection.Connection`:
 ``receive(data, now)`` takes client bytes, ``output(now)`` returns the bytes due by ``now``,
