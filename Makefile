@@ -30,6 +30,17 @@ mutate: venv
 	$(BIN)/pip install -q -e '.[mutate]'
 	$(BIN)/python tools/mutate.py $(MODULES)
 
+# line coverage per package, subprocesses included (COVERAGE_PROCESS_START + a .pth in .venv)
+COV_PTH = $(shell $(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])' 2>/dev/null)/powerbot-coverage.pth
+coverage: venv
+	rm -rf out/coverage && mkdir -p out/coverage
+	echo 'import coverage; coverage.process_startup()' > $(COV_PTH)
+	COVERAGE_PROCESS_START=$(CURDIR)/pyproject.toml POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage \
+		$(BIN)/python -m pytest -q $(PYTEST_ARGS); \
+		rc=$$?; rm -f $(COV_PTH); exit $$rc
+	POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python -m coverage combine -q
+	POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python tools/coverage_by_package.py
+
 bench: venv
 	$(BIN)/python -m benchmarks
 
