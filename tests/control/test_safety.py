@@ -81,7 +81,8 @@ def test_after_a_nonfinite_fault_the_next_command_ramps_up_from_rest():
     gate.reset(0.8, 1.5)
     assert gate.apply(math.nan, 0.0, 0.1).fault
     r = gate.apply(0.8, 1.5, 0.1)
-    assert r.v == pytest.approx(LIM.accel * 0.1) and r.w == pytest.approx(LIM.rot_accel * 0.1)
+    assert r.v == pytest.approx(LIM.accel_m_s2 * 0.1)
+    assert r.w == pytest.approx(LIM.rot_accel_rad_s2 * 0.1)
     assert r.clamps == ("accel", "rot_accel")
 
 
@@ -142,3 +143,17 @@ def test_limits_for_overrides_and_caps_at_absolute():
     # above the absolute (Top 2000 mm/s) is lowered to it
     assert limits_for(LimitsConfig(v_max_m_s=5.0), robot).v_max_m_s == 2.0
     assert limits_for(LimitsConfig(accel_m_s2=9.0), robot).accel_m_s2 == 1.0
+
+
+@pytest.mark.parametrize("prev, target, dt, out, clamps", [
+    (0.0, 0.05, 0.1, 0.05, ()),          # speed-up by exactly accel*dt: no clamp
+    (0.5, 0.45, 0.1, 0.45, ()),          # slowing, within decel*dt: straight there
+    (0.5, 0.25, 0.25, 0.25, ()),         # slowing by exactly decel*dt: no clamp
+    (0.05, -0.025, 0.1, -0.025, ()),     # through zero, exactly what the rest of dt allows
+    (0.05, -1.0, 0.1, -0.025, ("accel",)),
+])
+def test_rate_limit_boundaries(prev, target, dt, out, clamps):
+    gate = SafetyGate(LIM)
+    gate.reset(prev, 0.0)
+    r = gate.apply(target, 0.0, dt)
+    assert r.v == pytest.approx(out, abs=1e-15) and r.clamps == clamps
