@@ -37,9 +37,10 @@ coverage: venv
 	echo 'import coverage; coverage.process_startup()' > $(COV_PTH)
 	COVERAGE_PROCESS_START=$(CURDIR)/pyproject.toml POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage \
 		$(BIN)/python -m pytest -q $(PYTEST_ARGS); \
-		rc=$$?; rm -f $(COV_PTH); exit $$rc
-	POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python -m coverage combine -q
-	POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python tools/coverage_by_package.py
+		rc=$$?; rm -f $(COV_PTH); \
+		POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python -m coverage combine -q; \
+		POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python tools/coverage_by_package.py; \
+		exit $$rc
 
 bench: venv
 	$(BIN)/python -m benchmarks

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import tracemalloc
 
 import numpy as np
@@ -141,6 +142,8 @@ def test_hot_path_allocates_no_arrays() -> None:
     tracemalloc sees numpy's allocations; a single 5-element temporary costs > 500 bytes
     (object + data), the only per-step allocation left is the loss as a Python float.
     """
+    if sys.gettrace() is not None:  # coverage's line tracer allocates on every line
+        pytest.skip("a line tracer (make coverage) is running")
     net = ElmanNetwork(ElmanConfig(bptt_depth=3))
     s = np.array([0.3, 0.05])
     t = np.array([2.0, 2.1])
