@@ -294,3 +294,80 @@ def test_valid_packets_survive_arbitrary_garbage(items: list[tuple[bytes, bytes]
         i += 1
     it = iter(got)
     assert all(any(g == p for g in it) for p in packets), (packets, got)
+
+
+# --- boundaries and counters, each pinned (cosmic-ray survivors, issue 17) ------------------
+NONE = {"bad_header": 0, "bad_checksum": 0, "bad_length": 0, "truncated": 0}
+
+
+def test_packet_is_frozen_and_slotted() -> None:
+    import dataclasses
+
+    (pkt,) = Decoder().feed(GOLDEN_BYTES["VEL 300"])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pkt.type = 1  # type: ignore[misc]
+    assert not hasattr(pkt, "__dict__")
+
+
+def test_encoder_body_length_bounds_and_message() -> None:
+    assert len(encode_packet(bytes(1))) == 6
+    assert encode_packet(bytes(253))[2] == 255          # 253-byte body: count 255, the most
+    with pytest.raises(ValueError, match=r"1\.\.253 bytes, found 254"):
+        encode_packet(bytes(254))
+    with pytest.raises(ValueError, match=r"1\.\.253 bytes, found 0"):
+        encode_packet(b"")
+
+
+def test_accepted_counts_each_good_packet_once() -> None:
+    d = Decoder()
+    assert d.accepted == 0
+    d.feed(GOLDEN_BYTES["VEL 300"] + b"\x00" + GOLDEN_BYTES["SYNC0"])
+    assert d.accepted == 2
+
+
+def test_a_gap_of_exactly_the_timeout_keeps_the_partial() -> None:
+    raw = GOLDEN_BYTES["SIP example"]
+    d = Decoder(inter_byte_timeout_s=0.1)
+    d.feed(raw[:10], now=0.0)
+    assert [p.raw for p in d.feed(raw[10:], now=0.1)] == [raw]   # not more than 100 ms
+    assert d.rejected == NONE
+
+
+def test_one_skipped_byte_in_front_is_one_bad_header() -> None:
+    d = Decoder()
+    assert [p.raw for p in d.feed(b"\x00" + GOLDEN_BYTES["VEL 300"])] == [GOLDEN_BYTES["VEL 300"]]
+    assert d.rejected == dict(NONE, bad_header=1)
+
+
+def test_a_packet_ending_in_fa_leaves_nothing_pending() -> None:
+    body = next(b for k in range(256) for b in [bytes((0x01, k))]
+                if encode_packet(b)[-1] == 0xFA)
+    d = Decoder()
+    assert [p.raw for p in d.feed(encode_packet(body))] == [encode_packet(body)]
+    assert d.pending == 0 and d.rejected == NONE
+
+
+def test_a_header_without_its_count_byte_is_truncated_at_the_timeout() -> None:
+    d = Decoder()
+    d.feed(b"\xfa\xfb", now=0.0)
+    d.feed(b"", now=0.5)
+    assert d.rejected == dict(NONE, truncated=1) and d.pending == 0
+
+
+def test_an_impossible_count_byte_is_bad_length_only() -> None:
+    d = Decoder()
+    good = GOLDEN_BYTES["VEL 300"]
+    assert [p.raw for p in d.feed(b"\xfa\xfb\x02" + good)] == [good]
+    assert d.rejected == dict(NONE, bad_length=1)
+
+
+def test_a_packet_right_after_a_false_header_is_found() -> None:
+    # FA FB, then a real packet whose own FA is read as the false header's count (250)
+    good = GOLDEN_BYTES["VEL 300"]
+    d = Decoder()   # the false candidate completes and fails its checksum
+    out = d.feed(b"\xfa\xfb" + good + b"\x00" * 260)
+    assert [p.raw for p in out] == [good] and d.rejected["bad_checksum"] == 1
+    d = Decoder()   # the false candidate never completes: dropped at the timeout
+    assert d.feed(b"\xfa\xfb" + good, now=0.0) == []
+    assert [p.raw for p in d.feed(b"", now=0.5)] == [good]
+    assert d.rejected["truncated"] == 1
