@@ -74,6 +74,7 @@ class _AsSerialLine:
     switch (the lockstep link itself has no baud and the client skips the switch on it)."""
 
     is_serial = True
+    url = "lockstep-as-serial"
 
     def __init__(self, inner) -> None:
         self.inner = inner
