@@ -157,3 +157,34 @@ def test_rate_limit_boundaries(prev, target, dt, out, clamps):
     gate.reset(prev, 0.0)
     r = gate.apply(target, 0.0, dt)
     assert r.v == pytest.approx(out, abs=1e-15) and r.clamps == clamps
+
+
+def test_limits_for_starts_from_the_robot_and_warns_only_about_a_robot():
+    # a robot unlike the Limits defaults (TransVelTop 1500, accel 0.5 / decel 0.4)
+    from powerbot.arcos.limits import compute_limits
+    from powerbot.arcos.packets import ConfigPacket
+    from powerbot.arcos.params import load_robot_params
+    from powerbot.control.config import LimitsConfig
+    from powerbot.control.safety import limits_for
+
+    cfg = ConfigPacket(trans_vel_top=1500, rot_vel_top=360, trans_accel_top=1000,
+                       rot_accel_top=300, trans_vel_max=1000, rot_vel_max=100,
+                       trans_accel=500, trans_decel=400, rot_accel=100, rot_decel=100)
+    robot = compute_limits(cfg, load_robot_params("powerbot"))
+    with capture_logs() as logs:
+        lim = limits_for(LimitsConfig(v_max_m_s=5.0), robot)
+    assert lim.v_max_m_s == pytest.approx(1.5)      # capped at this robot's top
+    assert (lim.accel_m_s2, lim.decel_m_s2) == pytest.approx((0.5, 0.4))  # the robot's own
+    assert [(e["event"], e["fields"]) for e in logs] == [("limits_capped", ["v_max_m_s"])]
+    with capture_logs() as logs:
+        assert limits_for(LimitsConfig(v_max_m_s=5.0), None).v_max_m_s == Limits().v_top_m_s
+    assert logs == []  # not connected: nothing to warn about yet
+
+
+def test_gate_result_is_frozen_and_slotted():
+    import dataclasses
+
+    r = SafetyGate(LIM).apply(0.0, 0.0, 0.1)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.v = 1.0  # type: ignore[misc]
+    assert not hasattr(r, "__dict__")
