@@ -151,6 +151,11 @@ def test_limits_for_overrides_and_caps_at_absolute():
     (0.5, 0.25, 0.25, 0.25, ()),         # slowing by exactly decel*dt: no clamp
     (0.05, -0.025, 0.1, -0.025, ()),     # through zero, exactly what the rest of dt allows
     (0.05, -1.0, 0.1, -0.025, ("accel",)),
+    # each branch on both signs, and at |v| = 1 (so no constant in a sign test can hide)
+    (0.3, 0.5, 0.1, 0.35, ("accel",)), (-0.3, -0.5, 0.1, -0.35, ("accel",)),
+    (-0.5, -0.45, 0.1, -0.45, ()),
+    (1.0, 0.5, 0.1, 0.9, ("decel",)), (-1.0, -0.5, 0.1, -0.9, ("decel",)),
+    (1.05, 1.0, 0.1, 1.0, ()), (-1.05, -1.0, 0.1, -1.0, ()),
 ])
 def test_rate_limit_boundaries(prev, target, dt, out, clamps):
     gate = SafetyGate(LIM)
