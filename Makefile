@@ -22,7 +22,7 @@ test: venv
 
 # the fast subset: no real-time, subprocess or peer tests (README, Tests)
 test-fast: venv
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/pytest -q -m "not slow"
 
 # mutation testing (cosmic-ray) of the wire and safety modules; edits sources in place while
 # it runs, so use a checkout you are not editing. Not part of `make test`. MODULES=... limits it.
@@ -36,7 +36,7 @@ coverage: venv
 	rm -rf out/coverage && mkdir -p out/coverage
 	echo 'import coverage; coverage.process_startup()' > $(COV_PTH)
 	COVERAGE_PROCESS_START=$(CURDIR)/pyproject.toml POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage \
-		$(BIN)/python -m pytest -q $(PYTEST_ARGS); \
+		$(BIN)/pytest -q $(PYTEST_ARGS); \
 		rc=$$?; rm -f $(COV_PTH); \
 		POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python -m coverage combine -q; \
 		POWERBOT_COVERAGE_DIR=$(CURDIR)/out/coverage $(BIN)/python tools/coverage_by_package.py; \

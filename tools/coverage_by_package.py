@@ -10,7 +10,7 @@ from collections import defaultdict
 import coverage
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-PACKAGES = ("arcos", "control", "observer", "sim")
+PACKAGES = ("arcos", "model", "observer", "sim", "control", "app", "experiments")
 
 
 def main() -> int:

@@ -41,7 +41,7 @@ MODULES: dict[str, list[str]] = {
     "sim/firmware.py": ["tests/sim/test_firmware.py", "tests/sim/test_lockstep.py",
                         "tests/sim/test_faults.py"],
     "control/safety.py": ["tests/control/test_safety.py", "tests/control/test_loop.py"],
-    "control/fieldlog.py": ["tests/control/test_fieldlog.py"],
+    "app/fieldlog.py": ["tests/app/test_fieldlog.py"],
 }
 
 _KEEP_BINARY = "Add_Sub|Sub_Add|Mul_Div|Div_Mul|FloorDiv_Div|Div_FloorDiv|BitOr_BitAnd|BitAnd_BitOr"
@@ -59,7 +59,7 @@ def _name(module: str) -> str:
 
 
 def _config(module: str, tests: list[str]) -> pathlib.Path:
-    cmd = " ".join([str(BIN / "python"), "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+    cmd = " ".join([str(BIN / "pytest"), "-x", "-q", "-p", "no:cacheprovider",
                     "--timeout", "60", *tests])
     text = "\n".join([
         "[cosmic-ray]",

@@ -133,6 +133,7 @@ def _powerbot(*args: str, cwd: pathlib.Path) -> subprocess.CompletedProcess[str]
     ["run", "--lockstep", "--duration", "1", "--config", "{etc}/powerbot.yaml"],
     ["sim", "--link", "{tmp}/link"],
 ])
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_missing_data_file_is_one_line_and_exit_2(tmp_path: pathlib.Path,
                                                   argv: list[str]) -> None:
     etc = tmp_path / "empty-etc"
@@ -149,6 +150,7 @@ def test_missing_data_file_is_one_line_and_exit_2(tmp_path: pathlib.Path,
     assert want in lines[0]
 
 
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_etc_flag_must_name_a_directory(tmp_path: pathlib.Path) -> None:
     p = _powerbot("--etc", str(tmp_path / "nope"), "run", "--lockstep", cwd=tmp_path)
     assert p.returncode == 2 and "expected a directory" in p.stderr

@@ -30,6 +30,7 @@ def test_unknown_physics_lists_every_preset() -> None:
 
 
 @pytest.mark.parametrize("physics", ["nope", "{tmp}/missing.yaml"])
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_sim_with_bad_physics_is_one_line_exit_2(tmp_path: pathlib.Path, physics: str) -> None:
     p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "sim", "--physics",
                         physics.format(tmp=tmp_path), "--link", str(tmp_path / "robot")],
