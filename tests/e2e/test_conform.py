@@ -172,6 +172,7 @@ def test_cli_fails_a_quirky_simulator_with_exit_1(sim_pty):
     assert "verdict: does not conform" in p.stdout
 
 
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_cli_nothing_answers_on_a_silent_pty_exits_3():
     master, slave = pty.openpty()
     try:
@@ -188,17 +189,20 @@ def test_cli_nothing_answers_on_a_silent_pty_exits_3():
     ((), "no URL given"),
     (("ftp://host",), "unknown URL scheme"),
 ])
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_cli_usage_errors_exit_2(args, needle):
     p = _cli("conform", *args)
     assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr
 
 
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_cli_list_names_every_check():
     p = _cli("conform", "--list")
     assert p.returncode == 0
     assert [ln.split()[0] for ln in p.stdout.splitlines()] == [c.id for c in CHECKS]
 
 
+@pytest.mark.slow  # a `powerbot` subprocess
 def test_sim_rejects_an_unknown_quirk():
     p = _cli("sim", "--firmware-quirks", "moves-without-enable,flies")
     assert p.returncode == 2 and "unknown quirk 'flies'" in p.stderr

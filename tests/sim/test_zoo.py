@@ -46,6 +46,7 @@ def test_zoo_lockstep_20_of_20(name):
 
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
 @pytest.mark.parametrize("name", CLIENTS)
+@pytest.mark.slow  # real ptys and sockets, 20 connections each
 def test_zoo_served_20_of_20(name, kind):
     link = ServedLink(kind)
     try:
@@ -86,6 +87,7 @@ def test_zoo_catches_the_lenient_handshake():
 
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
 @pytest.mark.parametrize("name", CLIENTS)
+@pytest.mark.slow  # real ptys and sockets, 20 connections each
 def test_zoo_client_after_a_client_that_vanished_leaving_the_robot_open(name, kind):
     """An ARIA dies mid-drive (no CLOSE): the robot stays open and streaming (spec §4.4);
     every zoo client still connects (ARIA and p2os by their CLOSE on a SIP reply, the
@@ -102,6 +104,7 @@ def test_zoo_client_after_a_client_that_vanished_leaving_the_robot_open(name, ki
         link.close()
 
 
+@pytest.mark.slow  # real ptys and sockets, 20 connections each
 def test_pty_hangup_mid_handshake_then_reconnect(tmp_path):
     """The cable is pulled after SYNC1 (pty hangup fault: a new pty behind the same link):
     the half-done handshake is gone, a SYNC2 now is not answered, and a client that re-opens
@@ -124,6 +127,7 @@ def test_pty_hangup_mid_handshake_then_reconnect(tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
+@pytest.mark.slow  # real ptys and sockets, 20 connections each
 def test_port_closed_and_reopened_mid_handshake(kind):
     """The client closes the port before reading the echo of its SYNC0 and re-opens it (pty:
     the stale echo is still in the queue; TCP: a new connection)."""
