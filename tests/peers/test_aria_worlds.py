@@ -32,7 +32,7 @@ def _find_aria() -> pathlib.Path | None:
 
 
 ARIA = _find_aria()
-pytestmark = [pytest.mark.peer,
+pytestmark = [pytest.mark.peer, pytest.mark.slow,
               pytest.mark.skipif(ARIA is None, reason="no ARIA build ($POWERBOT_ARIA) found")]
 
 
