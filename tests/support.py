@@ -44,7 +44,7 @@ def powerbot(*args: object, cwd: str | os.PathLike[str] | None = None, timeout: 
     """Run ``powerbot [--log-level LEVEL] ARGS...`` to completion, capturing text output."""
     pre = ["--log-level", log_level] if log_level else []
     return subprocess.run([*POWERBOT, *pre, *map(str, args)], cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout, **kw)
+                          text=True, timeout=timeout, check=False, **kw)
 
 
 @dataclass
