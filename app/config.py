@@ -31,6 +31,7 @@ from powerbot.app.errors import AppError
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
 VELOCITY_SOURCES = ("enn", "enn-sg", "kalman", "finite-difference", "sip")
+SAFETY_POLICIES = ("stop", "hold")
 #: the default config (documented, every key commented), found by powerbot.arcos.datafiles
 DEFAULT_CONFIG_NAME = "powerbot.yaml"
 
@@ -123,6 +124,26 @@ class LimitsConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """The safety supervisor (``control.supervisor``): what stops the run, and how.
+
+    Bumper contact and wheel stalls follow ``policy`` (``stop``: end the run, exit 6;
+    ``hold``: brake, wait for the contact to clear and an operator resume, SIGUSR1). The
+    robot's e-stop, motors disabled by the robot, a battery below ``battery_stop_v`` and a
+    tracking error above ``divergence_m`` for longer than ``divergence_s`` always stop.
+    """
+
+    policy: str = field(default="stop", metadata=_rng(choices=SAFETY_POLICIES))
+    bumpers: bool = True
+    stalls: bool = True
+    battery_warn_v: float | None = field(default=None, metadata=_rng(0.0, 100.0, lo_open=True))
+    battery_stop_v: float | None = field(default=None, metadata=_rng(0.0, 100.0, lo_open=True))
+    battery_debounce_s: float = field(default=1.0, metadata=_rng(0.0, 60.0))
+    divergence_m: float | None = field(default=0.5, metadata=_rng(0.0, 1000.0, lo_open=True))
+    divergence_s: float = field(default=8.0, metadata=_rng(0.0, 3600.0))
+
+
+@dataclass(frozen=True, slots=True)
 class LinearizingGains:
     kp: float = field(default=3.0, metadata=_rng(0.0, 100.0, lo_open=True))
     kv: float = field(default=7.0, metadata=_rng(0.0, 100.0, lo_open=True))
@@ -192,6 +213,7 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
@@ -288,6 +310,11 @@ def _cross_checks(cfg: Config, src: str) -> None:
         raise ConfigError(src, "link.stale_stop_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",
                           cfg.link.stale_stop_s)
+    sf = cfg.safety
+    if sf.battery_warn_v is not None and sf.battery_stop_v is not None and \
+            sf.battery_stop_v >= sf.battery_warn_v:
+        raise ConfigError(src, "safety.battery_stop_v",
+                          f"< safety.battery_warn_v ({sf.battery_warn_v})", sf.battery_stop_v)
     if cfg.link.keepalive_s >= cfg.link.link_timeout_s:
         raise ConfigError(src, "link.keepalive_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",

@@ -42,6 +42,7 @@ from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
 from powerbot.control.safety import Limits, limits_for
+from powerbot.control.supervisor import SafetySupervisor, Trip, state_bits
 from powerbot.control.velocity import SipTimestamps
 
 log = structlog.get_logger(__name__)
@@ -51,6 +52,11 @@ EXIT_CONFIG = 2
 EXIT_CONNECT = 3
 EXIT_LINK_FAILED = 4
 EXIT_ERROR = 5
+#: the safety supervisor stopped the run (bumper, stall, e-stop, motors off, battery,
+#: divergence; control.supervisor)
+EXIT_SAFETY = 6
+#: the field log could not be written (e.g. disk full): the robot was stopped and closed
+EXIT_LOG = 7
 EXIT_INTERRUPTED = 130
 
 #: errors that mean "the link is not usable", handled by reconnecting
@@ -69,6 +75,24 @@ MODELLED_SUBCLASSES = ("powerbot", "powerbot-sh")
 
 class DaemonError(AppError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
+
+
+def _at_rest(st: Any) -> bool:
+    return abs(st.v_m_s) < _REST_V_M_S and abs(st.w_rad_s) < _REST_W_RAD_S
+
+
+class _SafetyStop(Exception):
+    """A held run met a condition that always stops (e-stop, motors off)."""
+
+    def __init__(self, trip: Trip) -> None:
+        super().__init__(trip.message)
+        self.trip = trip
+
+
+def _low_battery_v(client: Any) -> float | None:
+    """The CONFIG packet's LowBattery level in volts, if the robot reports one."""
+    dv = getattr(getattr(client, "config", None), "low_battery_dv", None)
+    return dv / 10.0 if isinstance(dv, (int, float)) and dv > 0 else None
 
 
 # -------------------------------------------------------------------- names for packets
@@ -227,6 +251,10 @@ class Outcome:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+#: ``Daemon._run_loop``'s "the link was lost" answer (an Outcome no run ends with)
+_LINK_LOST = Outcome(EXIT_LINK_FAILED, "link_lost", "link lost")
+
+
 @dataclass(slots=True)
 class PacketHooks:
     """Callbacks a connector gives the client so every packet lands in the field log."""
@@ -310,6 +338,8 @@ class Daemon:
         version: package version for the ``session`` record.
         com_offset_m: d, for the reference's initial pose of the mass centre.
         loop_options: extra keyword arguments for ``ControlLoop``.
+        resume_requested: true once per operator resume (SIGUSR1), for ``safety.policy:
+            hold``; reading it consumes the request.
     """
 
     def __init__(self, config: Config, *, clock: Any, connect: Callable[[PacketHooks], Any],
@@ -319,8 +349,12 @@ class Daemon:
                  progress: Callable[[str], None] | None = None,
                  session_extra: dict[str, Any] | None = None, version: str = "0",
                  com_offset_m: float | None = None,
-                 loop_options: dict[str, Any] | None = None) -> None:
+                 loop_options: dict[str, Any] | None = None,
+                 resume_requested: Callable[[], bool] = lambda: False) -> None:
         self.cfg = config
+        self.resume_requested = resume_requested
+        self._held: Trip | None = None
+        self._lost_at = 0.0
         self.clock = clock
         self._connect = connect
         self.reference = reference
@@ -783,70 +817,178 @@ class Daemon:
                 lost_at = None
             failures = 0
             backoff = cfg.reconnect.backoff_initial_s
-            # ---- run the loop on this connection
-            ref = FramedReference(self.reference, self._frame, self._ref_offset)
-            duration = None
-            if cfg.run.duration_s is not None:
-                duration = cfg.run.duration_s - self._ref_offset
-                if duration <= 1e-9:
-                    return Outcome(EXIT_OK, "duration", "duration reached")
-            inner = self.make_controller(client)
-            lat = cfg.controller.latency
-            self._compensator = LatencyCompensator(
-                inner, client, self.clock, ref, Limits(), period_s=cfg.run.period_s,
-                mode=lat.compensation, fixed_delay_s=lat.delay_s,
-                lead_periods=lat.lead_periods, max_delay_s=lat.max_delay_s,
-                min_delay_s=lat.min_delay_s,
-                wheel_radius_m=_geometry(inner)[0], half_track_m=_geometry(inner)[1],
-                on_delay=self._on_delay, identifier=self._identifier)
-            controller = StaleGuard(self._compensator, client, self.clock,
-                                    cfg.link.stale_stop_s, self._on_stale)
-            source = self.make_velocity_source(client)
-            loop = ControlLoop(self.clock, client, controller, ref, source,
-                               period_s=cfg.run.period_s, on_record=self._on_record,
-                               limits=limits_for(cfg.limits, client.limits),
-                               convergence_s=cfg.run.settle_s,
-                               first_state_timeout_s=cfg.link.link_timeout_s,
-                               **self.loop_options)
-            self._compensator.set_limits(loop.limits)
-            self._compensator.timestamps = SipTimestamps(loop.sip_cycle_s)
-            self._check_gains(inner, ref, loop)
-            self._check_reference_speed(ref, loop.limits)
-            self._sess_offset = None
-            self._last_tick = None
             first = False
-            try:
-                summary = loop.run(duration_s=duration, should_stop=self.should_stop)
-            except LINK_ERRORS as exc:
-                self._account_loop(loop)
-                lost_at = self.clock.now()
-                self._link_up = False
-                self._ref_offset = self._t_ref + cfg.run.period_s if self._last_tick is not None \
-                    else self._ref_offset
-                self._fault("link_lost", f"link lost: {exc}; stopped commanding, reconnecting",
-                            error=repr(exc))
-                self._say(f"link LOST at t_ref {self._t_ref:.1f} s: reconnecting")
-                self._close_client(client)
-                self.client = None
-                self._sleep_interruptible(backoff)
-                backoff = min(backoff * 2.0, cfg.reconnect.backoff_max_s)
-                continue
-            except BaseException:
-                self._account_loop(loop)
-                raise
-            self._account_loop(loop)
-            reason = summary.reason
-            if reason == "reference_end":
-                return Outcome(EXIT_OK, "completed", "reference completed")
-            if reason == "duration":
+            # ---- run the loop on this connection (again after a held safety trip)
+            while True:
+                if self._held is not None:
+                    try:
+                        resumed = self._hold(client, self._held)
+                    except _SafetyStop as stop:
+                        return self._safety_outcome(stop.trip, hold=False)
+                    except LINK_ERRORS as exc:
+                        self._lost_at = self.clock.now()
+                        self._link_up = False
+                        self._fault("link_lost", f"link lost while held: {exc}; "
+                                    "reconnecting (the hold goes on)", error=repr(exc))
+                        break
+                    if not resumed:
+                        return Outcome(EXIT_OK, "signal", "stopped by signal while held")
+                    self._held = None
+                outcome = self._run_loop(client)
+                if outcome is None:      # held: wait on this connection, then run again
+                    continue
+                if outcome is _LINK_LOST:
+                    break
+                return outcome
+            self._link_up = False
+            self._close_client(client)
+            self.client = None
+            self._sleep_interruptible(backoff)
+            backoff = min(backoff * 2.0, cfg.reconnect.backoff_max_s)
+            lost_at = self._lost_at
+
+    def _run_loop(self, client: Any) -> Outcome | None:
+        """One ``ControlLoop`` run on ``client``. Returns the outcome, ``None`` when a safety
+        trip under ``policy: hold`` put the run on hold (``self._held``), or ``_LINK_LOST``."""
+        cfg = self.cfg
+        ref = FramedReference(self.reference, self._frame or Frame(), self._ref_offset)
+        duration = None
+        if cfg.run.duration_s is not None:
+            duration = cfg.run.duration_s - self._ref_offset
+            if duration <= 1e-9:
                 return Outcome(EXIT_OK, "duration", "duration reached")
-            if reason == "should_stop":
-                return Outcome(EXIT_OK, "signal", "stopped by signal")
-            if reason == "fault":
-                self._fault("command_fault", "the controller produced a non-finite command; "
-                            "robot stopped")
-                return Outcome(EXIT_ERROR, "error", "non-finite command")
-            return Outcome(EXIT_ERROR, "error", f"loop ended: {reason}")
+        inner = self.make_controller(client)
+        lat = cfg.controller.latency
+        self._compensator = LatencyCompensator(
+            inner, client, self.clock, ref, Limits(), period_s=cfg.run.period_s,
+            mode=lat.compensation, fixed_delay_s=lat.delay_s,
+            lead_periods=lat.lead_periods, max_delay_s=lat.max_delay_s,
+            min_delay_s=lat.min_delay_s,
+            wheel_radius_m=_geometry(inner)[0], half_track_m=_geometry(inner)[1],
+            on_delay=self._on_delay, identifier=self._identifier)
+        controller = StaleGuard(self._compensator, client, self.clock,
+                                cfg.link.stale_stop_s, self._on_stale)
+        source = self.make_velocity_source(client)
+        supervisor = SafetySupervisor(cfg.safety, low_battery_v=_low_battery_v(client),
+                                      stale_s=cfg.link.stale_stop_s,
+                                      on_warning=self._on_safety_warning)
+        loop = ControlLoop(self.clock, client, controller, ref, source,
+                           period_s=cfg.run.period_s, on_record=self._on_record,
+                           limits=limits_for(cfg.limits, client.limits),
+                           convergence_s=cfg.run.settle_s,
+                           first_state_timeout_s=cfg.link.link_timeout_s,
+                           supervisor=supervisor, **self.loop_options)
+        self._compensator.set_limits(loop.limits)
+        self._compensator.timestamps = SipTimestamps(loop.sip_cycle_s)
+        self._check_gains(inner, ref, loop)
+        self._check_reference_speed(ref, loop.limits)
+        self._sess_offset = None
+        self._last_tick = None
+        try:
+            summary = loop.run(duration_s=duration, should_stop=self.should_stop)
+        except LINK_ERRORS as exc:
+            self._account_loop(loop)
+            self._lost_at = self.clock.now()
+            self._link_up = False
+            self._advance_reference()
+            self._fault("link_lost", f"link lost: {exc}; stopped commanding, reconnecting",
+                        error=repr(exc))
+            self._say(f"link LOST at t_ref {self._t_ref:.1f} s: reconnecting")
+            return _LINK_LOST
+        except BaseException:
+            self._account_loop(loop)
+            raise
+        self._account_loop(loop)
+        reason = summary.reason
+        if reason == "reference_end":
+            return Outcome(EXIT_OK, "completed", "reference completed")
+        if reason == "duration":
+            return Outcome(EXIT_OK, "duration", "duration reached")
+        if reason == "should_stop":
+            return Outcome(EXIT_OK, "signal", "stopped by signal")
+        if reason == "safety" and loop.trip is not None:
+            trip = loop.trip
+            self._advance_reference()
+            return self._safety_outcome(trip, hold=trip.holdable and cfg.safety.policy == "hold")
+        if reason == "fault":
+            self._fault("command_fault", "the controller produced a non-finite command; "
+                        "robot stopped")
+            return Outcome(EXIT_ERROR, "error", "non-finite command")
+        return Outcome(EXIT_ERROR, "error", f"loop ended: {reason}")
+
+    def _safety_outcome(self, trip: Trip, *, hold: bool) -> Outcome | None:
+        """Record a trip as a ``fault``; ``None`` (and ``self._held``) to hold, else the
+        safety stop's outcome (the robot is braked to rest and closed on the way out)."""
+        self._fault(trip.kind, trip.message, action="hold" if hold else "stop",
+                    policy=self.cfg.safety.policy, **trip.bits)
+        self._say(f"SAFETY {trip.kind}: {trip.message}")
+        if hold:
+            self._held = trip
+            return None
+        return Outcome(EXIT_SAFETY, "safety", f"safety stop ({trip.kind}): {trip.message}")
+
+    def _advance_reference(self) -> None:
+        """The reference waits while the robot is stopped (link down, safety hold)."""
+        if self._last_tick is not None:
+            self._ref_offset = self._t_ref + self.cfg.run.period_s
+
+    def _on_safety_warning(self, kind: str, message: str,
+                           fields: dict[str, float | int | bool]) -> None:
+        self._warn(kind, message, **fields)
+
+    def _hold(self, client: Any, trip: Trip) -> bool:
+        """Brake the robot to rest, then disable its motors (at rest only: a robot held
+        against a wall may be pushed clear by hand, and a wheel controller wound up against
+        a stall cannot lurch when the stall clears). Wait until the trip's condition is
+        clear *and* the operator asks to resume, then ENABLE 1 again; True to resume, False
+        when a stop was requested. The link's errors propagate (the daemon reconnects and
+        holds again on the new connection)."""
+        cfg = self.cfg
+        self._warn("safety_hold", f"holding after {trip.kind}: robot braked, motors off at "
+                   "rest; resume with SIGUSR1 once the contact is clear", trip=trip.kind)
+        self._bring_to_rest(client)
+        sup = SafetySupervisor(cfg.safety)
+        self.resume_requested()  # a resume sent before the hold began does not count
+        motors_off = False
+        while not self.should_stop():
+            st = client.state
+            if not motors_off:
+                client.stop()
+                if st is not None and _at_rest(st):
+                    client.enable_motors(False)
+                    motors_off = True
+            client.poll(0.1)
+            st = client.state
+            if st is None:
+                continue
+            if st.estop:  # the robot's e-stop while held: the run ends, nothing re-enables
+                raise _SafetyStop(Trip("estop", "the robot's e-stop was pressed while held: "
+                                       "run stopped; the motors are not re-enabled",
+                                       False, state_bits(st)))
+            if not self.resume_requested():
+                continue
+            bits = state_bits(st)
+            clear = not ((cfg.safety.bumpers and (st.bumpers_front or st.bumpers_rear))
+                         or (cfg.safety.stalls and (st.stall_left or st.stall_right)))
+            if clear and motors_off:
+                client.enable_motors(True)
+                self._wait_motors_on(client)
+                self._warn("safety_resume", f"operator resumed after {trip.kind}: motors "
+                           "enabled, controller reset from fresh state", trip=trip.kind)
+                return True
+            self._warn("resume_refused", f"resume refused: {trip.kind} still present"
+                       if not clear else "resume refused: robot not at rest yet",
+                       trip=trip.kind, **bits)
+        return False
+
+    def _wait_motors_on(self, client: Any) -> None:
+        """Poll until a SIP shows the motors enabled (at most ``link.link_timeout_s``)."""
+        deadline = self.clock.now() + self.cfg.link.link_timeout_s
+        while self.clock.now() < deadline:
+            client.poll(0.05)
+            st = client.state
+            if st is not None and st.motors_enabled:
+                return
 
     def _account_loop(self, loop: ControlLoop) -> None:
         s = loop.summary

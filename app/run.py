@@ -18,7 +18,9 @@ stop (robot stopped, motors disabled, link closed, summary written, exit 0); a s
 interrupts at once, and the client is still closed (stop + ENABLE 0) before exiting 130.
 
 Exit codes: 0 done, 2 bad config/arguments/log path, 3 first connection failed, 4 link lost
-and reconnects exhausted, 5 internal error, 130 second interrupt.
+and reconnects exhausted, 5 internal error, 6 safety stop (``control.supervisor``: bumper,
+stall, e-stop, motors off, battery, divergence), 7 the field log could not be written (disk
+full), 130 second interrupt. SIGUSR1 resumes a run held by ``safety.policy: hold``.
 """
 
 from __future__ import annotations
@@ -117,6 +119,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="embedded simulator only: make the simulated robot differ from "
                              "the model, e.g. mobilesim, latency:2, payload:30, "
                              "wheel-radius:-5 (sim/variants.py; docs/sim.md; repeatable)")
+    parser.add_argument("--sim-wall", action="append", default=[], metavar="X0,Y0,X1,Y1",
+                        help="embedded simulator only: a solid wall segment in metres, as "
+                             "`powerbot sim --wall` (write --sim-wall=-1,... for a negative "
+                             "first number; repeatable)")
+    parser.add_argument("--safety-policy", choices=("stop", "hold"),
+                        help="bumper contact / wheel stall: stop the run, or hold and wait "
+                             "for SIGUSR1 (safety.policy)")
 
 
 def _preset_names() -> list[str]:
@@ -146,6 +155,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "limits.v_max_m_s": args.v_max,
         "limits.w_max_rad_s": args.w_max,
         "link.link_timeout_s": args.link_timeout,
+        "safety.policy": args.safety_policy,
     }
 
 
@@ -255,16 +265,28 @@ def truth_log_path(log_path: str) -> pathlib.Path:
 # ------------------------------------------------------------------ signals, progress
 
 class StopFlag:
-    """SIGINT/SIGTERM handling: the first asks to stop, the second interrupts at once."""
+    """SIGINT/SIGTERM handling: the first asks to stop, the second interrupts at once.
+    SIGUSR1 is the operator's resume after a safety hold (:meth:`take_resume`)."""
 
     def __init__(self) -> None:
         self.requested = False
         self.reason = ""
         self.count = 0
+        self.resumes = 0
         self._old: dict[int, Any] = {}
 
     def __call__(self) -> bool:
         return self.requested
+
+    def take_resume(self) -> bool:
+        """True once per SIGUSR1 received since the last call."""
+        if self.resumes:
+            self.resumes = 0
+            return True
+        return False
+
+    def _resume(self, _signum: int, _frame: Any) -> None:
+        self.resumes += 1
 
     def _handle(self, signum: int, _frame: Any) -> None:
         self.count += 1
@@ -278,6 +300,7 @@ class StopFlag:
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._old[sig] = signal.signal(sig, self._handle)
+        self._old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, self._resume)
 
     def restore(self) -> None:
         for sig, old in self._old.items():
@@ -327,8 +350,23 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
     return connect
 
 
+def sim_world(walls: list[str]) -> Any:
+    """The embedded PowerBot's world with ``walls`` (``X0,Y0,X1,Y1`` each), as
+    ``powerbot sim --wall`` builds it; None without walls. Raises ValueError."""
+    if not walls:
+        return None
+    from powerbot.sim.firmware import FirmwareConfig, load_firmware_params
+    from powerbot.sim.world import Bumpers, World, parse_wall, sonar_units
+
+    sub = FirmwareConfig().subclass
+    params = load_firmware_params(sub)
+    return World(sonar=sonar_units(params, sub), bumpers=Bumpers.from_params(params)
+                 ).with_walls([parse_wall(w) for w in walls])
+
+
 def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
-                       sim_map: str | None = None, variants: list[str] | None = None
+                       sim_map: str | None = None, variants: list[str] | None = None,
+                       walls: list[str] | None = None
                        ) -> tuple[Any, Callable[[PacketHooks], Any]]:
     """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
     fed by the firmware's tick hook, as in ``powerbot sim --truth-log``. ``sim_map`` is an
@@ -350,6 +388,11 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
         world = World(walls=tuple(m.walls()), sonar=sonar_units(params, "powerbot"),
                       bumpers=Bumpers.from_params(params))
         pose = m.start_pose()
+    if walls:
+        from powerbot.sim.world import parse_wall
+
+        base = world if world is not None else sim_world(list(walls))
+        world = base if world is None else world.with_walls([parse_wall(w) for w in walls])
     robot = LockstepRobot(clock, faults=faults, seed=cfg.sim.seed, world=world,
                           initial_pose=pose, params=params,
                           laser=SimLaser(LaserConfig.from_params(params), seed=cfg.sim.seed),
@@ -515,6 +558,16 @@ def run(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 raise ConfigError("<command line>", "--robot-variant", "a robot variant",
                                   str(exc)) from exc
+        if args.sim_wall:
+            if cfg.link.url is not None:
+                raise ConfigError("<command line>", "--sim-wall",
+                                  "no URL (walls apply to the embedded simulator)",
+                                  cfg.link.url)
+            try:
+                sim_world(args.sim_wall)
+            except ValueError as exc:
+                raise ConfigError("<command line>", "--sim-wall", "X0,Y0,X1,Y1 in metres",
+                                  str(exc)) from exc
     except ConfigError as exc:
         print(f"powerbot run: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -547,7 +600,8 @@ def run(args: argparse.Namespace) -> int:
 
                 truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
             clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth,
-                                                args.sim_map, list(args.robot_variant))
+                                                args.sim_map, list(args.robot_variant),
+                                                walls=list(args.sim_wall))
             extra["url"] = "lockstep"
             extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
         else:
@@ -558,7 +612,8 @@ def run(args: argparse.Namespace) -> int:
             if embedded:
                 try:
                     child = ChildSim(cfg, list(args.sim_fault), truth_path,
-                                     ["--map", args.sim_map] if args.sim_map else None,
+                                     (["--map", args.sim_map] if args.sim_map else [])
+                                     + [f"--wall={w}" for w in args.sim_wall],
                                      list(args.robot_variant))
                 except (OSError, ConnectionError) as exc:
                     flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
@@ -582,7 +637,8 @@ def run(args: argparse.Namespace) -> int:
         daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
                         make_controller=make_controller, make_velocity_source=make_source,
                         fieldlog=flog, should_stop=stop, progress=progress,
-                        session_extra=extra, version=package_version())
+                        session_extra=extra, version=package_version(),
+                        resume_requested=stop.take_resume)
         try:
             outcome = daemon.run()
         except KeyboardInterrupt:

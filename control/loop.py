@@ -55,6 +55,7 @@ from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
 from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord, TimingStats
 from powerbot.control.safety import CLAMP_KINDS, Limits, ReportsClamps, SafetyGate
+from powerbot.control.supervisor import SafetySupervisor, Trip
 
 if TYPE_CHECKING:
     from powerbot.arcos.packets import ConfigPacket
@@ -176,6 +177,9 @@ class ControlLoop:
             ``wheel_radius_m`` (every source has one).
         stop_on_fault: end the run (reason ``fault``) on a non-finite command.
         rate_limit: let the safety gate bound accelerations (speed bounds always apply).
+        supervisor: a ``control.supervisor.SafetySupervisor``: checked with each tick's state
+            before the controller runs and with its tracking error after; a trip ends the run
+            at once (reason ``safety``, robot stopped, the trip kept as ``self.trip``).
     """
 
     def __init__(self, clock: Clock, client: RobotLink, controller: Controller,
@@ -187,8 +191,11 @@ class ControlLoop:
                  sip_wait_s: float | None = None, extrapolate_after_s: float | None = None,
                  convergence_s: float = 10.0, first_state_timeout_s: float = 2.0,
                  wheel_radius_m: float | None = None, stop_on_fault: bool = True,
-                 rate_limit: bool = True) -> None:
+                 rate_limit: bool = True,
+                 supervisor: SafetySupervisor | None = None) -> None:
         self.clock = clock
+        self.supervisor = supervisor
+        self.trip: Trip | None = None
         self.client = client
         self.controller = controller
         self.reference = reference
@@ -304,6 +311,7 @@ class ControlLoop:
         self._reset_stats()
         self.summary = None
         self.last_record = None
+        self.trip = None
         self.gate.reset()
         self.velocity_source.reset()
         reason = "exception"
@@ -316,6 +324,9 @@ class ControlLoop:
             if self._push_limits:
                 self._send_limits()
             t0 = self._start_time()
+            sup = self.supervisor
+            if sup is not None:
+                sup.reset(self.clock.now())
             k = 0
             last_used_t: float | None = None
             while True:
@@ -339,11 +350,21 @@ class ControlLoop:
                     fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
                 if not fresh:
                     self.stale_ticks += 1
+                if sup is not None:  # ahead of the controller: the robot's own bits
+                    self.trip = sup.check(state, now)
+                    if self.trip is not None:
+                        reason = "safety"
+                        break
                 fault = self._tick(k, t0, deadline, state, fresh)
                 last_used_t = state.t_s
                 if fault and self.stop_on_fault:
                     reason = "fault"
                     break
+                if sup is not None and self.last_record is not None:
+                    self.trip = sup.track(state, self.clock.now(), self.last_record.e_track)
+                    if self.trip is not None:
+                        reason = "safety"
+                        break
                 end = self.clock.now()
                 nxt = k + 1
                 if end > t0 + nxt * T:

@@ -69,6 +69,23 @@ limits:                      # command limits; null = the robot's current CONFIG
   decel_m_s2: null           # slow-down rate (m/s^2)
   rot_accel_rad_s2: null     # turn-rate speed-up (rad/s^2)
   rot_decel_rad_s2: null     # turn-rate slow-down (rad/s^2)
+safety:                      # the safety supervisor, checked every tick before the controller
+  policy: stop               # bumper contact or a stalled wheel: the robot is braked to rest
+                             # and a `fault` record names the bits; then
+                             #   stop: end the run (brake, ENABLE 0, CLOSE; exit code 6)
+                             #   hold: keep braking, wait for the contact to clear and for
+                             #         the operator's resume (SIGUSR1), then continue
+                             # The robot's e-stop, motors disabled from the robot's side, a
+                             # battery below battery_stop_v and divergence always stop (exit
+                             # 6); the daemon never re-enables motors the robot turned off.
+  bumpers: true              # false: ignore the bumper bits (a robot without bumpers)
+  stalls: true               # false: ignore the wheels' stall bits
+  battery_warn_v: null       # warn below this (V); null = the robot's CONFIG LowBattery
+  battery_stop_v: null       # stop below this (V); null = 0.95 x the warning level
+  battery_debounce_s: 1.0    # the battery must read below battery_stop_v this long to stop
+  divergence_m: 0.5          # tracking error bound (m); null = no divergence guard
+  divergence_s: 8.0          # ... stop when it is exceeded for longer than this (s); long
+                             # enough for a start-up transient (a 1 m/s reference from rest)
 sim:                         # the embedded simulated PowerBot (only when link.url is null)
   lockstep: false            # true: in-process on a virtual clock, as fast as the CPU allows
   truth_log: true            # write the simulator's ground truth beside the field log

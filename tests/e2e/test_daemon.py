@@ -214,11 +214,12 @@ def test_seed_circle_needs_a_higher_speed_limit_and_says_so(tmp_path):
     robot's absolute 2 m/s) the limit is sent to the firmware and the circle is tracked."""
     slow = powerbot("run", "--lockstep", "--trajectory", "seed000-circle", "--duration", "30",
                     "--log", "slow.jsonl", cwd=tmp_path)
-    assert slow.returncode == 0, slow.stderr
+    assert slow.returncode == 6, slow.stderr   # it trails, and the divergence guard stops it
     warned = [r for r in read_log(tmp_path / "slow.jsonl").of("warning")
               if r.get("kind") == "reference_too_fast"]
     assert len(warned) == 1 and warned[0]["v_max_m_s"] == pytest.approx(1.0)
-    assert read_log(tmp_path / "slow.jsonl").summary["rmse_track"] > 0.5  # trails it
+    faults = read_log(tmp_path / "slow.jsonl").of("fault")
+    assert [f["kind"] for f in faults] == ["divergence"] and faults[0]["e_track_m"] > 0.5
 
     fast = powerbot("run", "--lockstep", "--trajectory", "seed000-circle", "--duration", "40",
                     "--v-max", "1.5", "--log", "fast.jsonl", cwd=tmp_path)

@@ -1,0 +1,250 @@
+"""The safety supervisor end to end (issue 10, §1): a wall, a stalled wheel, the robot's e-stop,
+a low battery and a diverging run each stop the robot, judged from the simulator's truth.
+
+Lockstep runs are in-process (the daemon over the lockstep simulator, as ``powerbot run
+--lockstep`` builds it), so that after the daemon has closed the session the robot can be
+left alone for a few more simulated seconds to check it *stays* at rest. One run is in real
+time over a pty, against the child ``powerbot sim``."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from typing import Any
+
+import pytest
+
+from powerbot.app.config import load_config
+from powerbot.app.daemon import EXIT_OK, EXIT_SAFETY, Daemon
+from powerbot.app.fieldlog import FieldLog, read_log, validate_log
+from powerbot.app.run import (
+    build_reference,
+    controller_factory,
+    lockstep_connector,
+    velocity_source_factory,
+)
+from powerbot.sim.truthlog import truth_snapshot
+
+PY = sys.executable
+DECEL_M_S2 = 0.3                 # the simulated PowerBot's session decel (FirmwareConfig)
+ROT_DECEL_RAD_S2 = math.radians(100)
+DETECT_S = 0.3                   # one SIP cycle + one tick to see it, + a firmware tick
+REST_V, REST_W = 0.005, 0.01
+
+
+class TruthRecorder:
+    """The firmware's tick hook: one truth snapshot per firmware tick (10 ms)."""
+
+    def __init__(self) -> None:
+        self.snaps: list[dict[str, Any]] = []
+
+    def on_tick(self, _t_s: float, firmware: Any) -> None:
+        self.snaps.append(truth_snapshot(firmware))
+
+
+def run_lockstep(tmp_path, *, faults=(), walls=(), trajectory="seed000-circle-compact",
+                 duration=None, resume=None, after_s=3.0, config_text=None, **overrides):
+    """Run the daemon in lockstep; returns (outcome, log, truth snapshots, robot)."""
+    path = tmp_path / "r.jsonl"
+    ov = {"run.trajectory": trajectory, "run.duration_s": duration, "log.path": str(path),
+          "sim.lockstep": True, **overrides}
+    cfg_path = None
+    if config_text is not None:
+        cfg_path = tmp_path / "c.yaml"
+        cfg_path.write_text(config_text)
+    cfg = load_config(cfg_path, ov)
+    truth = TruthRecorder()
+    clock, connect = lockstep_connector(cfg, list(faults), truth, walls=list(walls))
+    flog = FieldLog(str(path), force=True)
+    resume_fn = (lambda: resume(clock.now())) if resume is not None else (lambda: False)
+    daemon = Daemon(cfg, clock=clock, connect=connect, reference=build_reference(trajectory),
+                    make_controller=controller_factory(cfg),
+                    make_velocity_source=velocity_source_factory(cfg), fieldlog=flog,
+                    resume_requested=resume_fn)
+    outcome = daemon.run()
+    flog.close()
+    robot = connect.robot
+    robot.run_for(after_s)         # nobody attached any more: the robot must stay put
+    c = read_log(path)
+    assert validate_log(c) == [], validate_log(c)[:3]
+    return outcome, c, truth.snaps, robot
+
+
+def rest_time(snaps, t_from, rest_v=REST_V, rest_w=REST_W):
+    """First truth time >= t_from after which the robot never moves again."""
+    t_rest = None
+    for s in snaps:
+        if s["t_s"] < t_from:
+            continue
+        moving = abs(s["v_m_s"]) >= rest_v or abs(s["w_rad_s"]) >= rest_w
+        if moving:
+            t_rest = None
+        elif t_rest is None:
+            t_rest = s["t_s"]
+    return t_rest
+
+
+def speed_at(snaps, t):
+    s = min(snaps, key=lambda s: abs(s["t_s"] - t))
+    return abs(s["v_m_s"]), abs(s["w_rad_s"])
+
+
+def assert_stopped(c, snaps, robot, kind, rest_v=REST_V):
+    """The fault record names ``kind``; truth reaches rest within 1 s (or what the decel
+    needs from the speed at the fault) and stays there; ENABLE 0 went out at rest; the
+    session is closed with the motors off. Returns (time to rest, speed at the fault)."""
+    faults = [r for r in c.of("fault") if r["kind"] == kind]
+    assert len(faults) == 1, [r["kind"] for r in c.of("fault")]
+    t_fault = faults[0]["t"]
+    v0, w0 = speed_at(snaps, t_fault)
+    bound = max(1.0, v0 / DECEL_M_S2, w0 / ROT_DECEL_RAD_S2) + DETECT_S
+    t_rest = rest_time(snaps, t_fault, rest_v)
+    assert t_rest is not None and t_rest - t_fault <= bound, (t_fault, t_rest, v0, w0)
+    assert snaps[-1]["t_s"] > t_rest + 2.5            # ... and stays there, unattended
+    # never ENABLE 0 while moving; the session ends closed with the motors off
+    off = [r["t"] for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]
+    assert off, "no ENABLE 0"
+    v_off, w_off = speed_at(snaps, off[-1])
+    assert v_off < 0.02 and w_off < 0.05, (v_off, w_off)
+    assert not robot.firmware.motors_enabled and not robot.firmware.is_open
+    # no command after the fault is a motion
+    moves = [r for r in c.of("tx") if r["t"] > t_fault and r["type"] == "VEL+RVEL"
+             and r["hex"] != "fafb060b3b00000b3b" "fafb06153b0000153b"]
+    assert moves == []
+    return t_rest - t_fault, v0
+
+
+def test_wall_contact_stops_the_run(tmp_path):
+    out, c, snaps, robot = run_lockstep(tmp_path, trajectory="seed000-line",
+                                        walls=["3,-5,3,5"])
+    assert out.code == EXIT_SAFETY and c.summary["exit"] == "safety"
+    f = c.of("fault")[0]
+    assert f["bumpers_front"] != 0 and f["action"] == "stop" and f["policy"] == "stop"
+    dt, v0 = assert_stopped(c, snaps, robot, "bumper")
+    assert dt <= 1.3
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_a_stalled_wheel_stops_the_run(tmp_path, side):
+    out, c, snaps, robot = run_lockstep(tmp_path, faults=[f"stall-{side}@5"])
+    assert out.code == EXIT_SAFETY
+    f = [r for r in c.of("fault") if r["kind"] == "stall"][0]
+    assert f[f"stall_{side}"] is True and f"{side} wheel" in f["message"]
+    assert 5.0 < f["t"] < 5.6                         # seen within a few SIPs of the stall
+    assert_stopped(c, snaps, robot, "stall")
+
+
+def test_the_robots_estop_stops_the_run_and_nothing_re_enables(tmp_path):
+    out, c, snaps, robot = run_lockstep(tmp_path, faults=["estop@5"])
+    assert out.code == EXIT_SAFETY
+    f = [r for r in c.of("fault") if r["kind"] == "estop"][0]
+    assert f["estop"] is True
+    # the simulated e-stop brakes at the torque limit, then cuts motor power below the
+    # plant's at-rest speed, and the robot creeps on at < 15 mm/s (sim.firmware, not the daemon)
+    assert_stopped(c, snaps, robot, "estop", rest_v=0.015)
+    enable1 = [r for r in c.of("tx") if r["hex"] == "fafb06043b0100053b"]
+    assert len(enable1) == 1 and enable1[0]["t"] < 5.0   # only the start's ENABLE 1
+
+
+def test_battery_low_warns_then_a_lower_level_stops(tmp_path):
+    # 20.0 V: below CONFIG's LowBattery (20.4 V) but above the stop level (0.95 x): warn only
+    out, c, _, _ = run_lockstep(tmp_path, faults=["battery-low:20.0@3"], duration=6.0)
+    assert out.code == EXIT_OK
+    warn = [r for r in c.of("warning") if r["kind"] == "battery_low"]
+    assert len(warn) == 1 and warn[0]["warn_v"] == pytest.approx(20.4)
+    assert c.of("fault") == []
+    # the default battery-low fault (0.8 x 24 V = 19.2 V) is below the stop level
+    out, c, snaps, robot = run_lockstep(tmp_path, faults=["battery-low@3"])
+    assert out.code == EXIT_SAFETY
+    f = [r for r in c.of("fault") if r["kind"] == "battery"][0]
+    assert f["battery_v"] == pytest.approx(19.2) and 4.0 <= f["t"] < 4.3  # 1 s debounce
+    assert_stopped(c, snaps, robot, "battery")
+
+
+def test_battery_stop_level_is_configurable(tmp_path):
+    out, c, _, _ = run_lockstep(tmp_path, faults=["battery-low:20.0@3"],
+                                **{"safety.battery_stop_v": 20.2})
+    assert out.code == EXIT_SAFETY and c.of("fault")[0]["kind"] == "battery"
+
+
+def test_divergence_stops_the_run(tmp_path):
+    """Seed 000's R 31 m circle at the default 1 m/s speed limit trails its reference by
+    more than a metre: the guard stops it."""
+    out, c, snaps, robot = run_lockstep(tmp_path, trajectory="seed000-circle", duration=40.0)
+    assert out.code == EXIT_SAFETY
+    f = [r for r in c.of("fault") if r["kind"] == "divergence"][0]
+    assert f["e_track_m"] > 0.5
+    ticks = c.of("tick")
+    over = [r["t"] for r in ticks if r["e_track"] > 0.5]
+    assert f["t"] - over[0] >= 8.0                     # the bound held for divergence_s
+    assert_stopped(c, snaps, robot, "divergence")
+    # with the guard off the same run carries on to the end
+    out, c, _, _ = run_lockstep(tmp_path, trajectory="seed000-circle", duration=20.0,
+                                config_text="safety:\n  divergence_m: null\n")
+    assert out.code == EXIT_OK and c.of("fault") == []
+
+
+def test_hold_waits_for_the_contact_to_clear_and_a_resume(tmp_path):
+    """policy hold: a 2 s stall brakes the robot; a resume while still stalled is refused;
+    a resume after it cleared continues the reference, which waited meanwhile."""
+    asked = {"early": False, "late": False}
+
+    def resume(now):
+        if 6.5 < now and not asked["early"]:
+            asked["early"] = True
+            return True
+        if 8.0 < now and not asked["late"]:
+            asked["late"] = True
+            return True
+        return False
+    out, c, snaps, _ = run_lockstep(tmp_path, faults=["stall-left:2@5"], duration=15.0,
+                                    resume=resume, **{"safety.policy": "hold"})
+    assert out.code == EXIT_OK, out.message
+    kinds = [r["kind"] for r in c.records if r["event"] in ("warning", "fault")]
+    i = kinds.index("stall")
+    assert kinds[i + 1:i + 4] == ["safety_hold", "resume_refused", "safety_resume"], kinds
+    f = c.of("fault")[0]
+    assert f["action"] == "hold"
+    t_fault = f["t"]
+    t_resume = next(r["t"] for r in c.of("warning") if r["kind"] == "safety_resume")
+    # held at rest with the motors off (ENABLE 0 at rest), ENABLE 1 again on the resume
+    enables = [(r["t"], r["hex"]) for r in c.of("tx") if r["type"] == "ENABLE"]
+    assert [h for _, h in enables[:3]] == ["fafb06043b0100053b", "fafb06043b0000043b",
+                                           "fafb06043b0100053b"]
+    t_off, t_on = enables[1][0], enables[2][0]
+    assert 8.0 < t_on < t_resume
+    assert speed_at(snaps, t_off)[0] < 0.01
+    t_rest = rest_time([s for s in snaps if s["t_s"] < t_on], t_fault)
+    assert t_rest is not None and t_rest - t_fault < 1.5
+    # nothing moved the robot between the rest and the resume
+    assert all(abs(s["v_m_s"]) < REST_V for s in snaps if t_rest <= s["t_s"] < t_on)
+    ticks = c.of("tick")
+    assert not [r for r in ticks if t_fault < r["t"] < t_resume]
+    assert ticks[-1]["t_ref"] > 14.0                    # the reference ran on afterwards
+
+
+@pytest.mark.slow
+def test_realtime_stall_over_a_pty(tmp_path):
+    """Real time, the child simulator on a pty: a stalled right wheel at 2 s stops the run
+    (exit 6); its truth log shows the robot at rest within 1 s."""
+    p = subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", "run",
+                        "--trajectory", "seed000-circle-compact", "--duration", "8",
+                        "--sim-fault", "stall-right@2", "--log", "rt.jsonl"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert p.returncode == EXIT_SAFETY, p.stderr
+    assert "safety stop (stall)" in p.stderr
+    c = read_log(tmp_path / "rt.jsonl")
+    assert validate_log(c) == []
+    f = [r for r in c.of("fault") if r["kind"] == "stall"][0]
+    t0 = c.session["truth_t0_s"]
+    snaps = [json.loads(line) for line in (tmp_path / "rt.truth.jsonl").read_text().splitlines()]
+    t_fault = f["t"] - t0
+    # the child simulator is stopped right after CLOSE, so the truth log ends about when the
+    # daemon saw rest in the SIPs (their 5 mm/s resolution): judge rest at 1 cm/s here
+    t_rest = rest_time(snaps, t_fault, rest_v=0.01, rest_w=0.03)
+    assert t_rest is not None and t_rest - t_fault <= 1.0 + DETECT_S, (t_fault, t_rest)
+    off = [r["t"] - t0 for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]
+    assert off and off[-1] >= t_rest - 0.05
+    assert snaps[-1]["motors_enabled"] is False or snaps[-1]["t_s"] < off[-1] + 0.05
