@@ -21,11 +21,26 @@ client does not read pile up in the slave queue; beyond ``stale_limit`` bytes th
 flushed, so an absent client costs nothing and a returning one sees at most ~1 s of old
 SIPs (which is what a reconnecting ARIA expects of a robot still open, §4.4).
 
+Connections that are gone (issue 10, §2): bytes from a connection never start anything after
+that connection has closed. TCP serves one client at a time; a second connection while one is
+attached is accepted and reset at once, with a ``tcp_refused`` log line, so nothing it wrote is
+ever read. Bytes read together with the end of their connection (a client that connected,
+wrote and hung up before they were read) are passed through :func:`stopping_only`: only the
+commands that stop the robot or end its session (STOP, E-STOP, ENABLE 0, VEL/RVEL 0, CLOSE)
+still act, so a client's last CLOSE is not lost but nothing can start a session or move the
+robot. On a pty, where the server holds its own slave descriptor, the openers of the slave
+are counted with inotify (Linux): bytes read when no client has the slave open any more are
+filtered the same way, and so are bytes read while a second process has it open (logged,
+``pty_second_client``): on a pty the two writers' bytes cannot be told apart, so while two
+have it open nothing but a stop acts.
+
 Exceptions: :class:`ServeError` (an ``OSError``) when the pty or socket cannot be set up.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import errno
 import fcntl
 import math
@@ -44,10 +59,13 @@ import structlog
 
 from powerbot.sim.errors import SimError
 
+from powerbot.arcos.constants import Command
+
 from .faults import FaultInjector
 from .firmware import Firmware
 
-__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "Server", "TcpEndpoint", "parse_hostport"]
+__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "Server", "TcpEndpoint", "parse_hostport",
+           "stopping_only"]
 
 log = structlog.get_logger(__name__)
 
@@ -71,6 +89,96 @@ def parse_hostport(text: str, default_port: int = 8101) -> tuple[str, int]:
     if not 0 <= p <= 65535:
         raise ServeError(errno.EINVAL, f"--tcp: expected a port 0..65535, found {p}")
     return host or "127.0.0.1", p
+
+
+#: commands that can only stop the robot or end its session (when their value is 0)
+_STOP_ANY = {int(Command.STOP), int(Command.ESTOP), int(Command.CLOSE), int(Command.PULSE)}
+_STOP_ZERO = {int(Command.ENABLE), int(Command.VEL), int(Command.RVEL), int(Command.VEL2)}
+
+
+def stopping_only(data: bytes) -> tuple[bytes, int]:
+    """The packets of ``data`` that can only stop the robot or close its session, and how many
+    packets were dropped. Incomplete or unframed bytes are dropped as well."""
+    kept = bytearray()
+    dropped = 0
+    i, n = 0, len(data)
+    while i < n:
+        j = data.find(b"\xfa\xfb", i)
+        if j < 0 or j + 3 > n:
+            break
+        end = j + 3 + data[j + 2]
+        if end > n or data[j + 2] < 3:
+            dropped += 1
+            break
+        pkt = data[j:end]
+        cmd = pkt[3]
+        body = pkt[4:-2]
+        zero = len(body) == 3 and body[0] in (0x3B, 0x1B) and body[1] == 0 and body[2] == 0
+        if cmd in _STOP_ANY or (cmd in _STOP_ZERO and zero):
+            kept += pkt
+        else:
+            dropped += 1
+        i = end
+    return bytes(kept), dropped
+
+
+class _OpenWatch:
+    """Counts the processes that have a device open, from inotify's open/close events."""
+
+    _IN_OPEN, _IN_CLOSE = 0x20, 0x08 | 0x10
+
+    def __init__(self) -> None:
+        self.fd = -1
+        self.wd = -1
+        self.count = 0
+        name = ctypes.util.find_library("c")
+        try:
+            self._libc = ctypes.CDLL(name or "libc.so.6", use_errno=True)
+            self.fd = self._libc.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
+        except (OSError, AttributeError):
+            self.fd = -1
+
+    @property
+    def available(self) -> bool:
+        return self.fd >= 0 and self.wd >= 0
+
+    def watch(self, path: str) -> None:
+        """Watch ``path`` from now on (openers before this call are not counted)."""
+        if self.fd < 0:
+            return
+        if self.wd >= 0:
+            self._libc.inotify_rm_watch(self.fd, self.wd)
+        self.wd = self._libc.inotify_add_watch(self.fd, path.encode(),
+                                               self._IN_OPEN | self._IN_CLOSE)
+        self.count = 0
+
+    def drain(self) -> list[int]:
+        """Apply the pending events; returns the counts after each change."""
+        changes: list[int] = []
+        if self.fd < 0:
+            return changes
+        while True:
+            try:
+                buf = os.read(self.fd, 4096)
+            except (BlockingIOError, OSError):
+                return changes
+            i = 0
+            while i + 16 <= len(buf):
+                wd, mask, _cookie, ln = struct.unpack_from("iIII", buf, i)
+                i += 16 + ln
+                if wd != self.wd:
+                    continue
+                if mask & self._IN_OPEN:
+                    self.count += 1
+                    changes.append(self.count)
+                elif mask & self._IN_CLOSE:
+                    self.count = max(0, self.count - 1)
+                    changes.append(self.count)
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
 
 
 class ScaledClock:
@@ -103,6 +211,7 @@ class PtyEndpoint:
         self.master = -1
         self.slave = -1
         self.path = ""
+        self.openers = _OpenWatch()
         self._open()
 
     def _open(self) -> None:
@@ -114,6 +223,7 @@ class PtyEndpoint:
             termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
             os.set_blocking(self.master, False)
             self.path = os.ttyname(self.slave)
+            self.openers.watch(self.path)
         except OSError as exc:
             raise ServeError(exc.errno or errno.EIO, f"cannot create a pty: {exc}") from exc
         if self.link:
@@ -135,6 +245,22 @@ class PtyEndpoint:
 
     def fileno(self) -> int:
         return self.master
+
+    def clients_changed(self) -> None:
+        """Apply open/close events of the slave; log a second opener."""
+        for count in self.openers.drain():
+            log.info("pty_clients", clients=count, pty=self.path)
+            if count > 1:
+                log.warning("pty_second_client", clients=count, pty=self.path,
+                            message="a second process opened the robot's pty while a client "
+                                    "has it open; both are heard")
+
+    def peer_closed(self) -> bool:
+        """True when the bytes read cannot be trusted to come from one attached client: no
+        process has the slave open any more, or two do (their bytes are interleaved and
+        cannot be told apart). Known only with inotify (Linux); otherwise always False."""
+        self.clients_changed()
+        return self.openers.available and self.openers.count != 1
 
     def read(self) -> bytes | None:
         try:
@@ -197,6 +323,7 @@ class PtyEndpoint:
 
     def close(self) -> None:
         self._close_fds()
+        self.openers.close()
         if self.link and os.path.islink(self.link):
             try:
                 os.unlink(self.link)
@@ -221,6 +348,8 @@ class TcpEndpoint:
                              f"cannot listen on {host}:{port}: {exc}") from exc
         self.host, self.port = self.listener.getsockname()[:2]
         self.client: socket.socket | None = None
+        self._eof = False
+        self.refused = 0
 
     def describe(self) -> dict[str, Any]:
         return {"tcp": f"{self.host}:{self.port}"}
@@ -239,18 +368,51 @@ class TcpEndpoint:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.setblocking(False)
         self.client = conn
+        self._eof = False
         log.info("tcp_client", peer=f"{addr[0]}:{addr[1]}")
         return True
 
+    def refuse_pending(self) -> int:
+        """Reset every connection waiting on the listener while a client is attached."""
+        n = 0
+        while True:
+            try:
+                conn, addr = self.listener.accept()
+            except (BlockingIOError, OSError):
+                return n
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            conn.close()
+            n += 1
+            self.refused += 1
+            log.warning("tcp_refused", peer=f"{addr[0]}:{addr[1]}",
+                        message="a client is already connected: second connection reset, "
+                                "nothing it sent was read")
+
     def read(self) -> bytes | None:
+        """What is waiting, in one piece; ``None`` at the end of the connection. When the
+        end is already in sight behind the data, :meth:`peer_closed` turns true."""
         assert self.client is not None
-        try:
-            data = self.client.recv(4096)
-        except BlockingIOError:
-            return b""
-        except OSError:
+        if self._eof:
             return None
-        return data if data else None
+        chunks: list[bytes] = []
+        while True:
+            try:
+                data = self.client.recv(65536)
+            except BlockingIOError:
+                break
+            except OSError:
+                self._eof = True
+                break
+            if not data:
+                self._eof = True
+                break
+            chunks.append(data)
+        if not chunks:
+            return None if self._eof else b""
+        return b"".join(chunks)
+
+    def peer_closed(self) -> bool:
+        return self._eof
 
     def write(self, data: bytes) -> None:
         if self.client is None:
@@ -341,8 +503,13 @@ class Server:
             fw.skip_idle(now)
         timeout = self._timeout(now, quiet) if wait else 0.0
         listen_tcp = isinstance(ep, TcpEndpoint) and not ep.connected()
+        fds = [ep.fileno()]
+        if isinstance(ep, TcpEndpoint) and not listen_tcp:
+            fds.append(ep.listener.fileno())
+        elif isinstance(ep, PtyEndpoint) and ep.openers.fd >= 0:
+            fds.append(ep.openers.fd)
         try:
-            r, _, _ = select.select([ep.fileno(), self._wake_r], [], [], timeout)
+            r, _, _ = select.select(fds + [self._wake_r], [], [], timeout)
         except (OSError, ValueError):
             r = []
         now = self.clock.now()
@@ -354,7 +521,11 @@ class Server:
             except OSError:
                 pass
             r = [fd for fd in r if fd != self._wake_r]
-        if r:
+        if isinstance(ep, TcpEndpoint) and not listen_tcp and ep.listener.fileno() in r:
+            ep.refuse_pending()
+        if isinstance(ep, PtyEndpoint):
+            ep.clients_changed()
+        if ep.fileno() in r:
             if listen_tcp:
                 assert isinstance(ep, TcpEndpoint)
                 ep.accept()
@@ -368,6 +539,13 @@ class Server:
                     else:
                         time.sleep(self._wall_wait(0.01))  # pty with no slave: EIO spins
                 elif data:
+                    if ep.peer_closed():  # its connection is gone: only stops may act
+                        data, dropped = stopping_only(data)
+                        if dropped:
+                            log.warning("closed_client_bytes", dropped_packets=dropped,
+                                        kept_bytes=len(data),
+                                        message="bytes from a connection that has closed: "
+                                                "only stop/close commands acted")
                     data = self.faults.incoming(data, now)
                     if data:
                         fw.receive(data, now)
