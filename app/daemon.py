@@ -361,7 +361,7 @@ class Daemon:
         self.make_controller = make_controller
         self.make_velocity_source = make_velocity_source
         self.fieldlog = fieldlog
-        self.should_stop = should_stop
+        self._stop_requested = should_stop
         self.progress = progress
         self.session_extra = dict(session_extra or {})
         self.version = version
@@ -394,6 +394,13 @@ class Daemon:
         self._compensator: LatencyCompensator | None = None
         self.gain_check: Any = None      # control.gains.GainCheck of the last connection
         self.gains_used: Any = None
+
+    def should_stop(self) -> bool:
+        """A stop was requested (signal), or the field log can no longer be written."""
+        return self._stop_requested() or self._log_failed()
+
+    def _log_failed(self) -> bool:
+        return self.fieldlog is not None and self.fieldlog.error is not None
 
     # ---------------------------------------------------------------- packet hooks
     def _t(self, t: float | None = None) -> float:
@@ -720,6 +727,12 @@ class Daemon:
         finally:
             self._close_client(self.client, settle=True)
             self.client = None
+            if self._log_failed() and outcome is not None and outcome.code == EXIT_OK:
+                assert self.fieldlog is not None
+                outcome = Outcome(EXIT_LOG, "log_failed",
+                                  f"field log {self.fieldlog.path} could not be written "
+                                  f"({self.fieldlog.error}): robot stopped, motors disabled, "
+                                  "link closed")
             self._finish(outcome or Outcome(EXIT_INTERRUPTED, "signal", "interrupted"))
         return outcome
 

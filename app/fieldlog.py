@@ -22,6 +22,7 @@ import json
 import math
 import os
 import pathlib
+import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -170,8 +171,14 @@ class FieldLog:
             self._sink = _LineSink(self.path, rotate_bytes, self._header_line)
         except OSError as exc:
             raise FieldLogError(f"{self.path}: cannot create the field log: {exc}") from exc
-        self._sink.msg(self._header_line(0))
+        #: the first write error (e.g. ENOSPC): after it the log writes nothing more, and the
+        #: daemon stops the robot normally (brake, ENABLE 0, CLOSE) and exits 7
+        self.error: OSError | None = None
         self.closed = False
+        try:
+            self._sink.msg(self._header_line(0))
+        except OSError as exc:
+            raise FieldLogError(f"{self.path}: cannot write the field log: {exc}") from exc
 
     def _existing_parts(self) -> Iterator[pathlib.Path]:
         n = 0
@@ -185,27 +192,38 @@ class FieldLog:
 
     # records ------------------------------------------------------------------------
     def write(self, event: str, **fields: Any) -> None:
-        """Write one record (``event`` plus fields); a no-op after :meth:`close`."""
-        if not self.closed:
+        """Write one record (``event`` plus fields); a no-op after :meth:`close` or a write
+        error. A write error never raises (the robot's stop path must not depend on the
+        log): it is kept as :attr:`error` and said once on stderr."""
+        if not self.closed and self.error is None:
             self._record(event, fields)
 
     def _record(self, event: str, fields: Mapping[str, Any]) -> None:
         rec = {"ts": round(self._wall(), 6), "event": event}
         rec.update(fields)
-        self._sink.msg(_dumps(rec))
+        self._emit(_dumps(rec))
 
     def _packet(self, event: str, t: float, raw: bytes, type_name: str) -> None:
-        if self.closed:
+        if self.closed or self.error is not None:
             return
         ts = round(self._wall(), 6)
         if (type(t) is float and type(ts) is float and _isfinite(t) and _isfinite(ts)
                 and _plain_text(type_name)):
             # the same bytes the encoder would write, without building a dict
-            self._sink.msg(f'{{"ts":{_float_repr(ts)},"event":"{event}","t":{_float_repr(t)},'
+            self._emit(f'{{"ts":{_float_repr(ts)},"event":"{event}","t":{_float_repr(t)},'
                            f'"hex":"{raw.hex()}","type":"{type_name}"}}')
         else:
-            self._sink.msg(_dumps({"ts": ts, "event": event, "t": t, "hex": raw.hex(),
+            self._emit(_dumps({"ts": ts, "event": event, "t": t, "hex": raw.hex(),
                                    "type": type_name}))
+
+    def _emit(self, line: str) -> None:
+        try:
+            self._sink.msg(line)
+        except OSError as exc:
+            self.error = exc
+            print(f"powerbot: fault: field log {self.path}: write failed "
+                  f"({exc.strerror or exc}); no more records; stopping the robot",
+                  file=sys.stderr, flush=True)
 
     def session(self, *, version: str, config: Mapping[str, Any],
                 identity: Mapping[str, Any] | None, robot_config: Mapping[str, Any] | None,
@@ -247,7 +265,11 @@ class FieldLog:
                 self._sink.fsync()
             except OSError:
                 pass
-            self._sink.close()
+            try:
+                self._sink.close()
+            except OSError as exc:  # the flush of a full disk
+                if self.error is None:
+                    self.error = exc
 
     def __enter__(self) -> FieldLog:
         return self

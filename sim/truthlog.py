@@ -15,6 +15,7 @@ import dataclasses
 import json
 import math
 import operator
+import sys
 from collections.abc import Callable
 from typing import IO, Any
 
@@ -88,16 +89,26 @@ class TruthLog:
         self._next = -math.inf
         self._laser_t: float | None = None
         self.lines = 0
+        #: the first write error (a full disk): the log then stops, the robot does not
+        self.error: OSError | None = None
 
     @classmethod
     def open(cls, path: str, period_s: float = 0.01) -> TruthLog:
         return cls(open(path, "w", encoding="utf-8"), period_s)
 
     def write(self, snap: dict[str, Any]) -> None:
+        if self.error is not None:
+            return
         if self.lines == 0:
             snap = {"schema": SCHEMA, **snap}
-        self.stream.write(_ENCODE(snap) + "\n")
-        self.stream.flush()
+        try:
+            self.stream.write(_ENCODE(snap) + "\n")
+            self.stream.flush()
+        except OSError as exc:  # never let the log stop the simulated robot
+            self.error = exc
+            print(f"powerbot: truth log: write failed ({exc.strerror or exc}); "
+                  "no more truth records", file=sys.stderr, flush=True)
+            return
         self.lines += 1
 
     def on_tick(self, t_s: float, firmware: Any) -> None:
@@ -116,4 +127,8 @@ class TruthLog:
             self.write(snap)
 
     def close(self) -> None:
-        self.stream.close()
+        try:
+            self.stream.close()
+        except OSError as exc:
+            if self.error is None:
+                self.error = exc

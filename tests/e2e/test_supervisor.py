@@ -8,8 +8,10 @@ time over a pty, against the child ``powerbot sim``."""
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 import subprocess
 import sys
 from typing import Any
@@ -45,7 +47,8 @@ class TruthRecorder:
 
 
 def run_lockstep(tmp_path, *, faults=(), walls=(), trajectory="seed000-circle-compact",
-                 duration=None, resume=None, after_s=3.0, config_text=None, **overrides):
+                 duration=None, resume=None, after_s=3.0, config_text=None, log_hook=None,
+                 **overrides):
     """Run the daemon in lockstep; returns (outcome, log, truth snapshots, robot)."""
     path = tmp_path / "r.jsonl"
     ov = {"run.trajectory": trajectory, "run.duration_s": duration, "log.path": str(path),
@@ -58,6 +61,8 @@ def run_lockstep(tmp_path, *, faults=(), walls=(), trajectory="seed000-circle-co
     truth = TruthRecorder()
     clock, connect = lockstep_connector(cfg, list(faults), truth, walls=list(walls))
     flog = FieldLog(str(path), force=True)
+    if log_hook is not None:
+        log_hook(flog)
     resume_fn = (lambda: resume(clock.now())) if resume is not None else (lambda: False)
     daemon = Daemon(cfg, clock=clock, connect=connect, reference=build_reference(trajectory),
                     make_controller=controller_factory(cfg),
@@ -68,7 +73,8 @@ def run_lockstep(tmp_path, *, faults=(), walls=(), trajectory="seed000-circle-co
     robot = connect.robot
     robot.run_for(after_s)         # nobody attached any more: the robot must stay put
     c = read_log(path)
-    assert validate_log(c) == [], validate_log(c)[:3]
+    if log_hook is None:
+        assert validate_log(c) == [], validate_log(c)[:3]
     return outcome, c, truth.snaps, robot
 
 
@@ -248,3 +254,76 @@ def test_realtime_stall_over_a_pty(tmp_path):
     off = [r["t"] - t0 for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]
     assert off and off[-1] >= t_rest - 0.05
     assert snaps[-1]["motors_enabled"] is False or snaps[-1]["t_s"] < off[-1] + 0.05
+
+
+# ------------------------------------------------------------------ the log disk fills up
+
+class FullDisk:
+    """A file handle that takes ``room`` bytes, then fails like a full disk (ENOSPC)."""
+
+    def __init__(self, fh, room):
+        self.fh, self.room = fh, room
+
+    def write(self, data):
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.fh.write(data)
+
+    def flush(self):
+        self.fh.flush()
+
+    def fileno(self):
+        return self.fh.fileno()
+
+    def close(self):
+        self.fh.close()
+
+
+def test_log_disk_full_stops_the_robot_normally(tmp_path, capfd):
+    """The field log fails mid-run (ENOSPC): one fault line on stderr, then the normal stop:
+    brake to rest, ENABLE 0, CLOSE; exit 7; nothing raised out of the daemon."""
+    def fill_after_200k(flog):
+        flog._sink._fh = FullDisk(flog._sink._fh, 200_000)
+    out, c, snaps, robot = run_lockstep(tmp_path, log_hook=fill_after_200k)
+    err = capfd.readouterr().err
+    assert out.code == 7 and out.exit == "log_failed", out
+    assert err.count("powerbot: fault: field log") == 1 and "No space left" in err
+    assert "Traceback" not in err
+    fw = robot.firmware
+    assert not fw.is_open and not fw.motors_enabled
+    assert fw.stats.commands.get("ENABLE", 0) == 2     # ENABLE 1 at the start, ENABLE 0 at the end
+    t_full = c.records[-1].get("t") or c.of("tick")[-1]["t"]   # the last line that fitted
+    t_rest = rest_time(snaps, t_full)
+    assert t_rest is not None and t_rest - t_full <= 1.0 + DETECT_S
+    assert snaps[-1]["t_s"] > t_rest + 2.5
+
+
+def _tmpfs(path, size="64k"):
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+
+
+@pytest.mark.slow
+def test_log_on_a_full_64k_tmpfs_over_the_cli(tmp_path):
+    mnt = tmp_path / "small"
+    _tmpfs(mnt)
+    try:
+        p = subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+                            "--lockstep", "--trajectory", "seed000-circle-compact",
+                            "--log", str(mnt / "r.jsonl")],
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 7, p.stderr
+        assert "Traceback" not in p.stderr
+        assert p.stderr.count("powerbot: fault: field log") == 1
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) <= 3, lines          # the fault, the truth log's line, the summary
+        truth = [json.loads(x) for x in (mnt / "r.truth.jsonl").read_text().splitlines()
+                 if x.endswith("}")]
+        # the truth log shares the full disk, so it stops early too; what it has ends still
+        assert truth[-1]["session"] != "open" or abs(truth[-1]["v_m_s"]) < 0.5
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
