@@ -26,6 +26,10 @@ Handshake, exactly as ARIA does it (spec §4.2, ``asyncConnectHandler``)::
         reply id == n          → next step
         reply is a SIP 0x32/33 → CLOSE(1) (again for every SIP) until 200 ms after the send,
                                  then back to SYNC(0)                         (stale session)
+          ... but if that SIP shows the robot moving with its motors on (not ARIA: issue 10),
+          first STALE_BRAKE: VEL 0 + RVEL 0, again every 200 ms, until a SIP shows it at
+          rest (or 6 s pass), and only then CLOSE(1): CLOSE disables the motors, and a robot
+          whose motors go off while moving coasts instead of braking
         other id / 0xFF        → back to SYNC(0)
         nothing for 1 s        → a miss; give up when misses > 5 and misses ≥ tries, or
                                  misses > 10, or tries > 50; 2nd miss on serial with no reply
@@ -95,6 +99,9 @@ SYNC_REPLY_TIMEOUT_S = 1.0  # wait for one reply to each SYNCn
 SYNC_PAUSE_S = 0.08  # blockingConnect sleeps 0.8 × cycle between attempts
 INIT_DRAIN_S = 0.2  # cycle × connectionCycleMultiplier
 STALE_WINDOW_S = 0.2  # CLOSE window after a SIP answered a SYNC, counted from the send
+STALE_BRAKE_RESEND_S = 0.2  # a moving stale session: VEL 0 + RVEL 0 again this often
+STALE_BRAKE_MAX_S = 6.0  # ... and CLOSE anyway after this long (2 m/s at 0.3 m/s^2 + margin)
+STALE_REST_RAW = 5  # |left_vel|, |right_vel| at or below this (SIP units, ~mm/s): at rest
 OPEN_PAUSE_S = 0.1  # one cycle between the SYNC2 reply and OPEN
 CONFIG_RETRY_S = 0.2
 CONFIG_GIVE_UP_S = 1.0
@@ -115,12 +122,21 @@ RESET_TYPES = frozenset((PacketType.RESET_FE, PacketType.RESET_FF))
 _SIP_TYPE_BYTES = frozenset(int(t) for t in SIP_TYPES)  # plain ints: the cheapest membership
 
 
+def _moving(sip: Any) -> bool:
+    """A SIP of a robot whose wheels turn with its motors enabled (FLAGS bit 0)."""
+    left = getattr(sip, "left_vel", 0) or 0
+    right = getattr(sip, "right_vel", 0) or 0
+    flags = getattr(sip, "flags", 0) or 0
+    return bool(flags & 1) and max(abs(left), abs(right)) > STALE_REST_RAW
+
+
 class State(enum.Enum):
     IDLE = "idle"  # not started
     INIT = "init"  # serial: WMS2 written, draining stale input
     SYNC = "sync"  # SYNCn sent, waiting ≤ 1 s for one packet
     SYNC_PAUSE = "sync_pause"  # 80 ms between attempts
     STALE_CLOSE = "stale_close"  # a SIP answered a SYNC: CLOSE(1) sent, draining the window
+    STALE_BRAKE = "stale_brake"  # ... from a moving robot: braking it before the CLOSE
     OPEN_PAUSE = "open_pause"  # identity known, 100 ms before OPEN
     CONFIG = "config"  # OPEN sent, CONFIG(1) requested
     BAUD = "baud"  # HOSTBAUD switch in progress
@@ -136,7 +152,9 @@ S = State
 TRANSITIONS: dict[State, frozenset[State]] = {
     S.IDLE: frozenset({S.INIT, S.SYNC, S.CLOSED}),
     S.INIT: frozenset({S.SYNC, S.FAILED, S.CLOSED, S.LOST}),
-    S.SYNC: frozenset({S.SYNC_PAUSE, S.STALE_CLOSE, S.OPEN_PAUSE, S.FAILED, S.CLOSED, S.LOST}),
+    S.SYNC: frozenset({S.SYNC_PAUSE, S.STALE_CLOSE, S.STALE_BRAKE, S.OPEN_PAUSE, S.FAILED,
+                       S.CLOSED, S.LOST}),
+    S.STALE_BRAKE: frozenset({S.STALE_CLOSE, S.FAILED, S.CLOSED, S.LOST}),
     S.SYNC_PAUSE: frozenset({S.SYNC, S.FAILED, S.CLOSED, S.LOST}),
     S.STALE_CLOSE: frozenset({S.SYNC_PAUSE, S.FAILED, S.CLOSED, S.LOST}),
     S.OPEN_PAUSE: frozenset({S.CONFIG, S.FAILED, S.CLOSED, S.LOST}),
@@ -150,8 +168,8 @@ TRANSITIONS: dict[State, frozenset[State]] = {
 }
 #: states in which OPEN has been sent, so shutdown must stop the robot and CLOSE the session
 _OPENED = frozenset({S.CONFIG, S.BAUD, S.CONNECTED, S.LOST})
-_HANDSHAKE = frozenset({S.INIT, S.SYNC, S.SYNC_PAUSE, S.STALE_CLOSE, S.OPEN_PAUSE, S.CONFIG,
-                        S.BAUD})
+_HANDSHAKE = frozenset({S.INIT, S.SYNC, S.SYNC_PAUSE, S.STALE_CLOSE, S.STALE_BRAKE,
+                        S.OPEN_PAUSE, S.CONFIG, S.BAUD})
 
 
 # --- events -----------------------------------------------------------------------------------
@@ -325,6 +343,7 @@ class Connection:
         self._tries = 0
         self._misses = 0
         self._attempt_t = 0.0
+        self._brake_until = 0.0
         # open / config / baud
         self._open_t = 0.0
         self._config_t = 0.0
@@ -497,6 +516,15 @@ class Connection:
             else:
                 self.stats.ignored_packets += 1
             return
+        if st is State.STALE_BRAKE:
+            if pkt.type not in SIP_TYPES:
+                self.stats.ignored_packets += 1
+            elif not _moving(decoded):
+                log.info("arcos stale session at rest: closing it")
+                self._stale_close(out, now)
+            elif now - self._last_tx >= STALE_BRAKE_RESEND_S:
+                self._emit_send(out, cmds.vel(0.0) + cmds.rvel(0.0), "STOP", now)
+            return
         if st in (State.CLOSING, State.LOST):
             return
         if pkt.type in RESET_TYPES:
@@ -534,14 +562,26 @@ class Connection:
         self.stats.unexpected[f"SYNC{step} answered with id 0x{pkt.type:02X}"] += 1
         if pkt.type in SIP_TYPES:
             # a session is still open from an earlier client: close it, then re-sync (§4.4)
+            sip = decode_packet(pkt)
+            if _moving(sip):  # but brake it first: CLOSE cuts the motors and it would coast
+                log.warning("arcos stale session still moving: braking before the CLOSE",
+                            left_vel=getattr(sip, "left_vel", None),
+                            right_vel=getattr(sip, "right_vel", None))
+                self._emit_send(out, cmds.vel(0.0) + cmds.rvel(0.0), "STOP", now)
+                self._brake_until = now + STALE_BRAKE_MAX_S
+                self._goto(State.STALE_BRAKE, now + STALE_BRAKE_RESEND_S)
+                return
             log.info("arcos closing a stale session", reply=f"0x{pkt.type:02X}")
-            self._emit_send(out, cmds.close(1), "CLOSE", now)
-            self._step = 0
-            self._goto(State.STALE_CLOSE, max(now, self._attempt_t + STALE_WINDOW_S))
+            self._stale_close(out, now)
             return
         # 0xFF ("correct syncCount") and any other id: back to SYNC0
         self._step = 0
         self._goto(State.SYNC_PAUSE, now + SYNC_PAUSE_S)
+
+    def _stale_close(self, out: list[Event], now: float) -> None:
+        self._emit_send(out, cmds.close(1), "CLOSE", now)
+        self._step = 0
+        self._goto(State.STALE_CLOSE, max(now, self._attempt_t + STALE_WINDOW_S))
 
     # --- internals: time ------------------------------------------------------------------
     def _on_time(self, out: list[Event], now: float) -> None:
@@ -568,6 +608,14 @@ class Connection:
             self._miss(out, t)
         elif st is State.STALE_CLOSE:
             self._goto(State.SYNC_PAUSE, t + SYNC_PAUSE_S)
+        elif st is State.STALE_BRAKE:
+            if t >= self._brake_until:
+                log.warning("arcos stale session still moving after braking: closing it",
+                            braked_s=STALE_BRAKE_MAX_S)
+                self._stale_close(out, t)
+            else:
+                self._emit_send(out, cmds.vel(0.0) + cmds.rvel(0.0), "STOP", t)
+                self._deadline = min(t + STALE_BRAKE_RESEND_S, self._brake_until)
         elif st is State.OPEN_PAUSE:
             self._open(out, t)
         elif st is State.CONFIG:

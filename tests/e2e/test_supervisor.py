@@ -327,3 +327,29 @@ def test_log_on_a_full_64k_tmpfs_over_the_cli(tmp_path):
         assert truth[-1]["session"] != "open" or abs(truth[-1]["v_m_s"]) < 0.5
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+# ------------------------------------------------------------------ reconnect to a moving robot
+
+def _motor_offs(snaps, t_from):
+    """(t, |v|, |w|) at every truth sample where the motors went from on to off."""
+    out = []
+    for a, b in zip(snaps, snaps[1:]):
+        if b["t_s"] >= t_from and a["motors_enabled"] and not b["motors_enabled"]:
+            out.append((b["t_s"], abs(a["v_m_s"]), abs(a["w_rad_s"])))
+    return out
+
+
+def test_a_reconnect_brakes_a_moving_robot_before_closing_its_session(tmp_path):
+    """The link hangs up while driving; the robot keeps its last command (the firmware
+    cannot notice). The reconnect's handshake finds the session open and the robot moving:
+    it brakes it to rest first, and only then CLOSEs (which disables the motors)."""
+    out, c, snaps, robot = run_lockstep(tmp_path, faults=["hangup@20"], duration=30.0)
+    assert out.code == EXIT_OK and c.summary["reconnects"] == 1, out
+    assert speed_at(snaps, 20.4)[0] > 0.2          # still driving after the hangup
+    offs = _motor_offs(snaps, 20.0)
+    assert offs, "the stale session was never closed"
+    t_off, v_off, w_off = offs[0]
+    assert t_off < 25.0 and v_off < 0.02 and w_off < 0.05, offs   # never off while moving
+    # and at the end of the run, as always
+    assert all(v < 0.02 and w < 0.05 for _, v, w in offs), offs
