@@ -219,6 +219,11 @@ class PlantPort:
                               decel_m_s2=decel, rot_accel_rad_s2=rot_accel,
                               rot_decel_rad_s2=rot_decel)
 
+    def set_absolute_limits(self, wheel_m_s: float, w_rad_s: float) -> None:
+        fn = getattr(self.plant, "set_absolute_limits", None)
+        if callable(fn):
+            fn(wheel_m_s, w_rad_s)
+
     def set_velocity(self, v: float, w: float) -> None:
         self.plant.set_velocity(v, w)
 

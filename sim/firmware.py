@@ -286,6 +286,8 @@ class Firmware:
         if "wrong-dist-conv" in cfg.quirks:
             self.conv = dataclasses.replace(self.conv, dist_conv_mm=1.0)
         self.plant = _wire.PlantPort(plant)
+        # the absolute limits hold per wheel and combined, whatever the commands (issue 10)
+        self.plant.set_absolute_limits(cfg.trans_vel_top_m_s, cfg.rot_vel_top_rad_s)
         self.world = world if world is not None else World(sonar=sonar_units(params, cfg.subclass),
                                                            bumpers=Bumpers.from_params(params))
         self.on_tick = on_tick

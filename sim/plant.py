@@ -423,6 +423,9 @@ class Plant:
         # limits (mutable through set_limits)
         self._vmax = c.max_vel_m_s
         self._wmax = c.max_rot_vel_rad_s
+        self._wheel_top = math.inf    # absolute caps (Plant.set_absolute_limits)
+        self._w_top = math.inf
+        self.abs_limit_ticks = 0      # ticks whose wheel references the caps cut
         self._acc = c.accel_m_s2
         self._dec = c.decel_m_s2
         self._racc = c.rot_accel_rad_s2
@@ -665,6 +668,28 @@ class Plant:
         self._racc = check("rot_accel_rad_s2", rot_accel_rad_s2, self._racc)
         self._rdec = check("rot_decel_rad_s2", rot_decel_rad_s2, self._rdec)
 
+    def set_absolute_limits(self, wheel_m_s: float, w_rad_s: float) -> None:
+        """The firmware's absolute caps, applied to the profiled wheel references in every
+        mode: no wheel faster than ``wheel_m_s``, no yaw rate above ``w_rad_s``. Both wheels
+        are scaled by the same factor, so the path's curvature is kept (issue 10, §3)."""
+        for name, v in (("wheel_m_s", wheel_m_s), ("w_rad_s", w_rad_s)):
+            if not (v > 0):
+                raise PlantError("Plant.set_absolute_limits", name, "a number > 0", v)
+        self._wheel_top, self._w_top = float(wheel_m_s), float(w_rad_s)
+
+    def _cap(self, right: float, left: float) -> tuple[float, float]:
+        k = 1.0
+        m = max(abs(right), abs(left))
+        if m > self._wheel_top:
+            k = self._wheel_top / m
+        w = abs(right - left) / (2 * self._b_fw)
+        if w * k > self._w_top:
+            k = self._w_top / w
+        if k >= 1.0:
+            return right, left
+        self.abs_limit_ticks += 1
+        return right * k, left * k
+
     @property
     def limits(self) -> dict[str, float]:
         return {"max_v_m_s": self._vmax, "max_w_rad_s": self._wmax, "accel_m_s2": self._acc,
@@ -805,7 +830,7 @@ class Plant:
             lim = self._vmax
             self._r_sp = _ramp(self._r_sp, _clamp(self._r_cmd, lim), self._acc, self._dec, dt)
             self._l_sp = _ramp(self._l_sp, _clamp(self._l_cmd, lim), self._acc, self._dec, dt)
-            return self._r_sp, self._l_sp
+            return self._cap(self._r_sp, self._l_sp)
         v_t = _clamp(self._v_cmd, self._vmax)
         w_t = _clamp(self._w_cmd, self._wmax)
         if self._move is not None:
@@ -820,7 +845,7 @@ class Plant:
         self._v_sp = _ramp(self._v_sp, v_t, self._acc, self._dec, dt)
         self._w_sp = _ramp(self._w_sp, w_t, self._racc, self._rdec, dt)
         b = self._b_fw
-        return self._v_sp + b * self._w_sp, self._v_sp - b * self._w_sp
+        return self._cap(self._v_sp + b * self._w_sp, self._v_sp - b * self._w_sp)
 
     def _tick(self) -> None:
         c = self.config
