@@ -181,10 +181,19 @@ class FieldLog:
             raise FieldLogError(f"{self.path}: cannot write the field log: {exc}") from exc
 
     def _existing_parts(self) -> Iterator[pathlib.Path]:
-        n = 0
-        while part_path(self.path, n).exists():
-            yield part_path(self.path, n)
-            n += 1
+        """``PATH`` and every ``PATH.N`` there is, also without ``PATH`` (a lone rotated part
+        still blocks the run) and with gaps."""
+        if os.path.lexists(self.path):
+            yield self.path
+        try:
+            siblings = list(self.path.parent.iterdir()) if self.path.parent.is_dir() else []
+        except OSError:
+            siblings = []
+        prefix = self.path.name + "."
+        parts = sorted((int(p.name[len(prefix):]), p) for p in siblings
+                       if p.name.startswith(prefix) and p.name[len(prefix):].isdigit())
+        for _, p in parts:
+            yield p
 
     def _header_line(self, part: int) -> str:
         return _dumps({"ts": round(self._wall(), 6), "event": "header", "schema": LOG_SCHEMA,

@@ -518,6 +518,16 @@ def run(args: argparse.Namespace) -> int:
     sim_start = (0.0, 0.0, 0.0)
     try:
         cfg = load_config(args.config, _overrides(args))
+        if cfg.link.url is not None:  # the URL's form first: nothing is created before it
+            from powerbot.arcos.errors import TransportError
+            from powerbot.arcos.transport import validate_url
+
+            try:
+                validate_url(cfg.link.url)
+            except TransportError as exc:
+                raise ConfigError(args.config or "<command line>", "link.url",
+                                  f"{exc.expected or 'a device path or tcp://host:port'} "
+                                  f"({exc.message})", cfg.link.url) from exc
         reference = build_reference(cfg.run.trajectory)
         make_controller = controller_factory(cfg)
         make_source = velocity_source_factory(cfg)

@@ -21,6 +21,7 @@ from typing import Any, TextIO
 
 from .client import ArcosClient
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
+from .transport import validate_url
 
 HELP = "connect to a robot, print its identity, CONFIG and decoded SIPs, disconnect"
 
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     out: TextIO = sys.stdout
     err: TextIO = sys.stderr
     try:
+        validate_url(args.url)  # before anything is opened
         client = ArcosClient.open(args.url, baud=args.baud, connect_timeout_s=args.timeout,
                                   switch_baud=not args.no_baud_switch)
     except TransportError as exc:

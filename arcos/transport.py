@@ -37,7 +37,7 @@ import structlog
 from .errors import LinkLost, TransportError
 
 __all__ = ["DEFAULT_TCP_PORT", "SCHEMES", "SerialTransport", "Transport", "open_transport",
-           "tcp_address"]
+           "tcp_address", "validate_url"]
 
 log = structlog.get_logger(__name__)
 
@@ -210,6 +210,35 @@ def _parse_host_port(url: str, parts: urllib.parse.SplitResult) -> tuple[str, in
     return host, port
 
 
+def validate_url(url: str) -> tuple[str, str, int | None]:
+    """Check ``url``'s form without opening anything: ``(scheme, host or path, port)``.
+
+    Every subcommand calls this before it creates a file or touches a device, so a malformed
+    URL (``tcp://[::1``) is one clear line, never a traceback or a half-made log.
+
+    Raises:
+        TransportError: empty, unknown scheme, or a TCP URL without a valid host and port.
+    """
+    if not isinstance(url, str) or not url.strip():
+        raise TransportError("no robot URL given", expected="a device path or tcp://host:port",
+                             found=url)
+    url = url.strip()
+    try:
+        parts = urllib.parse.urlsplit(url) if "://" in url else None
+    except ValueError as exc:  # e.g. "Invalid IPv6 URL" for tcp://[::1
+        raise TransportError(f"malformed URL ({exc})", expected="a device path or "
+                             "tcp://host:port (IPv6: tcp://[::1]:8101)", found=url) from exc
+    scheme = parts.scheme.lower() if parts else ""
+    if scheme not in SCHEMES:
+        raise TransportError(f"unknown URL scheme {scheme!r}",
+                             expected="one of " + ", ".join(SCHEMES.values()), found=url)
+    if scheme in ("tcp", "socket"):
+        assert parts is not None
+        host, port = _parse_host_port(url, parts)
+        return scheme, host, port
+    return scheme, url, None
+
+
 def open_transport(url: str, baud: int = 9600) -> SerialTransport:
     """Open ``url`` (see the module table) at ``baud`` (serial lines only; ARIA's default 9600).
 
@@ -217,20 +246,12 @@ def open_transport(url: str, baud: int = 9600) -> SerialTransport:
         TransportError: unknown scheme, malformed URL, missing device, permission denied,
             connection refused, or any other failure to open; one line, no traceback needed.
     """
-    if not isinstance(url, str) or not url.strip():
-        raise TransportError("no robot URL given", expected="a device path or tcp://host:port",
-                             found=url)
+    scheme, host, port = validate_url(url)
     url = url.strip()
-    parts = urllib.parse.urlsplit(url) if "://" in url else None
-    scheme = parts.scheme.lower() if parts else ""
-    if scheme not in SCHEMES:
-        raise TransportError(f"unknown URL scheme {scheme!r}",
-                             expected="one of " + ", ".join(SCHEMES.values()), found=url)
     try:
         if scheme in ("tcp", "socket"):
-            assert parts is not None
-            host, port = _parse_host_port(url, parts)
-            port_obj = serial.serial_for_url(f"socket://{host}:{port}", timeout=0)
+            netloc = f"[{host}]" if ":" in host else host   # IPv6 literal
+            port_obj = serial.serial_for_url(f"socket://{netloc}:{port}", timeout=0)
             return SerialTransport(port_obj, url=url, is_serial=False)
         if scheme == "loop":
             return SerialTransport(serial.serial_for_url("loop://", timeout=0), url=url,

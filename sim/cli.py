@@ -135,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         faults = FaultInjector([*args.fault, *variant_faults(args.robot_variant)],
                                seed=args.seed)
         clock = ScaledClock(args.speed)
-    except (FirmwareError, WorldError, FaultError, ValueError) as exc:
+        hostport = parse_hostport(args.tcp) if args.tcp is not None else None
+    except (FirmwareError, WorldError, FaultError, ServeError, ValueError) as exc:
         print(f"powerbot sim: {exc}", file=sys.stderr)
         return 2
     pose = args.pose
@@ -176,9 +177,8 @@ def run(args: argparse.Namespace) -> int:
                         on_tick=truth.on_tick if truth else None, start=clock.now(),
                         laser=laser)
     try:
-        if args.tcp is not None:
-            host, port = parse_hostport(args.tcp)
-            endpoint: Any = TcpEndpoint(host, port)
+        if hostport is not None:
+            endpoint: Any = TcpEndpoint(*hostport)
         else:
             endpoint = PtyEndpoint(args.link)
     except ServeError as exc:

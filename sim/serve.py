@@ -47,6 +47,7 @@ import math
 import os
 import select
 import socket
+import stat
 import struct
 import termios
 import threading
@@ -214,7 +215,34 @@ class PtyEndpoint:
         self.openers = _OpenWatch()
         self._open()
 
+    def _check_link(self, ours: str) -> None:
+        """Refuse a ``--link`` that is not ours to replace: anything but a symlink, or a
+        symlink to a pty that is still live (another simulator serves it). A dangling link
+        (a simulator that was killed) is replaced."""
+        link = self.link
+        assert link is not None
+        if not os.path.lexists(link):
+            return
+        if not os.path.islink(link):
+            self._fail_link(f"--link {link}: expected a symlink or nothing, found an existing "
+                            "file; choose another path")
+        target = os.readlink(link)
+        if target == ours:
+            return
+        try:
+            live = stat.S_ISCHR(os.stat(link).st_mode)
+        except OSError:
+            live = False
+        if live:
+            self._fail_link(f"--link {link}: expected a free path, found a link to the live "
+                            f"pty {target} (another simulator?); stop it or choose another path")
+
+    def _fail_link(self, message: str) -> None:
+        self._close_fds()
+        raise ServeError(errno.EEXIST, message)
+
     def _open(self) -> None:
+        old_path = self.path
         try:
             self.master, self.slave = os.openpty()
             tty.setraw(self.slave)
@@ -227,6 +255,7 @@ class PtyEndpoint:
         except OSError as exc:
             raise ServeError(exc.errno or errno.EIO, f"cannot create a pty: {exc}") from exc
         if self.link:
+            self._check_link(old_path)
             tmp = f"{self.link}.tmp{os.getpid()}"
             try:
                 if os.path.lexists(tmp):
@@ -322,11 +351,14 @@ class PtyEndpoint:
         self.master = self.slave = -1
 
     def close(self) -> None:
+        path = self.path
         self._close_fds()
         self.openers.close()
+        # remove only our own link: another simulator may have it now
         if self.link and os.path.islink(self.link):
             try:
-                os.unlink(self.link)
+                if os.readlink(self.link) == path:
+                    os.unlink(self.link)
             except OSError:
                 pass
 
