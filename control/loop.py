@@ -53,8 +53,9 @@ from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import Clock
 from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
 from powerbot.control.errors import ControlError
-from powerbot.control.records import LoopSummary, TickRecord, TimingStats
+from powerbot.control.records import LoopSummary, TickRecord
 from powerbot.control.safety import CLAMP_KINDS, Limits, ReportsClamps, SafetyGate
+from powerbot.control.streamstats import RunningMoments, StreamingQuantiles
 from powerbot.control.supervisor import SafetySupervisor, Trip
 
 if TYPE_CHECKING:
@@ -241,12 +242,14 @@ class ControlLoop:
         self.skipped = 0
         self.stale_ticks = 0
         self.extrapolated_ticks = 0
-        self._jitter: list[float] = []
-        self._late: list[float] = []
-        self._age: list[float] = []
-        self._latency: list[float] = []
-        self._compute: list[float] = []
-        self._track: list[tuple[float, float]] = []
+        # constant memory however long the run (control.streamstats)
+        self._jitter = StreamingQuantiles()
+        self._late = StreamingQuantiles()
+        self._age = StreamingQuantiles()
+        self._latency = StreamingQuantiles()
+        self._compute = StreamingQuantiles()
+        self._track_all = RunningMoments()
+        self._track_conv = RunningMoments()
         self._first_start: float | None = None
         self._last_start: float | None = None
 
@@ -411,7 +414,7 @@ class ControlLoop:
         dt = T if self._last_start is None else start - self._last_start
         if self._last_start is not None:
             steps = max(1, round((start - self._last_start) / T))
-            self._jitter.append(abs(dt - steps * T))
+            self._jitter.add(abs(dt - steps * T))
         first = self._last_start is None
         if first:
             self._first_start = start
@@ -461,11 +464,13 @@ class ControlLoop:
             clamps=clamps,
         )
         self.ticks += 1
-        self._late.append(late)
-        self._age.append(age)
-        self._latency.append(latency)
-        self._compute.append(compute)
-        self._track.append((t, e_track))
+        self._late.add(late)
+        self._age.add(age)
+        self._latency.add(latency)
+        self._compute.add(compute)
+        self._track_all.add(e_track)
+        if t >= self.convergence_s - 1e-9:
+            self._track_conv.add(e_track)
         self.last_record = rec
         if self.on_record is not None:
             self.on_record(rec)
@@ -477,12 +482,7 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ summary
     def _summarise(self, reason: str, error: str | None) -> LoopSummary:
-        conv = [e for t, e in self._track if t >= self.convergence_s - 1e-9]
-        every = [e for _, e in self._track]
-
-        def rms(v: list[float]) -> float:
-            return math.sqrt(sum(e * e for e in v) / len(v)) if v else math.nan
-
+        conv, every = self._track_conv, self._track_all
         duration = (self._last_start - self._first_start) \
             if self._first_start is not None and self._last_start is not None else 0.0
         return LoopSummary(
@@ -490,9 +490,9 @@ class ControlLoop:
             stale_ticks=self.stale_ticks, extrapolated_ticks=self.extrapolated_ticks,
             clamps={k: self.gate.counts[k] for k in CLAMP_KINDS},
             period_s=self.period_s, duration_s=duration, convergence_s=self.convergence_s,
-            rmse_track=rms(conv), max_track=max(conv) if conv else math.nan,
-            rmse_track_all=rms(every), max_track_all=max(every) if every else math.nan,
-            jitter=TimingStats.of(self._jitter), late=TimingStats.of(self._late),
-            state_age=TimingStats.of(self._age), latency=TimingStats.of(self._latency),
-            compute=TimingStats.of(self._compute), error=error,
+            rmse_track=conv.rms, max_track=conv.max,
+            rmse_track_all=every.rms, max_track_all=every.max,
+            jitter=self._jitter.stats(), late=self._late.stats(),
+            state_age=self._age.stats(), latency=self._latency.stats(),
+            compute=self._compute.stats(), error=error,
         )
