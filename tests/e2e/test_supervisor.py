@@ -353,3 +353,29 @@ def test_a_reconnect_brakes_a_moving_robot_before_closing_its_session(tmp_path):
     assert t_off < 25.0 and v_off < 0.02 and w_off < 0.05, offs   # never off while moving
     # and at the end of the run, as always
     assert all(v < 0.02 and w < 0.05 for _, v, w in offs), offs
+
+
+@pytest.mark.slow
+def test_realtime_hold_resumes_on_sigusr1(tmp_path):
+    """``--safety-policy hold`` in real time over a pty: a 1.5 s stall at 2 s holds the run;
+    SIGUSR1 after it cleared resumes it, and the run ends normally (exit 0)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+                             "--trajectory", "seed000-circle-compact", "--duration", "6",
+                             "--sim-fault", "stall-left:1.5@2", "--safety-policy", "hold",
+                             "--log", "h.jsonl"], cwd=tmp_path, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        time.sleep(6.0)                 # ~1 s start-up + 2 s + 1.5 s stall, then some
+        proc.send_signal(signal.SIGUSR1)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    c = read_log(tmp_path / "h.jsonl")
+    kinds = [r["kind"] for r in c.records if r["event"] in ("warning", "fault")]
+    assert "stall" in kinds and kinds.index("safety_hold") < kinds.index("safety_resume")
+    assert c.summary["t_ref_end"] > 5.9                 # the reference waited, then finished
