@@ -251,9 +251,10 @@ def test_realtime_stall_over_a_pty(tmp_path):
     # daemon saw rest in the SIPs (their 5 mm/s resolution): judge rest at 1 cm/s here
     t_rest = rest_time(snaps, t_fault, rest_v=0.01, rest_w=0.03)
     assert t_rest is not None and t_rest - t_fault <= 1.0 + DETECT_S, (t_fault, t_rest)
-    off = [r["t"] - t0 for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]
-    assert off and off[-1] >= t_rest - 0.05
-    assert snaps[-1]["motors_enabled"] is False or snaps[-1]["t_s"] < off[-1] + 0.05
+    assert [r for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]   # ENABLE 0 sent
+    # the truth's own motor flag (no clock mapping): they went off only at rest
+    offs = _motor_offs(snaps, t_fault)
+    assert offs and all(v < 0.02 and w < 0.05 for _, v, w in offs), offs
 
 
 # ------------------------------------------------------------------ the log disk fills up
