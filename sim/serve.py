@@ -227,7 +227,7 @@ class PtyEndpoint:
             self._fail_link(f"--link {link}: expected a symlink or nothing, found an existing "
                             "file; choose another path")
         target = os.readlink(link)
-        if target == ours:
+        if target in (ours, self.path):  # our old pty, or a dead one whose number we got
             return
         try:
             live = stat.S_ISCHR(os.stat(link).st_mode)

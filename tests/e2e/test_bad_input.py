@@ -85,8 +85,10 @@ def test_two_simulators_cannot_share_a_link_and_each_removes_only_its_own(tmp_pa
     finally:
         if a.poll() is None:
             _stop(a)
-    # a dangling link (the pty is gone: a killed simulator's) is simply replaced
-    assert os.path.islink(link) and not os.path.exists(link)
+    # a dangling link (the pty is gone: a killed simulator's) is simply replaced; point it at
+    # a pty number nobody has (a closed pty's number may be reused at once on a busy machine)
+    os.unlink(link)
+    os.symlink("/dev/pts/987654", link)
     c = _sim(link)
     try:
         ready = json.loads(c.stdout.readline())
