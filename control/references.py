@@ -716,14 +716,16 @@ def reference_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -
 
 
 def load_reference(path: str | Path) -> Reference:
-    """Read one reference from a YAML file (schema above)."""
-    import yaml  # local import: only this function does I/O
+    """Read one reference from a YAML file (schema above), as strictly as the daemon's config
+    (``control.config.load_yaml_file``: regular file, size cap, no aliases, bounded nesting,
+    no duplicate keys)."""
+    from powerbot.control.config import ConfigError, load_yaml_file  # only this does I/O
 
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise ReferenceConfigError(str(p), "<yaml>", "valid YAML", str(exc)) from exc
+        data = load_yaml_file(p, str(p))
+    except ConfigError as exc:
+        raise ReferenceConfigError(str(p), exc.key, exc.expected, exc.found) from exc
     ref = reference_from_mapping(data, str(p))
     if ref.name == ref.kind:
         ref.name = p.stem

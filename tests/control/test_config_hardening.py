@@ -98,3 +98,15 @@ def test_cli_refuses_a_fifo_config_at_once(tmp_path):
     assert p.returncode == 2 and str(fifo) in p.stderr and "FIFO" in p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "x.jsonl").exists()
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_reference_files_are_read_as_strictly(tmp_path):
+    from powerbot.control.references import ReferenceConfigError, load_reference
+
+    p = tmp_path / "ref.yaml"
+    p.write_text(LAUGHS)
+    with pytest.raises(ReferenceConfigError, match="alias"):
+        load_reference(p)
+    p.write_text("kind: line\nkind: circle\n")
+    with pytest.raises(ReferenceConfigError, match="kind"):
+        load_reference(p)
