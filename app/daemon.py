@@ -81,7 +81,7 @@ def _at_rest(st: Any) -> bool:
     return abs(st.v_m_s) < _REST_V_M_S and abs(st.w_rad_s) < _REST_W_RAD_S
 
 
-class _SafetyStop(Exception):
+class _SafetyStop(AppError):
     """A held run met a condition that always stops (e-stop, motors off)."""
 
     def __init__(self, trip: Trip) -> None:
@@ -960,7 +960,6 @@ class Daemon:
         self._warn("safety_hold", f"holding after {trip.kind}: robot braked, motors off at "
                    "rest; resume with SIGUSR1 once the contact is clear", trip=trip.kind)
         self._bring_to_rest(client)
-        sup = SafetySupervisor(cfg.safety)
         self.resume_requested()  # a resume sent before the hold began does not count
         motors_off = False
         while not self.should_stop():

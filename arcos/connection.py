@@ -122,12 +122,11 @@ RESET_TYPES = frozenset((PacketType.RESET_FE, PacketType.RESET_FF))
 _SIP_TYPE_BYTES = frozenset(int(t) for t in SIP_TYPES)  # plain ints: the cheapest membership
 
 
-def _moving(sip: Any) -> bool:
+def _moving(sip: ServerPacket) -> bool:
     """A SIP of a robot whose wheels turn with its motors enabled (FLAGS bit 0)."""
-    left = getattr(sip, "left_vel", 0) or 0
-    right = getattr(sip, "right_vel", 0) or 0
-    flags = getattr(sip, "flags", 0) or 0
-    return bool(flags & 1) and max(abs(left), abs(right)) > STALE_REST_RAW
+    if not isinstance(sip, Sip):
+        return False
+    return bool(sip.flags & 1) and max(abs(sip.left_vel), abs(sip.right_vel)) > STALE_REST_RAW
 
 
 class State(enum.Enum):
@@ -564,9 +563,9 @@ class Connection:
             # a session is still open from an earlier client: close it, then re-sync (§4.4)
             sip = decode_packet(pkt)
             if _moving(sip):  # but brake it first: CLOSE cuts the motors and it would coast
+                assert isinstance(sip, Sip)
                 log.warning("arcos stale session still moving: braking before the CLOSE",
-                            left_vel=getattr(sip, "left_vel", None),
-                            right_vel=getattr(sip, "right_vel", None))
+                            left_vel=sip.left_vel, right_vel=sip.right_vel)
                 self._emit_send(out, cmds.vel(0.0) + cmds.rvel(0.0), "STOP", now)
                 self._brake_until = now + STALE_BRAKE_MAX_S
                 self._goto(State.STALE_BRAKE, now + STALE_BRAKE_RESEND_S)

@@ -25,27 +25,25 @@ _LO = 1e-9            # smallest positive value binned (smaller ones, and <= 0, 
 _HI = 1e3             # largest binned value (larger ones go to the last bin)
 _RATIO = 1.02         # bin width ratio: 2 %
 _LOG_RATIO = math.log(_RATIO)
-_NBINS = int(math.ceil(math.log(_HI / _LO) / _LOG_RATIO)) + 2
+_NBINS = math.ceil(math.log(_HI / _LO) / _LOG_RATIO) + 2
 
 
 class StreamingQuantiles:
     """Median, p99 and maximum of a stream of floats, in bounded memory (NaNs ignored)."""
 
-    __slots__ = ("_exact", "_bins", "_low", "n", "max")
+    __slots__ = ("_bins", "_exact", "max", "n")
 
     def __init__(self) -> None:
         self._exact: list[float] | None = []
         self._bins: list[int] | None = None
-        self._low: list[float] = []     # values below _LO, kept exact while few
         self.n = 0
         self.max = -math.inf
 
     def add(self, x: float) -> None:
-        if x != x:  # NaN
+        if math.isnan(x):
             return
         self.n += 1
-        if x > self.max:
-            self.max = x
+        self.max = max(self.max, x)
         exact = self._exact
         if exact is not None:
             exact.append(x)
@@ -102,7 +100,7 @@ class StreamingQuantiles:
 class RunningMoments:
     """Count, sum of squares and maximum: the RMS and peak of a stream in O(1) memory."""
 
-    __slots__ = ("n", "sumsq", "max")
+    __slots__ = ("max", "n", "sumsq")
 
     def __init__(self) -> None:
         self.n = 0

@@ -368,9 +368,18 @@ def test_realtime_hold_resumes_on_sigusr1(tmp_path):
                              "--sim-fault", "stall-left:1.5@2", "--safety-policy", "hold",
                              "--log", "h.jsonl"], cwd=tmp_path, stderr=subprocess.PIPE,
                             text=True)
+    log = tmp_path / "h.jsonl"
     try:
-        time.sleep(6.0)                 # ~1 s start-up + 2 s + 1.5 s stall, then some
-        proc.send_signal(signal.SIGUSR1)
+        # the operator: once the run is held, press "resume" every 0.5 s until it resumes
+        # (a press while the wheel is still stalled is refused)
+        end = time.monotonic() + 40.0
+        while time.monotonic() < end and proc.poll() is None:
+            text = log.read_text() if log.exists() else ""
+            if '"safety_resume"' in text:
+                break
+            if '"safety_hold"' in text:
+                proc.send_signal(signal.SIGUSR1)
+            time.sleep(0.5)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
