@@ -15,20 +15,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import pathlib
-import stat
 import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import yaml
-
 from powerbot.arcos.datafiles import find_data_file
 from powerbot.arcos.errors import DataFileError
 from powerbot.app.errors import AppError
+from powerbot.control.strictyaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, StrictYamlError
+from powerbot.control.strictyaml import load_yaml_file as _strict_load
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
@@ -47,10 +45,8 @@ def default_config_path() -> pathlib.Path:
         raise ConfigError(DEFAULT_CONFIG_NAME, "<file>", str(exc.expected), exc.found) from exc
 
 
-#: the longest config file read (bytes); the packaged one is about 6 kB
-MAX_CONFIG_BYTES = 256 * 1024
-#: the deepest nesting of mappings/lists accepted (the schema needs 3)
-MAX_CONFIG_DEPTH = 16
+MAX_CONFIG_BYTES = MAX_YAML_BYTES
+MAX_CONFIG_DEPTH = MAX_YAML_DEPTH
 #: error messages are cut to about this many characters (file and key always kept)
 MAX_MESSAGE_CHARS = 300
 
@@ -377,134 +373,13 @@ def load_config(path: str | pathlib.Path | None = None,
 
 # ---------------------------------------------------------------------------- strict YAML
 
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISDIR, "a directory"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "not a regular file"
-
-
-def read_config_text(p: pathlib.Path, src: str) -> str:
-    """The text of a regular file of at most :data:`MAX_CONFIG_BYTES`, as UTF-8.
-
-    Opened non-blocking and checked with ``fstat`` before reading, so a FIFO or a device is
-    refused at once instead of hanging.
-    """
-    try:
-        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        raise ConfigError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(src, "<file>", "a regular file", _kind(st.st_mode))
-        if st.st_size > MAX_CONFIG_BYTES:
-            raise ConfigError(src, "<file>", f"at most {MAX_CONFIG_BYTES} bytes",
-                              f"{st.st_size} bytes")
-        chunks: list[bytes] = []
-        total = 0
-        while total <= MAX_CONFIG_BYTES:
-            chunk = os.read(fd, 65536)
-            if not chunk:
-                break
-            chunks.append(chunk)
-            total += len(chunk)
-        if total > MAX_CONFIG_BYTES:
-            raise ConfigError(src, "<file>", f"at most {MAX_CONFIG_BYTES} bytes",
-                              "a file that keeps growing")
-    except OSError as exc:
-        raise ConfigError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
-    finally:
-        os.close(fd)
-    raw = b"".join(chunks)
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(src, "<file>", "UTF-8 text",
-                          f"byte 0x{raw[exc.start]:02x} at offset {exc.start}") from exc
-
-
-class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that refuses aliases (no billion-laughs expansion) and deep nesting (no
-    ``RecursionError``); duplicate keys are found on the composed tree (:func:`_duplicates`)."""
-
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
-        if self.check_event(yaml.AliasEvent):
-            ev = self.peek_event()
-            raise _YamlRefusal("no aliases (*name)",
-                               f"an alias *{ev.anchor} at line {ev.start_mark.line + 1}")
-        self._depth += 1
-        try:
-            if self._depth > MAX_CONFIG_DEPTH:
-                mark = self.peek_event().start_mark
-                raise _YamlRefusal(f"nesting at most {MAX_CONFIG_DEPTH} levels deep",
-                                   f"deeper nesting at line {mark.line + 1}")
-            return super().compose_node(parent, index)  # type: ignore[no-any-return]
-        finally:
-            self._depth -= 1
-
-
-class _YamlRefusal(AppError):
-    def __init__(self, expected: str, found: str, key: str = "<file>") -> None:
-        super().__init__(found)
-        self.expected, self.found, self.key = expected, found, key
-
-
-def _duplicates(node: yaml.Node, prefix: str) -> None:
-    """Refuse a key given twice in any mapping (PyYAML silently keeps the last one)."""
-    if isinstance(node, yaml.MappingNode):
-        seen: dict[str, int] = {}
-        for k, v in node.value:
-            name = str(k.value) if isinstance(k, yaml.ScalarNode) else "<complex key>"
-            key = f"{prefix}.{name}" if prefix else name
-            if name in seen:
-                raise _YamlRefusal("each key once", f"it again at line {k.start_mark.line + 1} "
-                                   f"(first at line {seen[name]})", key)
-            seen[name] = k.start_mark.line + 1
-            _duplicates(v, key)
-    elif isinstance(node, yaml.SequenceNode):
-        for i, v in enumerate(node.value):
-            _duplicates(v, f"{prefix}[{i}]")
-
-
-def load_yaml_text(text: str, src: str) -> Any:
-    """Parse one YAML document strictly (no aliases, bounded nesting, no duplicate keys).
-
-    Raises:
-        ConfigError: naming ``src`` and the key (``<file>`` for the file as a whole).
-    """
-    loader = _StrictLoader(text)
-    try:
-        node = loader.get_single_node()
-        if node is None:
-            return None
-        _duplicates(node, "")
-        return loader.construct_document(node)
-    except _YamlRefusal as exc:
-        raise ConfigError(src, exc.key, exc.expected, exc.found) from None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(src, "<file>", "valid YAML",
-                          f"{exc.problem or exc.context or 'bad YAML'}{where}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, "<file>", "valid YAML", str(exc).splitlines()[0]) from None
-    except RecursionError:  # belt and braces: the depth check comes first
-        raise ConfigError(src, "<file>", f"nesting at most {MAX_CONFIG_DEPTH} levels deep",
-                          "deeper nesting") from None
-    finally:
-        loader.dispose()
-
-
 def load_yaml_file(p: pathlib.Path, src: str) -> Any:
-    """:func:`read_config_text` then :func:`load_yaml_text`."""
-    return load_yaml_text(read_config_text(p, src), src)
+    """The file's YAML, read strictly (``control.strictyaml``: regular file, size cap, no
+    aliases, bounded nesting, no duplicate keys); problems as :class:`ConfigError`."""
+    try:
+        return _strict_load(p, src)
+    except StrictYamlError as exc:
+        raise ConfigError(exc.path, exc.key, exc.expected, exc.found) from None
 
 
 def apply_overrides(cfg: Config, overrides: Mapping[str, Any],

@@ -86,10 +86,10 @@ class _FullDisk:
 def lockstep(tmp: pathlib.Path, *, faults: tuple[str, ...] = (), walls: tuple[str, ...] = (),
              trajectory: str = "seed000-circle-compact", duration: float | None = None,
              disk_room: int | None = None) -> tuple[Any, list[dict[str, Any]], list[Any]]:
-    from powerbot.control.config import load_config
-    from powerbot.control.daemon import Daemon
-    from powerbot.control.fieldlog import FieldLog, read_log
-    from powerbot.control.run import (
+    from powerbot.app.config import load_config
+    from powerbot.app.daemon import Daemon
+    from powerbot.app.fieldlog import FieldLog, read_log
+    from powerbot.app.run import (
         build_reference,
         controller_factory,
         lockstep_connector,
@@ -121,7 +121,7 @@ def _reenable_t(records: list[dict[str, Any]], after: float) -> float:
 # ------------------------------------------------------------------ real time, subprocesses
 
 def _cli(*args: str) -> list[str]:
-    return [PY, "-m", "powerbot.control.cli", "--log-level", "error", *args]
+    return [PY, "-m", "powerbot.app.cli", "--log-level", "error", *args]
 
 
 def _truth_file(p: pathlib.Path) -> list[dict[str, Any]]:
@@ -137,7 +137,7 @@ def _truth_file(p: pathlib.Path) -> list[dict[str, Any]]:
 def realtime_child(tmp: pathlib.Path, name: str, *, signals: tuple[tuple[float, int], ...] = (),
                    duration: float = 30.0, faults: tuple[str, ...] = ()) -> tuple[int, Any, Any]:
     """``powerbot run`` with its child simulator; ``signals``: (seconds after start, signum)."""
-    from powerbot.control.fieldlog import read_log
+    from powerbot.app.fieldlog import read_log
 
     log = tmp / f"{name}.jsonl"
     cmd = _cli("run", "--trajectory", "seed000-circle-compact", "--duration", str(duration),
@@ -162,7 +162,7 @@ def external_sim(tmp: pathlib.Path, sim_args: list[str], run_args: list[str], *,
                  kill_after: float | None = None, linger_s: float = 4.0
                  ) -> tuple[int, float | None, list[dict[str, Any]], Any]:
     """A peer ``powerbot sim`` (with a truth log) and ``powerbot run`` against it."""
-    from powerbot.control.fieldlog import read_log
+    from powerbot.app.fieldlog import read_log
 
     truth = tmp / f"ext{len(list(tmp.iterdir()))}.truth.jsonl"
     sim = subprocess.Popen(_cli("sim", "--truth-log", str(truth), *sim_args),

@@ -717,14 +717,14 @@ def reference_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -
 
 def load_reference(path: str | Path) -> Reference:
     """Read one reference from a YAML file (schema above), as strictly as the daemon's config
-    (``control.config.load_yaml_file``: regular file, size cap, no aliases, bounded nesting,
+    (``control.strictyaml``: regular file, size cap, no aliases, bounded nesting,
     no duplicate keys)."""
-    from powerbot.control.config import ConfigError, load_yaml_file  # only this does I/O
+    from powerbot.control.strictyaml import StrictYamlError, load_yaml_file  # only I/O here
 
     p = Path(path)
     try:
         data = load_yaml_file(p, str(p))
-    except ConfigError as exc:
+    except StrictYamlError as exc:
         raise ReferenceConfigError(str(p), exc.key, exc.expected, exc.found) from exc
     ref = reference_from_mapping(data, str(p))
     if ref.name == ref.kind:

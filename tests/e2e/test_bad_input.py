@@ -16,12 +16,12 @@ PY = sys.executable
 
 
 def powerbot(*args, cwd, timeout=60):
-    return subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error",
+    return subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error",
                            *map(str, args)], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
 
 
-@pytest.mark.parametrize("url", ["tcp://[::1", "tcp://host", "tcp://h:99999", "nope://x"])
+@pytest.mark.parametrize("url", ["tcp://[::1", "tcp://host:port", "tcp://h:99999", "nope://x"])
 def test_a_malformed_url_is_one_line_and_exit_2_before_anything_exists(tmp_path, url):
     for args in (["probe", url], ["run", url, "--log", "r.jsonl"]):
         p = powerbot(*args, cwd=tmp_path)
@@ -50,7 +50,7 @@ def test_a_lone_rotated_part_blocks_the_run(tmp_path):
 
 
 def _sim(link):
-    proc = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "sim",
+    proc = subprocess.Popen([PY, "-m", "powerbot.app.cli", "--log-level", "error", "sim",
                              "--link", str(link)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     return proc

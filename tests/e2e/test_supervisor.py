@@ -313,7 +313,7 @@ def test_log_on_a_full_64k_tmpfs_over_the_cli(tmp_path):
     mnt = tmp_path / "small"
     _tmpfs(mnt)
     try:
-        p = subprocess.run([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+        p = subprocess.run([PY, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                             "--lockstep", "--trajectory", "seed000-circle-compact",
                             "--log", str(mnt / "r.jsonl")],
                            capture_output=True, text=True, timeout=60)
@@ -363,7 +363,7 @@ def test_realtime_hold_resumes_on_sigusr1(tmp_path):
     import signal
     import time
 
-    proc = subprocess.Popen([PY, "-m", "powerbot.control.cli", "--log-level", "error", "run",
+    proc = subprocess.Popen([PY, "-m", "powerbot.app.cli", "--log-level", "error", "run",
                              "--trajectory", "seed000-circle-compact", "--duration", "6",
                              "--sim-fault", "stall-left:1.5@2", "--safety-policy", "hold",
                              "--log", "h.jsonl"], cwd=tmp_path, stderr=subprocess.PIPE,

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from powerbot.control.config import (
+from powerbot.app.config import (
     MAX_CONFIG_BYTES,
     MAX_MESSAGE_CHARS,
     ConfigError,
@@ -92,7 +92,7 @@ def test_long_values_are_cut_but_the_key_is_kept(tmp_path):
 def test_cli_refuses_a_fifo_config_at_once(tmp_path):
     fifo = tmp_path / "c.fifo"
     os.mkfifo(fifo)
-    p = subprocess.run([sys.executable, "-m", "powerbot.control.cli", "--log-level", "error",
+    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "--log-level", "error",
                         "run", "--lockstep", "--config", str(fifo), "--log", "x.jsonl"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and str(fifo) in p.stderr and "FIFO" in p.stderr
