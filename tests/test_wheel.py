@@ -99,7 +99,10 @@ def test_installed_commands_work_outside_the_checkout(venv: Venv) -> None:
     out = venv.powerbot("--version")
     assert out.stdout.strip() == "powerbot 0.1.0"
     log = venv.work / "x.jsonl"
-    venv.powerbot("run", "--lockstep", "--duration", "12", "--log", str(log))
+    # the compact circle: the default R 31 m one trails its 1 m/s reference at the default
+    # speed limit, and the divergence guard stops it (exit 6) after about 10 s
+    venv.powerbot("run", "--lockstep", "--trajectory", "seed000-circle-compact", "--duration",
+                  "12", "--log", str(log))
     session = next(json.loads(ln) for ln in log.read_text().splitlines()
                    if json.loads(ln)["event"] == "session")
     assert session["version"] == "0.1.0"
