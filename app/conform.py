@@ -28,7 +28,7 @@ from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers th
 from powerbot.arcos.conform.bench import Bench, WireRecord
 from powerbot.arcos.conform.core import ConformError, select
 from powerbot.arcos.errors import ConnectError, TransportError
-from powerbot.arcos.transport import Transport, open_transport
+from powerbot.arcos.transport import Transport, open_transport, validate_url
 from powerbot.app.daemon import command_name, packet_type_name
 from powerbot.app.fieldlog import FieldLog, FieldLogError
 
@@ -72,6 +72,11 @@ def run(args: argparse.Namespace) -> int:
     if not args.url:
         print("powerbot conform: no URL given (a device or pty path, or tcp://host:port)",
               file=err)
+        return EXIT_USAGE
+    try:
+        validate_url(args.url)  # the URL's form before anything else
+    except TransportError as exc:
+        print(f"powerbot conform: {exc}", file=err)
         return EXIT_USAGE
     try:
         chosen = select(CHECKS, args.only.split(",") if args.only else None)
