@@ -100,7 +100,7 @@ def lockstep(tmp: pathlib.Path, *, faults: tuple[str, ...] = (), walls: tuple[st
     cfg = load_config(None, {"run.trajectory": trajectory, "run.duration_s": duration,
                              "sim.lockstep": True, "log.path": str(path)})
     truth = _Truth()
-    clock, connect = lockstep_connector(cfg, list(faults), truth, list(walls))
+    clock, connect = lockstep_connector(cfg, list(faults), truth, walls=list(walls))
     flog = FieldLog(str(path), force=True)
     if disk_room is not None:
         flog._sink._fh = _FullDisk(flog._sink._fh, disk_room)  # type: ignore[assignment]
