@@ -97,7 +97,7 @@ def speed_at(snaps, t):
     return abs(s["v_m_s"]), abs(s["w_rad_s"])
 
 
-def assert_stopped(c, snaps, robot, kind, rest_v=REST_V, slack_s=0.0):
+def assert_stopped(c, snaps, robot, kind, rest_v=REST_V, slack_s=0.0, off_v=0.02):
     """The fault record names ``kind``; truth reaches rest within 1 s (or what the decel
     needs from the speed at the fault) and stays there; ENABLE 0 went out at rest; the
     session is closed with the motors off. Returns (time to rest, speed at the fault)."""
@@ -113,7 +113,7 @@ def assert_stopped(c, snaps, robot, kind, rest_v=REST_V, slack_s=0.0):
     off = [r["t"] for r in c.of("tx") if r["hex"] == "fafb06043b0000043b"]
     assert off, "no ENABLE 0"
     v_off, w_off = speed_at(snaps, off[-1])
-    assert v_off < 0.02 and w_off < 0.05, (v_off, w_off)
+    assert v_off < off_v and w_off < 0.05, (v_off, w_off)
     assert not robot.firmware.motors_enabled and not robot.firmware.is_open
     # no command after the fault is a motion
     moves = [r for r in c.of("tx") if r["t"] > t_fault and r["type"] == "VEL+RVEL"
@@ -129,8 +129,9 @@ def test_wall_contact_stops_the_run(tmp_path):
     f = c.of("fault")[0]
     assert f["bumpers_front"] != 0 and f["action"] == "stop" and f["policy"] == "stop"
     # the simulated wall contact (sim/contact.py) lets the braking robot slide along the wall
-    # and then pushes it back out, about 1.5 s more than the brake alone needs
-    assert_stopped(c, snaps, robot, "bumper", slack_s=1.7)
+    # and then pushes it back out, about 1.5 s more than the brake alone needs; that push-out
+    # (not the wheels) may still move it at ~2.5 cm/s when the SIPs show rest and ENABLE 0 goes
+    assert_stopped(c, snaps, robot, "bumper", slack_s=1.7, off_v=0.04)
 
 
 @pytest.mark.parametrize("side", ["left", "right"])

@@ -34,7 +34,8 @@ def _make(kind):
 def _serve(server, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        server.step()
+        server.step(wait=False)  # the server blocks while idle (no session): poll it
+        time.sleep(0.005)
 
 
 def _rogue_pty(path):
@@ -56,7 +57,8 @@ def _max_speed(fw, server, seconds):
     top = 0.0
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        server.step()
+        server.step(wait=False)  # the server blocks while idle (no session): poll it
+        time.sleep(0.005)
         st = fw.plant.sense()
         top = max(top, abs(st.left_m_s), abs(st.right_m_s))
     return top
