@@ -22,15 +22,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import yaml
-
 from powerbot.arcos.datafiles import find_data_file
 from powerbot.arcos.errors import DataFileError
 from powerbot.app.errors import AppError
+from powerbot.control.strictyaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, StrictYamlError
+from powerbot.control.strictyaml import load_yaml_file as _strict_load
 
 SCHEMA_VERSION = 1
 CONTROLLERS = ("linearizing", "kanayama")
 VELOCITY_SOURCES = ("enn", "enn-sg", "kalman", "finite-difference", "sip")
+SAFETY_POLICIES = ("stop", "hold")
 #: the default config (documented, every key commented), found by powerbot.arcos.datafiles
 DEFAULT_CONFIG_NAME = "powerbot.yaml"
 
@@ -44,8 +45,23 @@ def default_config_path() -> pathlib.Path:
         raise ConfigError(DEFAULT_CONFIG_NAME, "<file>", str(exc.expected), exc.found) from exc
 
 
+MAX_CONFIG_BYTES = MAX_YAML_BYTES
+MAX_CONFIG_DEPTH = MAX_YAML_DEPTH
+#: error messages are cut to about this many characters (file and key always kept)
+MAX_MESSAGE_CHARS = 300
+
+
+def _cut(text: str, room: int) -> str:
+    room = max(room, 20)
+    return text if len(text) <= room else text[:room - 1] + "…"
+
+
 class ConfigError(AppError, ValueError):
     """A config value is unknown, of the wrong type, or out of range.
+
+    The message always names the file and the key, and is cut to about
+    :data:`MAX_MESSAGE_CHARS`: ``expected`` and ``found`` are shortened first; a file path
+    beyond 120 or a key beyond 100 characters keeps its start.
 
     Attributes:
         path: the file the value came from (``"<command line>"`` for a flag).
@@ -56,7 +72,11 @@ class ConfigError(AppError, ValueError):
 
     def __init__(self, path: str, key: str, expected: str, found: object) -> None:
         self.path, self.key, self.expected, self.found = path, key, expected, found
-        super().__init__(f"{path}: {key}: expected {expected}, found {found!r}")
+        head = f"{_cut(str(path), 120)}: {_cut(str(key), 100)}: "
+        room = MAX_MESSAGE_CHARS - len(head)
+        exp = _cut(str(expected), room // 2)
+        fnd = _cut(repr(found), room - len(exp) - len("expected , found "))
+        super().__init__(f"{head}expected {exp}, found {fnd}")
 
 
 def _rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
@@ -120,6 +140,26 @@ class LimitsConfig:
     def values(self) -> dict[str, float | None]:
         """Every limit by name (the names of ``arcos.limits.Limits``' current fields)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """The safety supervisor (``control.supervisor``): what stops the run, and how.
+
+    Bumper contact and wheel stalls follow ``policy`` (``stop``: end the run, exit 6;
+    ``hold``: brake, wait for the contact to clear and an operator resume, SIGUSR1). The
+    robot's e-stop, motors disabled by the robot, a battery below ``battery_stop_v`` and a
+    tracking error above ``divergence_m`` for longer than ``divergence_s`` always stop.
+    """
+
+    policy: str = field(default="stop", metadata=_rng(choices=SAFETY_POLICIES))
+    bumpers: bool = True
+    stalls: bool = True
+    battery_warn_v: float | None = field(default=None, metadata=_rng(0.0, 100.0, lo_open=True))
+    battery_stop_v: float | None = field(default=None, metadata=_rng(0.0, 100.0, lo_open=True))
+    battery_debounce_s: float = field(default=1.0, metadata=_rng(0.0, 60.0))
+    divergence_m: float | None = field(default=0.5, metadata=_rng(0.0, 1000.0, lo_open=True))
+    divergence_s: float = field(default=8.0, metadata=_rng(0.0, 3600.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,6 +232,7 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
@@ -288,6 +329,11 @@ def _cross_checks(cfg: Config, src: str) -> None:
         raise ConfigError(src, "link.stale_stop_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",
                           cfg.link.stale_stop_s)
+    sf = cfg.safety
+    if sf.battery_warn_v is not None and sf.battery_stop_v is not None and \
+            sf.battery_stop_v >= sf.battery_warn_v:
+        raise ConfigError(src, "safety.battery_stop_v",
+                          f"< safety.battery_warn_v ({sf.battery_warn_v})", sf.battery_stop_v)
     if cfg.link.keepalive_s >= cfg.link.link_timeout_s:
         raise ConfigError(src, "link.keepalive_s",
                           f"< link.link_timeout_s ({cfg.link.link_timeout_s})",
@@ -318,18 +364,22 @@ def load_config(path: str | pathlib.Path | None = None,
     """
     p = pathlib.Path(path) if path is not None else default_config_path()
     src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, "<file>", "valid YAML", str(exc).splitlines()[0]) from exc
+    data = load_yaml_file(p, src)
     cfg = config_from_mapping(data, src)
     if overrides:
         cfg = apply_overrides(cfg, overrides)
     return cfg
+
+
+# ---------------------------------------------------------------------------- strict YAML
+
+def load_yaml_file(p: pathlib.Path, src: str) -> Any:
+    """The file's YAML, read strictly (``control.strictyaml``: regular file, size cap, no
+    aliases, bounded nesting, no duplicate keys); problems as :class:`ConfigError`."""
+    try:
+        return _strict_load(p, src)
+    except StrictYamlError as exc:
+        raise ConfigError(exc.path, exc.key, exc.expected, exc.found) from None
 
 
 def apply_overrides(cfg: Config, overrides: Mapping[str, Any],
