@@ -121,8 +121,11 @@ def test_gains_file(tmp_path):
 def test_seed_gains_warn_and_diverge_auto_gains_stay_bounded_on_the_r31_circle(tmp_path):
     """The known failure (seed 001's gains, R 31 m at 1 m/s, absolute limits) and its fix."""
     log = tmp_path / "seed.jsonl"
+    # the divergence guard (issue 10) would stop this run after 8 s: switched off here, so the
+    # divergence itself is what is measured
     seed = run_cell("kanayama", "seed000-circle", (), duration_s=40.0,
-                    overrides={**ABSOLUTE, "controller.gains": "seed"}, log_path=str(log))
+                    overrides={**ABSOLUTE, "controller.gains": "seed",
+                               "safety.divergence_s": 1000.0}, log_path=str(log))
     c = read_log(log)
     assert validate_log(c) == []
     warned = [r for r in c.of("warning") if r["kind"] == "gains_too_fast"]
