@@ -27,6 +27,7 @@ AMRISIM = os.environ.get("POWERBOT_AMRISIM")
 pytestmark = [
     pytest.mark.peer,
     pytest.mark.slow,
+    pytest.mark.timeout(300),  # AMRISim start-up and a whole conform run
     pytest.mark.skipif(
         not AMRISIM or not pathlib.Path(AMRISIM, "AMRISim").exists()
         or shutil.which("xvfb-run") is None,

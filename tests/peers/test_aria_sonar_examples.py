@@ -42,7 +42,8 @@ def _find(program: str) -> pathlib.Path | None:
     return None
 
 
-pytestmark = [pytest.mark.peer, pytest.mark.slow,
+# the examples run for 60 s and more: past pytest-timeout's 60 s default
+pytestmark = [pytest.mark.peer, pytest.mark.slow, pytest.mark.timeout(300),
               pytest.mark.skipif(_find("wander") is None,
                                  reason="no ARIA build with examples ($POWERBOT_ARIA)"),
               pytest.mark.skipif(os.environ.get("POWERBOT_PEER_SLOW") != "1",

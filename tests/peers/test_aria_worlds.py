@@ -32,7 +32,8 @@ def _find_aria() -> pathlib.Path | None:
 
 
 ARIA = _find_aria()
-pytestmark = [pytest.mark.peer, pytest.mark.slow,
+# the examples run for 60 s and more: past pytest-timeout's 60 s default
+pytestmark = [pytest.mark.peer, pytest.mark.slow, pytest.mark.timeout(300),
               pytest.mark.skipif(ARIA is None, reason="no ARIA build ($POWERBOT_ARIA) found")]
 
 
