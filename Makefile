@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: venv demo test test-fast bench mutate coverage clean
+.PHONY: venv demo lint test test-fast bench mutate coverage clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -17,7 +17,13 @@ demo: venv
 	$(BIN)/powerbot run --lockstep --trajectory seed000-circle-compact --controller linearizing --velocity-source enn --duration 60 --log out/demo.jsonl --force
 	$(BIN)/powerbot report out/demo.jsonl --out out/report
 
-test: venv
+# the gates: ruff (rule set in pyproject.toml) and mypy --strict on every package; a finding
+# fails. `make test` runs them first, so CI (.ci/run = make test) does.
+lint: venv
+	$(BIN)/ruff check --no-fix .
+	tools/typecheck
+
+test: lint
 	$(BIN)/pytest -q
 
 # the fast subset: no real-time, subprocess or peer tests (README, Tests)
@@ -46,4 +52,4 @@ bench: venv
 	$(BIN)/python -m benchmarks
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .hypothesis
+	rm -rf $(VENV) out .pytest_cache .hypothesis .mypy_cache .ruff_cache
