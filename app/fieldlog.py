@@ -422,7 +422,7 @@ def validate_record(rec: Mapping[str, Any]) -> list[str]:
             problems.append(f"{event}.{key}: missing")
             continue
         v = rec[key]
-        if isinstance(v, bool) and bool not in types_ or not isinstance(v, types_):
+        if (isinstance(v, bool) and bool not in types_) or not isinstance(v, types_):
             problems.append(f"{event}.{key}: expected {'/'.join(t.__name__ for t in types_)}, "
                             f"found {v!r}")
     if event in ("rx", "tx") and isinstance(rec.get("hex"), str):

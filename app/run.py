@@ -41,7 +41,6 @@ from typing import TYPE_CHECKING, Any
 
 import structlog
 
-from powerbot.app.version import package_version
 from powerbot.app.config import (
     CONTROLLERS,
     VELOCITY_SOURCES,
@@ -52,6 +51,7 @@ from powerbot.app.config import (
 )
 from powerbot.app.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
 from powerbot.app.fieldlog import FieldLog, FieldLogError
+from powerbot.app.version import package_version
 
 if TYPE_CHECKING:
     from powerbot.arcos.client import ArcosClient

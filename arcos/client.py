@@ -40,7 +40,6 @@ from . import commands as cmds
 from .angles import wrap_angle
 from .clock import Clock, MonotonicClock
 from .codec import Decoder, Packet
-from .constants import DEFAULT_SIP_CYCLE_S
 from .connection import (
     Closed,
     ConfigReceived,
@@ -56,11 +55,12 @@ from .connection import (
     SipReceived,
     State,
 )
+from .constants import DEFAULT_SIP_CYCLE_S
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
-from .transport import Transport, open_transport
 from .limits import Limits, compute_limits
 from .packets import ConfigPacket, Identity
 from .params import RobotParams
+from .transport import Transport, open_transport
 from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
 
 __all__ = ["ArcosClient", "ClientStats", "Limits", "MonotonicClock"]

@@ -77,7 +77,7 @@ class Decoder:
 
     def __init__(self, inter_byte_timeout_s: float = 0.1) -> None:
         self.inter_byte_timeout_s = inter_byte_timeout_s
-        self.rejected: dict[str, int] = {reason: 0 for reason in REJECT_REASONS}
+        self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.accepted = 0
         self._buf = bytearray()
         self._last_rx: float | None = None

@@ -53,8 +53,12 @@ def _lockstep_cpu(period_s: float, log_path: pathlib.Path | None) -> tuple[float
     from powerbot.app.config import apply_overrides, load_config
     from powerbot.app.daemon import Daemon
     from powerbot.app.fieldlog import FieldLog
-    from powerbot.app.run import build_reference, controller_factory, lockstep_connector
-    from powerbot.app.run import velocity_source_factory
+    from powerbot.app.run import (
+        build_reference,
+        controller_factory,
+        lockstep_connector,
+        velocity_source_factory,
+    )
 
     cfg = apply_overrides(load_config(), {"run.period_s": period_s,
                                           "run.trajectory": "seed000-circle-compact",

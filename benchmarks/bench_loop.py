@@ -209,7 +209,7 @@ class _OdometryStart:
 
 def main() -> None:
     try:
-        import powerbot.arcos.client  # noqa: F401
+        import powerbot.arcos.client
         import powerbot.sim.serve  # noqa: F401
     except ImportError as exc:
         print(f"loop: skipped ({exc}): needs arcos.client and sim.serve")

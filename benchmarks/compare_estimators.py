@@ -34,15 +34,15 @@ from typing import Any
 import numpy as np
 
 from benchmarks._docs import write_between_markers
-from powerbot.experiments.paper import run_paper
 from powerbot.control.references import (
     FigureEightReference,
     seed000_circle,
     seed000_circle_compact,
     seed000_line,
 )
-from powerbot.observer import LearningSchedule, make_estimator
+from powerbot.experiments.paper import run_paper
 from powerbot.model.robot import PhysicalParams
+from powerbot.observer import LearningSchedule, make_estimator
 
 PLANT = PhysicalParams()
 DURATION_S = 40.0
@@ -258,8 +258,8 @@ def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float
 def _wire_rows() -> tuple[list[str], str]:
     """Rows of the full ARCOS path, or an explanation of why there are none."""
     try:
-        import powerbot.arcos.client  # noqa: F401
-        import powerbot.control.loop  # noqa: F401
+        import powerbot.arcos.client
+        import powerbot.control.loop
         import powerbot.sim.lockstep  # noqa: F401
     except ImportError as exc:
         return [], f"not available in this build ({exc})"

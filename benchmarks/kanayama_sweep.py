@@ -190,8 +190,8 @@ def _wire_run(point: GridPoint, seed: int, setup: TrialSetup) -> tuple[list, flo
     from powerbot.control.loop import ControlLoop
     from powerbot.control.references import LineReference
     from powerbot.control.velocity import make_velocity_source
-    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
     from powerbot.model.robot import preset
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 
     params = preset("default")
     rng = np.random.default_rng(seed)

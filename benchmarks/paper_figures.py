@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from powerbot.experiments.paper import PaperRun, run_paper
 from powerbot.control.references import Reference, seed000_circle, seed000_line
-from powerbot.observer import EnnObserver
+from powerbot.experiments.paper import PaperRun, run_paper
 from powerbot.model.robot import PhysicalParams
+from powerbot.observer import EnnObserver
 
 __all__ = ["CASES", "DOC_FIGURES", "FIGURES", "SCENARIOS", "Scenario", "compute", "figure_name",
            "main", "make_reference", "plot", "render", "run_case", "summarize", "summarize_run",

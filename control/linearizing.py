@@ -163,7 +163,7 @@ class LinearizingController:
         self.velocity_feedback = velocity_feedback
         self.stop_gain_s = float(stop_gain_s)
         self._gate = SafetyGate(limits) if limits is not None else None
-        self.accel_clamps: dict[str, int] = {k: 0 for k in ACCEL_CLAMP_KINDS}
+        self.accel_clamps: dict[str, int] = dict.fromkeys(ACCEL_CLAMP_KINDS, 0)
         self.finished = False
         self._xi: Vec2 = (0.0, 0.0)
         self.last_output_error: Vec2 = (0.0, 0.0)

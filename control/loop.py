@@ -49,9 +49,9 @@ from typing import TYPE_CHECKING, Protocol
 import structlog
 
 from powerbot.arcos.angles import wrap_angle
-from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import Clock
 from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
+from powerbot.arcos.errors import LinkLost
 from powerbot.control.errors import ControlError
 from powerbot.control.records import LoopSummary, TickRecord
 from powerbot.control.safety import CLAMP_KINDS, Limits, ReportsClamps, SafetyGate

@@ -69,7 +69,7 @@ def _rate_limit(target: float, prev: float, up: float, down: float, dt: float
     if target == prev:
         return target, None
     slack = 1e-9 * (abs(target) + abs(prev)) + 1e-12  # rounding, not a clamp
-    if prev == 0.0 or (target > 0.0) == (prev > 0.0) and abs(target) > abs(prev):
+    if prev == 0.0 or ((target > 0.0) == (prev > 0.0) and abs(target) > abs(prev)):
         # pure speed-up (possibly from rest)
         step = up * dt
         if abs(target - prev) <= step + slack:
@@ -106,7 +106,7 @@ class SafetyGate:
     def __init__(self, limits: Limits | None = None, *, rate_limit: bool = True) -> None:
         self.limits = limits if limits is not None else Limits()
         self.rate_limit = rate_limit
-        self.counts: dict[str, int] = {k: 0 for k in CLAMP_KINDS}
+        self.counts: dict[str, int] = dict.fromkeys(CLAMP_KINDS, 0)
         self._prev_v = 0.0
         self._prev_w = 0.0
 

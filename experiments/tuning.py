@@ -43,7 +43,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import structlog
 
-from powerbot.experiments.errors import ExperimentError
 from powerbot.control.kanayama import (
     KanayamaGains,
     arc_update,
@@ -51,6 +50,7 @@ from powerbot.control.kanayama import (
     rmse,
     tracking_error,
 )
+from powerbot.experiments.errors import ExperimentError
 
 __all__ = [
     "METRICS",

@@ -109,10 +109,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ._wire import Conversions
-    from .faults import FaultError, FaultInjector
-    from .firmware import Firmware, FirmwareConfig, FirmwareError, load_firmware_params, parse_quirks
-    from .lockstep import make_plant
     from .errors import SimError
+    from .faults import FaultError, FaultInjector
+    from .firmware import (
+        Firmware,
+        FirmwareConfig,
+        FirmwareError,
+        load_firmware_params,
+        parse_quirks,
+    )
+    from .lockstep import make_plant
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
     from .laser import LaserConfig, SimLaser

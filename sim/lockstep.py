@@ -110,6 +110,7 @@ def make_plant(physics: str | Any = "default", *,
     import pathlib
 
     from powerbot.model import robot as model
+
     from .plant import Plant, PlantConfig, PlantError, load_sim_config, sim_config_names
 
     if isinstance(physics, str):

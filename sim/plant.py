@@ -66,16 +66,15 @@ import structlog
 
 from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.arcos.datafiles import find_data_file, list_data_files
-from powerbot.sim.errors import SimError
 from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
     load_physical_params,
 )
+from powerbot.sim.errors import SimError
 
 __all__ = [
     "SIM_CONFIG_DIR",
-    "sim_config_names",
     "Odometry",
     "Plant",
     "PlantConfig",
@@ -84,6 +83,7 @@ __all__ = [
     "SimConfig",
     "Truth",
     "load_sim_config",
+    "sim_config_names",
 ]
 
 log = structlog.get_logger(__name__)
@@ -770,7 +770,7 @@ class Plant:
     def is_moving(self) -> bool:
         """Setpoints non-zero or wheels measurably turning (SIP 0x33 vs 0x32)."""
         return bool(self._v_sp or self._w_sp or self._l_sp or self._r_sp
-                    or self._mode == "torque" and any(self._tau_cmd) or not self.at_rest())
+                    or (self._mode == "torque" and any(self._tau_cmd)) or not self.at_rest())
 
     # ------------------------------------------------------------------------- truth
     @property

@@ -201,8 +201,8 @@ def segment_overlaps_box(x0: float, y0: float, x1: float, y1: float, x_min: floa
                          x_max: float, y_min: float, y_max: float) -> bool:
     """True when the segment (x0, y0)-(x1, y1) has a point inside or on the axis-aligned box
     (Liang-Barsky clipping)."""
-    if (x0 > x_max and x1 > x_max or x0 < x_min and x1 < x_min
-            or y0 > y_max and y1 > y_max or y0 < y_min and y1 < y_min):
+    if ((x0 > x_max and x1 > x_max) or (x0 < x_min and x1 < x_min)
+            or (y0 > y_max and y1 > y_max) or (y0 < y_min and y1 < y_min)):
         return False                     # both ends beyond the same side: the usual case
     dx, dy = x1 - x0, y1 - y0
     t0, t1 = 0.0, 1.0

@@ -140,7 +140,7 @@ MODULE_NAMES = {m for m, _ in MODULES}
 
 
 def _project(name: str) -> str | None:
-    top = name.split(".")[0]
+    top = name.split(".", maxsplit=1)[0]
     return top if top in PROJECT else None
 
 
@@ -151,7 +151,7 @@ def _is_submodule(name: str) -> bool:
 
 
 def _violations(modname: str, path: pathlib.Path) -> list[str]:
-    top = modname.split(".")[0]
+    top = modname.split(".", maxsplit=1)[0]
     bad = []
     if modname != DATA_LOCATOR:
         text = path.read_text(encoding="utf-8")

@@ -8,11 +8,11 @@ import pytest
 import yaml
 
 from powerbot.app.config import (
-    default_config_path,
     Config,
     ConfigError,
     apply_overrides,
     config_from_mapping,
+    default_config_path,
     load_config,
 )
 

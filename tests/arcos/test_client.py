@@ -414,12 +414,11 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
         if data == cmds.enable(False):
             os.kill(os.getpid(), signal.SIGTERM)
 
-    with pytest.raises(SystemExit):
-        with ArcosClient(tr, clock=clock, on_tx=on_tx) as c:
-            n = len(tr.writes)
-            os.kill(os.getpid(), signal.SIGTERM)
-            for _ in range(100):
-                c.poll(0.05)
+    with pytest.raises(SystemExit), ArcosClient(tr, clock=clock, on_tx=on_tx) as c:
+        n = len(tr.writes)
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100):
+            c.poll(0.05)
     assert _cmds_after(tr, n)[-4:] == SHUTDOWN
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from powerbot.arcos import commands as cmds
 from powerbot.arcos.codec import Decoder, encode_packet
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result, summarize

@@ -6,7 +6,6 @@ import dataclasses
 
 import pytest
 
-from powerbot.arcos.params import load_robot_params
 from powerbot.arcos import commands as cmds
 from powerbot.arcos.codec import Decoder
 from powerbot.arcos.commands import decode_command
@@ -28,6 +27,7 @@ from powerbot.arcos.connection import (
 )
 from powerbot.arcos.constants import Command
 from powerbot.arcos.errors import ArcosError, LinkLost
+from powerbot.arcos.params import load_robot_params
 
 from .scripted_peer import PeerScript, ScriptedPeer, deliver, make_config, pump
 

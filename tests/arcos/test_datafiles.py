@@ -13,10 +13,10 @@ import sys
 import pytest
 from structlog.testing import capture_logs
 
+from powerbot.app.config import default_config_path, load_config
 from powerbot.arcos import datafiles
 from powerbot.arcos.errors import DataFileError
 from powerbot.arcos.params import available_subclasses, load_robot_params
-from powerbot.app.config import default_config_path, load_config
 from powerbot.control.references import preset_names, reference_by_name
 from powerbot.sim.plant import load_sim_config, sim_config_names
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
+from powerbot.arcos.limits import Limits
 from powerbot.control.kanayama import (
     ControllerError,
     KanayamaController,
@@ -26,7 +27,6 @@ from powerbot.control.kanayama import (
     tracking_error,
 )
 from powerbot.control.references import CircleReference, LineReference, RefSample, seed001_line
-from powerbot.arcos.limits import Limits
 
 V_R_CM = 31.415
 CM_GAINS = KanayamaGains(0.27, 0.003, 0.06)  # seed 001's values, lengths in cm

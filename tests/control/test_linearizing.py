@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
+from powerbot.arcos.limits import Limits
 from powerbot.control.kanayama import ControllerError, arc_update
 from powerbot.control.linearizing import (
     LinearizingController,
@@ -20,7 +21,6 @@ from powerbot.control.linearizing import (
     output_point,
 )
 from powerbot.control.references import RefSample, seed000_circle_compact, seed000_line
-from powerbot.arcos.limits import Limits
 from powerbot.model.robot import DynamicModel, PhysicalParams
 
 P = PhysicalParams()

@@ -14,11 +14,11 @@ import pytest
 import structlog
 from structlog.testing import capture_logs
 
-from powerbot.arcos.errors import LinkLost
 from powerbot.arcos.clock import ManualClock
+from powerbot.arcos.errors import LinkLost
+from powerbot.arcos.limits import Limits
 from powerbot.control.loop import ControlLoop, LoopError, extrapolate_pose, sip_cycle_from_config
 from powerbot.control.records import TickRecord
-from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import SipVelocitySource
 
 R = 0.135

@@ -12,12 +12,13 @@ import subprocess
 import sys
 
 import pytest
+
+from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.arcos import commands as cmds
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench
 from powerbot.arcos.conform.core import Check, Outcome
-from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.sim.firmware import QUIRKS, FirmwareConfig, SessionState
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 

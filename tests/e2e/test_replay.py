@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from powerbot.app.fieldlog import FieldLog, read_log
+from powerbot.app.replay import RecordedRobot, ReplayError, recording_from_log
 from powerbot.arcos.codec import Decoder
 from powerbot.arcos.commands import encode_command
 from powerbot.arcos.constants import Command, PacketType
@@ -16,8 +18,6 @@ from powerbot.arcos.packets import (
     encode_sip,
     encode_sync_reply,
 )
-from powerbot.app.fieldlog import FieldLog, read_log
-from powerbot.app.replay import RecordedRobot, ReplayError, recording_from_log
 
 
 def _synthetic_log(path, n_sips=20):

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from powerbot.control.kanayama import ControllerError
-from powerbot.experiments.paper import run_paper
 from powerbot.control.references import (
     FigureEightReference,
     LineReference,
@@ -21,8 +20,9 @@ from powerbot.control.references import (
     seed000_circle_compact,
     seed000_line,
 )
-from powerbot.observer import EnnObserver, FiniteDifferenceEstimator
+from powerbot.experiments.paper import run_paper
 from powerbot.model.robot import PhysicalParams, preset
+from powerbot.observer import EnnObserver, FiniteDifferenceEstimator
 
 P = PhysicalParams()
 S1, S2 = -0.458619, -6.541381  # roots of s^2 + 7 s + 3

@@ -24,10 +24,10 @@ if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an in
     sys.path.insert(0, str(ROOT))
 
 from benchmarks import paper_figures
-from powerbot.experiments.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_line
-from powerbot.observer import EnnObserver
+from powerbot.experiments.paper import run_paper
 from powerbot.model.robot import PhysicalParams
+from powerbot.observer import EnnObserver
 
 DURATION_S = 2.0
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from powerbot.experiments.errors import ExperimentError
 from powerbot.control.kanayama import KanayamaGains, rmse
+from powerbot.experiments.errors import ExperimentError
 from powerbot.experiments.tuning import (
     GridPoint,
     TrialSetup,

@@ -17,10 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from powerbot.experiments.paper import run_paper
 from powerbot.control.references import seed000_circle, seed000_line
-from powerbot.observer import EnnObserver
+from powerbot.experiments.paper import run_paper
 from powerbot.model.robot import PhysicalParams
+from powerbot.observer import EnnObserver
 
 PLANT = PhysicalParams()
 

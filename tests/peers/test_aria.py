@@ -64,8 +64,8 @@ def _check_connected(out: str) -> None:
     assert "Connected to robot." in out, out
     assert "Subtype: powerbot" in out
     assert re.search(r"Loaded robot parameters from .*powerbot\.p", out), out
-    assert "Losing connection" not in out and "Could not connect" not in out.split(
-        "serial port")[-1]
+    assert "Losing connection" not in out and "Could not connect" not in out.rsplit(
+        "serial port", maxsplit=1)[-1]
 
 
 @pytest.mark.parametrize("kind", ["pty", "tcp"])

@@ -12,7 +12,14 @@ import pytest
 
 from powerbot.arcos import commands as C
 from powerbot.arcos.codec import encode_packet
-from powerbot.arcos.packets import ConfigPacket, EncoderPacket, Identity, Sip, SyncReply, decode_packet
+from powerbot.arcos.packets import (
+    ConfigPacket,
+    EncoderPacket,
+    Identity,
+    Sip,
+    SyncReply,
+    decode_packet,
+)
 from powerbot.arcos.params import load_robot_params
 from powerbot.sim.firmware import FirmwareConfig, SessionState
 from powerbot.sim.handshake import HandshakeRules
