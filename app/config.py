@@ -272,9 +272,8 @@ def _convert(value: Any, tp: Any, src: str, key: str) -> Any:
             if math.isfinite(value):
                 return float(value)
             expected = "a finite number"
-    elif tp is str:
-        if isinstance(value, str):
-            return value
+    elif tp is str and isinstance(value, str):
+        return value
     raise ConfigError(src, key, expected, value)
 
 

@@ -229,5 +229,5 @@ def write_packet_log(path: pathlib.Path, b: Bench, doc: dict[str, object]) -> No
             elif r.kind == "check":
                 log.write("check", t=t, id=r.note, result=None)
             elif r.kind == "result":
-                cid, res, detail = (r.note.split(" ", 2) + ["", ""])[:3]
+                cid, res, detail = ([*r.note.split(" ", 2), "", ""])[:3]
                 log.write("check", t=t, id=cid, result=res, detail=detail)

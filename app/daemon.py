@@ -534,7 +534,7 @@ class Daemon:
                 log.info("stop_wait_failed", error=repr(exc))
         try:
             client.close()
-        except Exception as exc:  # link may be gone already; closing is best effort
+        except Exception as exc:  # noqa: BLE001 - link may be gone already; closing is best effort
             log.info("close_failed", error=repr(exc))
 
     def _bring_to_rest(self, client: Any) -> None:
@@ -721,7 +721,7 @@ class Daemon:
             self._fault("signal", "interrupted again: robot stopped, motors disabled, exiting")
             outcome = Outcome(EXIT_INTERRUPTED, "signal", "interrupted")
             raise
-        except Exception as exc:  # a bug or a controller error: stop the robot, say so
+        except Exception as exc:  # noqa: BLE001 - a bug or a controller error: stop the robot, say so
             self._fault("error", f"run failed: {exc!r}")
             outcome = Outcome(EXIT_ERROR, "error", f"run failed: {exc}")
         finally:
@@ -774,7 +774,7 @@ class Daemon:
                 return
             self.clock.sleep(min(remaining, 0.05))
 
-    def _run(self) -> Outcome:
+    def _run(self) -> Outcome:  # noqa: C901 - every exit path of a run in one place (safety)
         cfg = self.cfg
         first = True
         failures = 0

@@ -35,7 +35,7 @@ class StatusLine:
         return self._stream if self._stream is not None else sys.stderr
 
     def show(self, text: str) -> None:
-        global _status
+        global _status  # noqa: PLW0603 - the one status line the log renderer redraws around
         _status = self
         self.text = text
         self.stream.write(_CLEAR + text)
@@ -43,7 +43,7 @@ class StatusLine:
 
     def done(self) -> None:
         """End the line (a newline after the last text) and stop redrawing it."""
-        global _status
+        global _status  # noqa: PLW0603 - see show()
         if self.text is not None:
             self.stream.write("\n")
             self.stream.flush()

@@ -104,7 +104,7 @@ def summarize(contents: LogContents) -> dict[str, Any]:
     window = [r for r in ticks if float(r.get("t_ref", r["t"])) >= settle]
     for side in ("r", "l"):
         est, meas = _col(window, f"w{side}_est"), _col(window, f"w{side}_meas")
-        out[f"w{side}_est_rmse_vs_meas"] = _rms([a - b for a, b in zip(est, meas)])
+        out[f"w{side}_est_rmse_vs_meas"] = _rms([a - b for a, b in zip(est, meas, strict=True)])
     return out
 
 
@@ -181,8 +181,8 @@ def unwrap_heading_deg(th_rad: list[float], th_ref_rad: list[float]
         return out
 
     th, ref = unwrap(th_rad), unwrap(th_ref_rad)
-    first = next(((a, b) for a, b in zip(th, ref) if math.isfinite(a) and math.isfinite(b)),
-                 None)
+    first = next(((a, b) for a, b in zip(th, ref, strict=True)
+                  if math.isfinite(a) and math.isfinite(b)), None)
     if first is not None:
         turns = round((first[1] - first[0]) / (2 * math.pi))
         th = [v + 2 * math.pi * turns for v in th]
@@ -288,8 +288,10 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
 
     # forward velocity (figs 9, 15)
     r = _wheel_radius(contents)
-    v_meas = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_meas"), _col(ticks, "wl_meas"))]
-    v_est = [r * (a + b) / 2 for a, b in zip(_col(ticks, "wr_est"), _col(ticks, "wl_est"))]
+    v_meas = [r * (a + b) / 2
+              for a, b in zip(_col(ticks, "wr_meas"), _col(ticks, "wl_meas"), strict=True)]
+    v_est = [r * (a + b) / 2
+             for a, b in zip(_col(ticks, "wr_est"), _col(ticks, "wl_est"), strict=True)]
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(t, v_est, "C1", lw=0.8, alpha=0.7, label="estimated (velocity source)")
     ax.plot(t, v_meas, "C0", lw=1.4, label="measured (SIP wheel speeds)")

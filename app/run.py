@@ -26,6 +26,7 @@ full), 130 second interrupt. SIGUSR1 resumes a run held by ``safety.policy: hold
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import pathlib
@@ -341,10 +342,8 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
         try:
             client.connect(timeout_s=cfg.link.connect_timeout_s)
         except BaseException:
-            try:
+            with contextlib.suppress(Exception):  # closing a half-open link is best effort
                 client.close()
-            except Exception:  # noqa: BLE001 - closing a half-open link is best effort
-                pass
             raise
         return client
     return connect
@@ -407,10 +406,8 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
         try:
             client.connect(timeout_s=cfg.link.connect_timeout_s)
         except BaseException:
-            try:
+            with contextlib.suppress(Exception):  # closing a half-open link is best effort
                 client.close()
-            except Exception:  # noqa: BLE001
-                pass
             raise
         return client
     connect.robot = robot  # type: ignore[attr-defined]
@@ -464,7 +461,8 @@ class ChildSim:
         self.cmd = cmd
         # own process group: a terminal's SIGINT reaches us, and we stop the child last
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, preexec_fn=_die_with_parent)
+                                     start_new_session=True,
+                                     preexec_fn=_die_with_parent)  # noqa: PLW1509 - prctl only
         self.url = self._ready(cfg.sim.ready_timeout_s)
         #: monotonic time of the ready line (~ the child's simulated time 0)
         self.t_ready = time.monotonic()
@@ -513,7 +511,7 @@ class ChildSim:
 
 # ------------------------------------------------------------------ run
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot run`, in order
     # 1. everything that can be wrong in the configuration, before anything is opened
     sim_start = (0.0, 0.0, 0.0)
     try:

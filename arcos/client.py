@@ -526,7 +526,7 @@ class ArcosClient:
             self._conn.link_lost(str(exc), self._clock.now())
             raise
 
-    def _dispatch(self, evs: list[Event], states: list[RobotState], *,
+    def _dispatch(self, evs: list[Event], states: list[RobotState], *,  # noqa: C901 - by event type
                   quiet: bool = False) -> None:
         """Carry out I/O requests in order and turn reports into client state."""
         for e in evs:

@@ -235,7 +235,7 @@ def decode_command(pkt: Packet) -> ClientCommand:
     if not p:
         return ClientCommand(pkt.type, None)
     t = p[0]
-    if t == ArgType.INT or t == ArgType.NINT:
+    if t in (ArgType.INT, ArgType.NINT):
         lo = p[1] if len(p) > 1 else 0
         hi = p[2] if len(p) > 2 else 0
         mag = lo | (hi << 8)

@@ -361,12 +361,12 @@ def decode_packet(pkt: Packet) -> ServerPacket:
     """
     t = pkt.type
     payload = bytes(pkt.payload)
-    if t == 0 or t == 1:
+    if t in {0, 1}:
         return SyncReply(t)
     if t == 2:
         r = _Reader(payload)
         return Identity(r.string(), r.string(), r.string())
-    if t == PacketType.SIP_STOPPED or t == PacketType.SIP_MOVING:
+    if t in (PacketType.SIP_STOPPED, PacketType.SIP_MOVING):
         return decode_sip(t, payload)
     if t == PacketType.CONFIG:
         return decode_config(payload)
@@ -562,7 +562,7 @@ def _encode_sip_slow(sip: Sip, pairs: tuple[tuple[int, int], ...]) -> bytes:
         vals = [getattr(sip, name) for name, _ in group]
         if any(v is None for v in vals):
             break
-        for (name, kind), v in zip(group, vals):
+        for (name, kind), v in zip(group, vals, strict=True):
             out += _pack(kind, v, name)
     return encode_packet(bytes(out))
 

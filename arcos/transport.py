@@ -24,6 +24,7 @@ URL                    opens                                                    
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import re
@@ -101,7 +102,8 @@ class SerialTransport:
         self.is_serial = is_serial
         self._closed = False
         try:
-            self._fd: int | None = port.fileno()  # posix serial: wait with select, read non-blocking
+            # posix serial: wait with select, read non-blocking
+            self._fd: int | None = port.fileno()
         except (AttributeError, OSError, serial.SerialException):
             self._fd = None
         if self._fd is not None:
@@ -181,10 +183,8 @@ class SerialTransport:
         if self._closed:
             return
         self._closed = True
-        try:
+        with contextlib.suppress(serial.SerialException, OSError):  # a dead link: not news
             self._port.close()
-        except (serial.SerialException, OSError):  # closing a dead link is not news
-            pass
 
     def __repr__(self) -> str:
         return f"SerialTransport({self.url!r}, serial={self.is_serial})"

@@ -61,8 +61,8 @@ SERIAL_BITS_PER_BYTE = 10
 def line_load(baud: int, frame_bytes: int, period_s: float) -> float:
     """Fraction of a serial line's capacity that one ``frame_bytes`` packet every
     ``period_s`` seconds takes (8N1). 1.0 is a full line: a 137-byte PowerBot SIP every
-    100 ms needs 13 700 bit/s, 1.43 of a 9600-baud line and 0.36 of 38400 (spec §4.5; the peer survey:
-    115200 baud carries about 84 such SIPs per second)."""
+    100 ms needs 13 700 bit/s, 1.43 of a 9600-baud line and 0.36 of 38400 (spec §4.5; the peer
+    survey: 115200 baud carries about 84 such SIPs per second)."""
     if baud <= 0 or period_s <= 0:
         raise ValueError(f"line_load: expected baud > 0 and period_s > 0, "
                          f"found baud={baud!r}, period_s={period_s!r}")

@@ -16,8 +16,8 @@ per configuration:
 Configurations: 10 Hz loop on 10 Hz SIPs; 50 Hz loop on 50 Hz SIPs (``--sip-cycle 0.02``);
 50 Hz loop on 10 Hz SIPs (4 ticks in 5 reuse the state); 10 Hz with ``sip_phase_s = 0``.
 The loop's grid sits ``sip_phase_s`` (default 2 ms) after the SIPs, so with the default the
-SIP-to-command latency includes those 2 ms by design; the ``phase0`` run shows the rest. ~12 s each; set
-``POWERBOT_BENCH_LOOP_S`` to change. Run: ``.venv/bin/python -m benchmarks loop``.
+SIP-to-command latency includes those 2 ms by design; the ``phase0`` run shows the rest. ~12 s
+each; set ``POWERBOT_BENCH_LOOP_S`` to change. Run: ``.venv/bin/python -m benchmarks loop``.
 """
 
 from __future__ import annotations

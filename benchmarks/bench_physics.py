@@ -141,7 +141,7 @@ def _open_loop(taus: list[tuple[float, float]], dt: float) -> list[tuple[float, 
 
 
 def _max_err(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> float:
-    return max(math.hypot(p[0] - q[0], p[1] - q[1]) for p, q in zip(a, b))
+    return max(math.hypot(p[0] - q[0], p[1] - q[1]) for p, q in zip(a, b, strict=True))
 
 
 def _realtime_factor(config: PlantConfig, seconds: float = 60.0) -> float:

@@ -3,14 +3,14 @@
     .venv/bin/python -m benchmarks.compare_estimators            # print
     .venv/bin/python -m benchmarks.compare_estimators --write docs/estimators.md
 
-Paper mode (``control.paper.run_paper``; default physical parameters, T_s = 10 ms, RK4,
-linearizing controller with K_p 3, K_v 7): each velocity source drives the controller on
-seed 000's line (U 0.3 m/s) and circle (R 31 m, U 1 m/s), on a figure eight
-(lemniscate, half-width 2 m, period 40 s) and on the compact circle (R 3.1 m, U 0.3 m/s), with Gaussian pose noise sigma = 0, 0.1 mm / 0.1 mrad
+Paper mode (``control.paper.run_paper``; default physical parameters, T_s = 10 ms, RK4, linearizing
+controller with K_p 3, K_v 7): each velocity source drives the controller on seed 000's line (U 0.3
+m/s) and circle (R 31 m, U 1 m/s), on a figure eight (lemniscate, half-width 2 m, period 40 s) and
+on the compact circle (R 3.1 m, U 0.3 m/s), with Gaussian pose noise sigma = 0, 0.1 mm / 0.1 mrad
 and 1 mm / 1 mrad on the measured axle pose. Reported, per run: RMS and max of the wheel-rate
-estimate error against the simulator's truth (both wheels, t >= 5 s) and the tracking error
-|e| of the look-ahead point (RMS and max over t >= 10 s, and the time after which |e| stays
-below 1 cm). The "true" row is the controller fed the simulator's true wheel rates.
+estimate error against the simulator's truth (both wheels, t >= 5 s) and the tracking error |e| of
+the look-ahead point (RMS and max over t >= 10 s, and the time after which |e| stays below 1 cm).
+The "true" row is the controller fed the simulator's true wheel rates.
 
 A second table repeats the line and circle with every parameter of the controller and the
 observer off by +10 % (seed 000's robustness case), 0.1 mm noise.
@@ -202,7 +202,8 @@ def _wire_references() -> list[tuple[str, Any]]:
     return [refs[0], refs[3], refs[2]]
 
 
-def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any], period_s: float) -> dict[str, float]:
+def _wire_run(reference: Any, kind: str, est_kw: dict[str, Any],
+              period_s: float) -> dict[str, float]:
     """One lockstep run: ArcosClient <-> LockstepRobot on a virtual clock, ControlLoop at
     ``period_s`` (the SIP cycle), linearizing controller through its dynamic extension."""
     from powerbot.arcos.client import ArcosClient

@@ -58,10 +58,12 @@ def _verdict(th: float, ky: float, kx: float) -> str:
 
 def _summary_rows(label: str, r: Seed001Sweep) -> str:
     m, c, k = r.surface_min.point, r.chosen.point, r.kx_chosen.point
+    inside = (_inside(m.k_theta_per_cm, TARGET_THETA) and _inside(m.k_y_per_cm2, TARGET_KY)
+              and _inside(k.k_x, TARGET_KX))
     return (f"| {label} | ({m.k_theta_per_cm:g}, {m.k_y_per_cm2:g}) | "
             f"({c.k_theta_per_cm:g}, {c.k_y_per_cm2:g}) | {k.k_x:g} | "
             f"{r.surface_min.wheel:.3f} | "
-            f"{'yes' if _inside(m.k_theta_per_cm, TARGET_THETA) and _inside(m.k_y_per_cm2, TARGET_KY) and _inside(k.k_x, TARGET_KX) else 'no'} |")
+            f"{'yes' if inside else 'no'} |")
 
 
 SUMMARY_HEAD = ("| variant | wheel-RMSE argmin (K_θ, K_y) | seed procedure: chosen (K_θ, K_y) "
@@ -93,6 +95,8 @@ def build(quick: bool = False) -> tuple[str, list[str]]:
     m, c, k = main.surface_min.point, main.chosen.point, main.kx_chosen.point
     seed_pt = main.surface.lookup(GridPoint(SEED_CHOICE[0], SEED_CHOICE[1], main.k_x_stage1))
     rank = [r.point for r in main.surface.ranked("wheel")].index(seed_pt.point) + 1
+    kx_wheel = [r.wheel for r in main.kx_line.results]
+    kx_spread = max(kx_wheel) - min(kx_wheel)
     figs += [
         f"kanayama_sweep_runs: {main.total_runs} runs",
         f"kanayama_sweep_wall: {wall:.2f} s",
@@ -106,7 +110,7 @@ def build(quick: bool = False) -> tuple[str, list[str]]:
         + ", ".join(f"({r.point.k_theta_per_cm:g}, {r.point.k_y_per_cm2:g})"
                     for r in main.candidates),
         f"kanayama_sweep_kx_argmin: {k.k_x:g} 1/s (seed 0.27)",
-        f"kanayama_sweep_kx_spread: {max(r.wheel for r in main.kx_line.results) - min(r.wheel for r in main.kx_line.results):.3f} pulses/s",
+        f"kanayama_sweep_kx_spread: {kx_spread:.3f} pulses/s",
         f"kanayama_sweep_target_7_5: {_verdict(m.k_theta_per_cm, m.k_y_per_cm2, k.k_x)}",
         (f"kanayama_sweep_lag_calibrated: {calibrate_actuator_lag(setup=setup):.3f} s "
         f"(used {setup.actuator_lag_s:g} s)"),

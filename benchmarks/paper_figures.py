@@ -293,7 +293,7 @@ def write_summary(rows: list[dict[str, Any]], out: pathlib.Path) -> None:
 
 # ------------------------------------------------------------------------------ figures
 
-def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 90
+def plot(runs: dict[str, dict[str, PaperRun]], out: pathlib.Path, *, dpi: int = 90  # noqa: C901 - a panel after another
          ) -> list[pathlib.Path]:
     """Write the twelve figures (fewer if ``runs`` lacks a scenario); returns their paths."""
     import matplotlib

@@ -432,8 +432,8 @@ class WaypointReference(Reference):
         for kind, s0, length, data in self._pieces:
             if kind != "arc":
                 continue
-            first = min(max(int(math.floor(s0 / ds)), 0), n_cells - 1)
-            last = min(max(int(math.ceil((s0 + length) / ds)) - 1, first), n_cells - 1)
+            first = min(max(math.floor(s0 / ds), 0), n_cells - 1)
+            last = min(max(math.ceil((s0 + length) / ds) - 1, first), n_cells - 1)
             curv[first:last + 1] = np.maximum(curv[first:last + 1], 1.0 / data[1])
         on_arc = curv > 0
         a_t = np.where(on_arc, self.a_max_m_s2 / math.sqrt(2.0), self.a_max_m_s2)
@@ -641,7 +641,7 @@ def _initial_pose(value: object, source: str) -> InitialPose:
     return InitialPose(r.num("x_m", 0.0), r.num("y_m", 0.0), r.angle("th"), point)
 
 
-def reference_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Reference:
+def reference_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Reference:  # noqa: C901 - one branch per schema kind
     """Build a reference from a parsed YAML mapping (schema above)."""
     if not isinstance(data, Mapping):
         raise ReferenceConfigError(source, "<top>", "a mapping", type(data).__name__)

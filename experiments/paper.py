@@ -206,7 +206,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
 
     axle0 = _initial_axle(reference, initial_pose, plant_p, controller)
     state = plant.state_from_axle(*axle0)
-    state = state[:5] + (float(initial_wheel_rates[0]), float(initial_wheel_rates[1]))
+    state = (*state[:5], float(initial_wheel_rates[0]), float(initial_wheel_rates[1]))
     ctrl.reset(0.0, axle0, (state[5], state[6]))
 
     t = np.arange(n) * dt_s
@@ -225,7 +225,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
         tk = float(t[k])
         if kinematic:
             x_g, y_g, _ = plant.com_from_axle(*axle)
-            state = (x_g, y_g, axle[2]) + state[3:]
+            state = (x_g, y_g, axle[2], *state[3:])
         else:
             axle = plant.axle_from_com(state[0], state[1], state[2])
         pose_g[k] = state[:3]
@@ -260,7 +260,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
         if kinematic:
             axle = arc_update(axle, v_c, w_c, dt_s)
             w_r, w_l = plant.wheel_rates(v_c, w_c)
-            state = state[:3] + (state[3] + w_r * dt_s, state[4] + w_l * dt_s, w_r, w_l)
+            state = (*state[:3], state[3] + w_r * dt_s, state[4] + w_l * dt_s, w_r, w_l)
         else:
             for _ in range(substeps):
                 state = plant.rk4_step(state, tau, h)
@@ -339,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m powerbot.experiments.paper``: print :func:`figures` as a Markdown table."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m powerbot.experiments.paper", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m powerbot.experiments.paper",
+                                 description=main.__doc__)
     ap.add_argument("--t-from", type=float, default=10.0)
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--no-enn", action="store_true")

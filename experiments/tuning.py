@@ -89,16 +89,16 @@ class TrialSetup:
     Robot (seed 001): ``wheel_radius_m`` 0.05 (10 cm wheels), ``pulses_per_rev`` 80;
     ``half_track_m`` is not given by the seed (0.15 assumed). Experiment (model.md §4.5):
     straight line along +x of ``line_length_m`` 5.0 at ``speed_pulses_s`` 80 (31.415 cm/s),
-    the robot at rest at t = 0. Loop: ``control_period_s``, ``physics_dt_s``,
-    ``actuator_lag_s`` (first-order wheel response), ``max_wheel_pulses_s`` (motor limit),
-    ``window_s`` (speed-sampling window). ``actuator_lag_s`` 0.25 is
-    :func:`calibrate_actuator_lag` (0.256 s) rounded: the lag that puts the sampled loop's
-    stability edge where the seed saw it (K_theta 0.10, K_y just above 0.008). Run-to-run variation, drawn from the run's seed:
-    placement error of the robot against the reference start (``placement_sigma_m`` along and
-    across the line, ``placement_sigma_rad`` in heading; the predictive model starts at the
-    placed pose), per-wheel gain error (``wheel_gain_sigma``, relative), a coloured per-wheel
-    speed disturbance (``wheel_noise_sigma`` relative to the cruise wheel rate, correlation
-    time ``wheel_noise_tau_s``) and the encoders' initial phase.
+    the robot at rest at t = 0. Loop: ``control_period_s``, ``physics_dt_s``, ``actuator_lag_s``
+    (first-order wheel response), ``max_wheel_pulses_s`` (motor limit), ``window_s`` (speed-sampling
+    window). ``actuator_lag_s`` 0.25 is :func:`calibrate_actuator_lag` (0.256 s) rounded: the lag
+    that puts the sampled loop's stability edge where the seed saw it (K_theta 0.10, K_y just above
+    0.008). Run-to-run variation, drawn from the run's seed: placement error of the robot against
+    the reference start (``placement_sigma_m`` along and across the line, ``placement_sigma_rad`` in
+    heading; the predictive model starts at the placed pose), per-wheel gain error
+    (``wheel_gain_sigma``, relative), a coloured per-wheel speed disturbance (``wheel_noise_sigma``
+    relative to the cruise wheel rate, correlation time ``wheel_noise_tau_s``) and the encoders'
+    initial phase.
     """
 
     wheel_radius_m: float = 0.05

@@ -209,14 +209,15 @@ def load_physical_params(data: Mapping[str, Any] | None = None, *, source: str =
                 raise PhysicalParamsError(where, str(key),
                                           f"a physical parameter ({', '.join(sorted(known))})",
                                           value)
+            number = value
             if isinstance(value, str):
                 try:
-                    value = float(value.replace(".inf", "inf"))
+                    number = float(value.replace(".inf", "inf"))
                 except ValueError:
                     raise PhysicalParamsError(where, key, "a number", value) from None
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise PhysicalParamsError(where, key, "a number", value)
-            values[key] = float(value)
+            if isinstance(number, bool) or not isinstance(number, (int, float)):
+                raise PhysicalParamsError(where, key, "a number", number)
+            values[key] = float(number)
     try:
         return replace(params, **values)
     except PhysicalParamsError as exc:

@@ -133,7 +133,8 @@ class PoseStreamEstimator:
         """(v in m/s, omega in rad/s) from the last estimate."""
         return body_rates(self.last.w_r, self.last.w_l, self.wheel_radius_m, self.half_track_m)
 
-    def lookahead_velocity(self, lookahead_m: float, th_rad: float | None = None) -> tuple[float, float]:
+    def lookahead_velocity(self, lookahead_m: float,
+                           th_rad: float | None = None) -> tuple[float, float]:
         """World velocity (m/s) of the point ``lookahead_m`` ahead of the axle.
 
         y_dot = R(phi) [v; l omega] (model.md §3.1), at the last measured heading unless

@@ -451,7 +451,7 @@ class ElmanNetwork:
         np.savez(path, **arrays)  # type: ignore[arg-type]
 
     @classmethod
-    def load(
+    def load(  # noqa: C901 - one check, with its own error, per entry of the weights file
         cls, path: str | os.PathLike[str], expected: ElmanConfig | None = None
     ) -> ElmanNetwork:
         """Read a file written by ``save``.
@@ -467,19 +467,20 @@ class ElmanNetwork:
         try:
             data = np.load(path, allow_pickle=False)
         except (OSError, ValueError, EOFError) as exc:
-            raise WeightsFileError(path, f"expected an .npz weights file, could not read it: {exc}")
+            raise WeightsFileError(path, f"expected an .npz weights file, could not read it: {exc}"
+                                   ) from exc
         with data:
             if "format" not in data.files:
                 raise WeightsFileError(
-                    path, f"expected a 'format' entry {WEIGHTS_FORMAT!r}, found entries {data.files}"
-                )
+                    path,
+                    f"expected a 'format' entry {WEIGHTS_FORMAT!r}, found entries {data.files}")
             fmt = str(data["format"])
             if fmt != WEIGHTS_FORMAT:
                 raise WeightsFileError(path, f"expected format {WEIGHTS_FORMAT!r}, found {fmt!r}")
             try:
                 config = ElmanConfig.from_dict(json.loads(str(data["config"])))
             except (KeyError, ValueError, TypeError) as exc:
-                raise WeightsFileError(path, f"configuration entry is invalid: {exc}")
+                raise WeightsFileError(path, f"configuration entry is invalid: {exc}") from exc
             if expected is not None:
                 for field in ("n_inputs", "n_hidden", "n_outputs", "output_scale"):
                     want = getattr(expected, field)
@@ -490,7 +491,8 @@ class ElmanNetwork:
                         )
             net = cls(config)
             for name in _PARAM_NAMES:
-                for key, target in ((name, getattr(net, name)), ("momentum_" + name, getattr(net, "_d" + name))):
+                for key, target in ((name, getattr(net, name)),
+                                    ("momentum_" + name, getattr(net, "_d" + name))):
                     if key not in data.files:
                         raise WeightsFileError(path, f"missing array {key!r}")
                     arr = data[key]
@@ -499,7 +501,8 @@ class ElmanNetwork:
                             path, f"{key}: expected shape {target.shape}, found {arr.shape}"
                         )
                     if not np.all(np.isfinite(arr)):
-                        raise WeightsFileError(path, f"{key}: expected finite values, found NaN/inf")
+                        raise WeightsFileError(path,
+                                               f"{key}: expected finite values, found NaN/inf")
                     target[...] = arr
             # sequence state (optional: a file without it loads with a fresh context)
             seq = ("context", "history_s", "history_c", "history_h", "history_pos")

@@ -81,7 +81,8 @@ class EnnObserver(PoseStreamEstimator):
             wheel_radius_m, half_track_m, point_offset_m=point_offset_m, max_dt_s=max_dt_s
         )
         if not (isinstance(velocity_scale_m_s, (int, float)) and velocity_scale_m_s > 0.0):
-            raise ObserverConfigError("velocity_scale_m_s", "a speed > 0 in m/s", velocity_scale_m_s)
+            raise ObserverConfigError("velocity_scale_m_s", "a speed > 0 in m/s",
+                                      velocity_scale_m_s)
         self.velocity_scale_m_s = float(velocity_scale_m_s)
         omega_s = self.velocity_scale_m_s / self.wheel_radius_m
         self.config = ElmanConfig(

@@ -45,4 +45,5 @@ def make_estimator(kind: str, **kw: Any) -> PoseStreamEstimator:
     try:
         return cls(**kw)
     except TypeError as exc:
-        raise ObserverConfigError(f"{kind} arguments", "arguments the estimator takes", str(exc)) from exc
+        raise ObserverConfigError(f"{kind} arguments", "arguments the estimator takes",
+                                  str(exc)) from exc

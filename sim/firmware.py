@@ -596,7 +596,7 @@ class Firmware:
     def _count(self, cmd: ClientCommand) -> None:
         self.stats.commands[cmd.name] = self.stats.commands.get(cmd.name, 0) + 1
 
-    def _command(self, cmd: ClientCommand, pkt: Packet) -> None:
+    def _command(self, cmd: ClientCommand, pkt: Packet) -> None:  # noqa: C901 - one branch per command
         n, val = cmd.cmd, cmd.value
         s = self._session
         c = self.config

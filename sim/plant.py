@@ -239,7 +239,7 @@ def sim_config_names() -> list[str]:
     return list(list_data_files(SIM_CONFIG_DIR))
 
 
-def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, Any] | None = None,
+def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, Any] | None = None,  # noqa: C901 - a check per key
                     ) -> SimConfig:
     """Read a simulator YAML (``preset:``, ``physical: {...}``, ``plant: {...}``).
 
@@ -742,8 +742,8 @@ class Plant:
     # ------------------------------------------------------------------------- sensing
     def sense(self) -> Sensing:
         """Measured wheel rim speeds, yaw rate, encoder counters (int32) and stall flags."""
-        r, l = self._meas
-        return Sensing(l, r, (r - l) / (2 * self._b_fw), _wrap32(self._counts[1]),
+        v_r, v_l = self._meas
+        return Sensing(v_l, v_r, (v_r - v_l) / (2 * self._b_fw), _wrap32(self._counts[1]),
                        _wrap32(self._counts[0]), self._stall[1], self._stall[0])
 
     def encoder_counts(self) -> tuple[int, int]:
@@ -804,9 +804,9 @@ class Plant:
             self._w_sp = (self._r_sp - self._l_sp) / (2 * b)
             self._v_cmd, self._w_cmd = self._v_sp, self._w_sp
         else:  # from torque mode: start the profile at the measured motion
-            r, l = self._meas
-            self._v_sp = self._v_cmd = 0.5 * (r + l)
-            self._w_sp = self._w_cmd = (r - l) / (2 * self._b_fw)
+            v_r, v_l = self._meas
+            self._v_sp = self._v_cmd = 0.5 * (v_r + v_l)
+            self._w_sp = self._w_cmd = (v_r - v_l) / (2 * self._b_fw)
             self._reset_controller()
         self._mode = "body"
 
@@ -847,7 +847,7 @@ class Plant:
         b = self._b_fw
         return self._cap(self._v_sp + b * self._w_sp, self._v_sp - b * self._w_sp)
 
-    def _tick(self) -> None:
+    def _tick(self) -> None:  # noqa: C901 - the motor controller's modes, inlined (hot path)
         c = self.config
         dt = c.control_period_s
         if self._pending:
@@ -1051,10 +1051,11 @@ class Plant:
             return tuple(d)
 
         k1 = deriv(s)
-        k2 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k1)))
-        k3 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k2)))
-        k4 = deriv(tuple(a + h * b for a, b in zip(s, k3)))
-        out = [a + h / 6 * (p + 2 * q + 2 * r + w) for a, p, q, r, w in zip(s, k1, k2, k3, k4)]
+        k2 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k1, strict=True)))
+        k3 = deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k2, strict=True)))
+        k4 = deriv(tuple(a + h * b for a, b in zip(s, k3, strict=True)))
+        out = [a + h / 6 * (p + 2 * q + 2 * r + w)
+               for a, p, q, r, w in zip(s, k1, k2, k3, k4, strict=True)]
         if br:
             out[5] = 0.0
         if bl:

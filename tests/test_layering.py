@@ -150,7 +150,7 @@ def _is_submodule(name: str) -> bool:
     ).exists()
 
 
-def _violations(modname: str, path: pathlib.Path) -> list[str]:
+def _violations(modname: str, path: pathlib.Path) -> list[str]:  # noqa: C901 - one branch per rule
     top = modname.split(".", maxsplit=1)[0]
     bad = []
     if modname != DATA_LOCATOR:

@@ -4,7 +4,8 @@ fresh venv (dependencies from the package registry), and from a temporary direct
 on PyPI) installs beside it and both import and work.
 
 The slow tests need the package registry (pip; set ``POWERBOT_NO_REGISTRY=1`` to skip them
-where there is none); they are the slowest of the suite and are marked ``slow``. ``test_package_data_covers_etc`` is fast and checks pyproject's globs.
+where there is none); they are the slowest of the suite and are marked ``slow``.
+``test_package_data_covers_etc`` is fast and checks pyproject's globs.
 """
 
 from __future__ import annotations

@@ -237,7 +237,7 @@ def stale_session(b: Bench) -> Outcome:
 
 @check("handshake.config", "CONFIG is answered, with fields sane against the parameter file",
        "§6.1", MUST)
-def config(b: Bench) -> Outcome:
+def config(b: Bench) -> Outcome:  # noqa: C901 - one test per CONFIG field
     with b.session() as s:
         t = s.send(cmds.config_request(1), "CONFIG")
         got = s.collect(1.0, until=lambda rx: rx.type == PacketType.CONFIG)

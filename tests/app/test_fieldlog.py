@@ -35,7 +35,7 @@ def _full_log(path, **kw):
     log.rx(0.05, b"\xfa\xfb\x03\x00\x00\x00", "SYNC0")
     log.tx(0.06, b"\xfa\xfb\x03\x00\x00\x00", "SYNC0")
     log.tick(TICK)
-    log.warning("clamp", "v clamped", t=0.1, value=2.0)
+    log.warning("clamp", "v clamped", t=0.1, value=2.0)  # noqa: PLE1205 - FieldLog, not logging
     log.summary(**SUMMARY)
     log.close()
     return log
@@ -154,7 +154,7 @@ def test_validate_log_order_rules(tmp_path):
     log = FieldLog(p)
     log.tick(TICK)  # tick before session
     log.summary(**SUMMARY)
-    log.warning("x", "late warning")  # summary not last
+    log.warning("x", "late warning")  # noqa: PLE1205 - FieldLog; summary not last
     log.close()
     probs = validate_log(read_log(p))
     assert any("session" in q for q in probs) and any("last" in q for q in probs)

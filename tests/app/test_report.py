@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import pathlib
@@ -133,7 +134,7 @@ def test_error_has_a_log_panel_heading_is_unwrapped_and_the_path_frame_is_named(
     path_fig = seen["path.png"]
     assert "odometry frame" in path_fig.axes[0].get_title()
     heading = seen["heading.png"].axes[0].lines[0].get_ydata()
-    steps = [abs(b - a) for a, b in zip(heading[:-1], heading[1:])]
+    steps = [abs(b - a) for a, b in itertools.pairwise(heading)]
     assert max(steps) < 90  # the circle runs past 180° without a 360° jump
     assert max(heading) > 200  # past +180° (wrapped data jumps to -180° there)
 

@@ -364,7 +364,7 @@ class PeerRunner:
                 self._sock, _ = self._listener.accept()
                 self._sock.setblocking(False)
             self._loop()
-        except BaseException as exc:  # reported by the test via .error
+        except BaseException as exc:  # noqa: BLE001 - reported by the test via .error
             self.error = exc
 
     def _loop(self) -> None:

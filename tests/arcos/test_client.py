@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import signal
@@ -76,7 +77,7 @@ def test_stream_yields_every_sip_for_the_duration():
     t0 = clock.now()
     got = list(c.stream(2.0))
     assert len(got) == pytest.approx(20, abs=1)
-    assert all(b.t_s > a.t_s for a, b in zip(got, got[1:]))
+    assert all(b.t_s > a.t_s for a, b in itertools.pairwise(got))
     assert clock.now() - t0 == pytest.approx(2.0, abs=0.1)
 
 
@@ -149,7 +150,7 @@ def test_keepalive_repeats_the_setpoint_and_never_leaves_half_a_second():
     for _ in c.stream(3.0):
         pass
     times = [x for x, _ in tr.writes if x >= t]
-    assert max(b - a for a, b in zip(times, times[1:])) < 0.5
+    assert max(b - a for a, b in itertools.pairwise(times)) < 0.5
     assert {d for x, d in tr.writes if x > t} == {cmds.vel(0.2) + cmds.rvel(0.0)}
 
 
@@ -210,7 +211,7 @@ def test_connect_failure_names_url_tried_and_heard():
 def test_connect_timeout_is_honoured():
     c, peer, tr, clock = _client(PeerScript(silent_from_s=0.0), connect=False)
     t = clock.now()
-    with pytest.raises(ConnectError, match="gave up after 2.0 s"):
+    with pytest.raises(ConnectError, match=r"gave up after 2\.0 s"):
         c.connect(timeout_s=2.0)
     assert clock.now() - t == pytest.approx(2.0, abs=0.01)
 
@@ -310,7 +311,7 @@ def test_end_to_end_over_tcp_on_an_ephemeral_port():
             assert runner.error is None
         assert len(states) >= 3
         assert [(c_, v) for _, c_, v in peer.commands()][-4:] == SHUTDOWN
-        assert [n for n in peer.command_numbers()][:3] == [0, 1, 2]  # no WMS2 over TCP
+        assert list(peer.command_numbers())[:3] == [0, 1, 2]  # no WMS2 over TCP
     finally:
         srv.close()
 

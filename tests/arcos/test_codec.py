@@ -257,7 +257,7 @@ garbage_chunks = st.lists(
 )
 def test_valid_packets_survive_garbage(items: list[tuple[bytes, bytes]], cuts: list[int]) -> None:
     packets = [encode_packet(b) for _, b in items]
-    stream = b"".join(g + p for (g, _), p in zip(items, packets)) + b"\x00" * 260
+    stream = b"".join(g + p for (g, _), p in zip(items, packets, strict=True)) + b"\x00" * 260
     d = Decoder()
     out = []
     pos = 0
@@ -283,7 +283,7 @@ def test_valid_packets_survive_arbitrary_garbage(items: list[tuple[bytes, bytes]
     """Fully arbitrary garbage (FA, FB, counts...): every valid packet is still recovered, in
     order; extra packets may only come from garbage that is itself a valid packet."""
     packets = [encode_packet(b) for _, b in items]
-    stream = b"".join(g + p for (g, _), p in zip(items, packets)) + b"\x00" * 260
+    stream = b"".join(g + p for (g, _), p in zip(items, packets, strict=True)) + b"\x00" * 260
     d = Decoder()
     got = []
     pos = i = 0

@@ -33,7 +33,7 @@ def test_select_by_id_and_prefix_in_run_order():
     got = select(CHECKS, ["cmd.vel", "handshake."])
     assert [c.id for c in got][:2] == ["handshake.sync-echo", "handshake.identity"]
     assert got[-1].id == "cmd.vel"
-    with pytest.raises(ConformError, match="unknown check id 'cmd.fly'"):
+    with pytest.raises(ConformError, match=r"unknown check id 'cmd\.fly'"):
         select(CHECKS, ["cmd.fly"])
     assert select(CHECKS, None) == CHECKS
 

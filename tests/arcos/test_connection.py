@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import pytest
 
@@ -220,7 +221,7 @@ def test_hostbaud_switch_on_serial_when_config_asks():
     hb = _times(tx, cmds.hostbaud(38400))
     assert len(hb) == 1
     assert bauds == [(pytest.approx(hb[0] + 0.01), 38400)]
-    assert [x for x in _times(tx, cmds.pulse()) if x > hb[0]][0] == pytest.approx(hb[0] + 0.02)
+    assert next(x for x in _times(tx, cmds.pulse()) if x > hb[0]) == pytest.approx(hb[0] + 0.02)
     assert conn.baud == 38400
     assert next(e for e in evs if isinstance(e, Connected)).baud == 38400
     assert peer.baud_requests == [38400]
@@ -254,7 +255,7 @@ def test_keepalive_never_leaves_half_a_second_of_silence():
     conn, peer, tx, t = _connected()
     _, evs = pump(conn, peer, t0=t, until=t + 5.0, tx_log=tx)
     times = [x for x, _ in tx if x >= t]
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert len(times) >= 10
     assert max(gaps) < 0.5
     assert all(d == cmds.pulse() for x, d in tx if x > t)

@@ -36,7 +36,8 @@ MIN_SIP = ("FA FB 1B 32 00 00 00 00 00 00 00 00 00 00 82 00 00 00 00 00 00 00 00
            "33 7E")
 SIP_EX = ("FA FB 28 32 E8 03 0C FE 00 04 64 00 78 00 7D 00 00 00 00 1F 00 00 02 00 DC 05 01 C4 09 "
           "00 00 00 FF FF 7D 00 00 17 00 00 00 39 B1")
-CONFIG = """FA FB 7F 20 50 69 6F 6E 65 65 72 00 70 6F 77 65 72 62 6F 74 00 53 49 4D 00 00 68 01 D0 07
+CONFIG = """FA FB 7F 20 50 69 6F 6E 65 65 72 00 70 6F 77 65 72 62 6F 74 00 53 49 4D 00 00
+68 01 D0 07
 2C 01 E8 03 90 01 4D 6F 62 69 6C 65 53 69 6D 00 64 00 00 00 00 01 00 01 00 00 00 00 D0 07
 00 00 00 00 00 00 00 00 00 64 00 E8 03 64 00 64 00 00 00 00 00 00 00 2C 01 2C 01 00 00 00
 00 00 00 07 05 00 00 00 00 00 00 00 00 00 00 00 00 53 2E 30 00 00 00 00 00 00 00 00 00 00
@@ -192,14 +193,16 @@ def test_sonar_count_larger_than_data() -> None:
 u8, i8 = st.integers(0, 255), st.integers(-128, 127)
 u16, i16 = st.integers(0, 0xFFFF), st.integers(-32768, 32767)
 u32 = st.integers(0, 2**32 - 1)
-KIND = {"u8": u8, "i8": i8, "u16": u16, "i16": i16, "u32": u32, "i32": st.integers(-2**31, 2**31 - 1)}
+KIND = {"u8": u8, "i8": i8, "u16": u16, "i16": i16, "u32": u32,
+        "i32": st.integers(-2**31, 2**31 - 1)}
 
 
 @st.composite
 def sips(draw: st.DrawFn) -> Sip:
     kw = {
         "type": draw(st.sampled_from([0x32, 0x33])), "xpos": draw(u16), "ypos": draw(u16),
-        "th_counts": draw(i16), "left_vel": draw(i16), "right_vel": draw(i16), "battery_dv": draw(u8),
+        "th_counts": draw(i16), "left_vel": draw(i16), "right_vel": draw(i16),
+        "battery_dv": draw(u8),
         "stall_bumpers": draw(u16), "control": draw(i16), "flags": draw(u16), "compass": draw(u8),
         "sonar": tuple(draw(st.lists(st.tuples(u8, u16), max_size=32))),
     }

@@ -198,7 +198,7 @@ def test_not_a_mapping(tmp_path: pathlib.Path) -> None:
 
 def test_missing_default_file(tmp_path: pathlib.Path) -> None:
     (tmp_path / "robots").mkdir()
-    with pytest.raises(ParamsError, match="powerbot.yaml"):
+    with pytest.raises(ParamsError, match=r"powerbot\.yaml"):
         load_robot_params("nothing", etc=tmp_path)
 
 

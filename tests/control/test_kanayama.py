@@ -220,7 +220,8 @@ def test_controller_update_matches_law_and_stops_when_finished():
 
 
 def test_controller_counts_and_logs_saturations():
-    lim = Limits(v_max_m_s=0.2, w_max_rad_s=0.5, accel_m_s2=0.3, decel_m_s2=0.3, rot_accel_rad_s2=1.0, rot_decel_rad_s2=1.0)
+    lim = Limits(v_max_m_s=0.2, w_max_rad_s=0.5, accel_m_s2=0.3, decel_m_s2=0.3,
+                 rot_accel_rad_s2=1.0, rot_decel_rad_s2=1.0)
     ctrl = KanayamaController(limits=lim)
     ctrl.reset(0.0, (0.0, 0.0, 0.0), (0.0, 0.0))
     with capture_logs() as logs:

@@ -129,7 +129,7 @@ def _kinematic_loop(ctrl, ref, dt, duration, lag_s=0.0):
         target = model.wheel_rates(v, w)
         for _ in range(round(dt / 1e-3)):
             eta = target if lag_s == 0 else tuple(
-                e + (g - e) * 1e-3 / lag_s for e, g in zip(eta, target))
+                e + (g - e) * 1e-3 / lag_s for e, g in zip(eta, target, strict=True))
             pose = arc_update(pose, *model.body_rates(*eta), 1e-3)
         s = ref.sample(t + dt)
         y = output_point(pose, P.lookahead_m)
@@ -158,13 +158,14 @@ def test_update_integrates_u_into_setpoints():
     v, w = ctrl.update(0.0, 0.1, pose, eta, ref)
     assert ctrl.setpoints == pytest.approx((0.1 * u[0], 0.1 * u[1]))
     assert (v, w) == pytest.approx(DynamicModel(P).body_rates(0.1 * u[0], 0.1 * u[1]))
-    r, l = ctrl.wheel_speed_setpoints()
-    assert (r, l) == pytest.approx((P.wheel_radius_m * 0.1 * u[1],
+    v_r, v_l = ctrl.wheel_speed_setpoints()
+    assert (v_r, v_l) == pytest.approx((P.wheel_radius_m * 0.1 * u[1],
                                     P.wheel_radius_m * 0.1 * u[0]))
 
 
 def test_update_saturations_counted_logged_and_no_windup():
-    lim = Limits(v_max_m_s=0.2, w_max_rad_s=0.3, accel_m_s2=0.2, decel_m_s2=0.2, rot_accel_rad_s2=0.5, rot_decel_rad_s2=0.5)
+    lim = Limits(v_max_m_s=0.2, w_max_rad_s=0.3, accel_m_s2=0.2, decel_m_s2=0.2,
+                 rot_accel_rad_s2=0.5, rot_decel_rad_s2=0.5)
     ctrl = LinearizingController(P, limits=lim)
     ref = seed000_line(1.0, 30.0)  # asks for 1 m/s, above v_max
     pose, eta = ref.initial_pose.axle(P.com_offset_m), (0.0, 0.0)
@@ -185,7 +186,8 @@ def test_update_saturations_counted_logged_and_no_windup():
 
 
 def test_torque_mode_acceleration_clamp():
-    lim = Limits(v_max_m_s=0.5, w_max_rad_s=1.0, accel_m_s2=0.1, decel_m_s2=0.2, rot_accel_rad_s2=0.3, rot_decel_rad_s2=0.3)
+    lim = Limits(v_max_m_s=0.5, w_max_rad_s=1.0, accel_m_s2=0.1, decel_m_s2=0.2,
+                 rot_accel_rad_s2=0.3, rot_decel_rad_s2=0.3)
     ctrl = LinearizingController(P, limits=lim)
     ref = seed000_line(0.3).sample(0.0)
     pose = (0.0, -0.0717, math.pi / 2)

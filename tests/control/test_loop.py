@@ -7,6 +7,7 @@ as a unicycle and "receives" a SIP every ``sip_period`` s, advancing the manual 
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -165,8 +166,9 @@ def make(clock=None, *, client_kw=None, ctrl_kw=None, ref=None, **loop_kw):
     client = FakeClient(clock, **(client_kw or {}))
     ctrl = FakeController(clock, **(ctrl_kw or {}))
     records: list[TickRecord] = []
-    loop_kw.setdefault("limits", Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=10.0, decel_m_s2=10.0,
-                                        rot_accel_rad_s2=10.0, rot_decel_rad_s2=10.0))
+    loop_kw.setdefault("limits", Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=10.0,
+                                        decel_m_s2=10.0, rot_accel_rad_s2=10.0,
+                                        rot_decel_rad_s2=10.0))
     loop = ControlLoop(clock, client, ctrl, ref or LineRef(), SipVelocitySource(
         wheel_radius_m=R, half_track_m=B), on_record=records.append, **loop_kw)
     return clock, client, ctrl, loop, records
@@ -214,7 +216,7 @@ def test_missed_ticks_are_skipped_not_bunched():
     ticks = [r.tick for r in recs]
     assert ticks == [0, 1, 2, 6, 7, 8, 9]
     # no two ticks closer than one period
-    gaps = [b - a for a, b in zip(starts(recs), starts(recs)[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(starts(recs))]
     assert min(gaps) >= 0.1 - 1e-12
 
 

@@ -12,7 +12,8 @@ from structlog.testing import capture_logs
 from powerbot.arcos.limits import Limits
 from powerbot.control.safety import CLAMP_KINDS, SafetyGate
 
-LIM = Limits(v_max_m_s=1.0, w_max_rad_s=2.0, accel_m_s2=0.5, decel_m_s2=1.0, rot_accel_rad_s2=1.0, rot_decel_rad_s2=2.0)
+LIM = Limits(v_max_m_s=1.0, w_max_rad_s=2.0, accel_m_s2=0.5, decel_m_s2=1.0,
+             rot_accel_rad_s2=1.0, rot_decel_rad_s2=2.0)
 
 
 def test_speed_bounds_clamp_count_and_log():

@@ -3,6 +3,7 @@ motor enable, no stale command) and the run continues; exhausted reconnects exit
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import signal
@@ -79,7 +80,7 @@ def test_sip_blackout_holds_then_reconnects(tmp_path):
     hold = [r for r in c.of("tick") if r["state_age"] > 0.5]
     assert len(hold) >= 10
     v = [abs(r["v_cmd"]) for r in hold]
-    assert all(b <= a + 1e-9 for a, b in zip(v, v[1:])) and v[-1] < 0.05
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(v)) and v[-1] < 0.05
     _check_resumed_cleanly(c)
     assert _rms_after(c, 35.0) < 0.02
 

@@ -4,6 +4,7 @@ deceleration time) and a valid log; a SIGKILL leaves a log the reader accepts.""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import subprocess
@@ -40,10 +41,8 @@ class Sim:
     def truth_records(self):
         out = []
         for line in self.truth.read_text().splitlines():
-            try:
+            with contextlib.suppress(ValueError):
                 out.append(json.loads(line))
-            except ValueError:
-                pass
         return out
 
     def close(self):

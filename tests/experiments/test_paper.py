@@ -292,7 +292,8 @@ def test_physics_substeps_and_initial_wheel_rates():
 def test_limits_in_paper_mode_bound_the_plant():
     from powerbot.arcos.limits import Limits
 
-    lim = Limits(v_max_m_s=0.25, w_max_rad_s=0.4, accel_m_s2=0.1, decel_m_s2=0.1, rot_accel_rad_s2=0.3, rot_decel_rad_s2=0.3)
+    lim = Limits(v_max_m_s=0.25, w_max_rad_s=0.4, accel_m_s2=0.1, decel_m_s2=0.1,
+                 rot_accel_rad_s2=0.3, rot_decel_rad_s2=0.3)
     run = _line_run(0.2, duration=30.0, limits=lim)
     assert run.saturations > 0
     dv = np.diff(run.v) / run.dt_s

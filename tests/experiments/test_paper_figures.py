@@ -23,11 +23,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an installed package
     sys.path.insert(0, str(ROOT))
 
-from benchmarks import paper_figures
-from powerbot.control.references import seed000_circle, seed000_line
-from powerbot.experiments.paper import run_paper
-from powerbot.model.robot import PhysicalParams
-from powerbot.observer import EnnObserver
+from benchmarks import paper_figures  # noqa: E402 - after the importorskip and sys.path insert
+from powerbot.control.references import seed000_circle, seed000_line  # noqa: E402 - after the importorskip and sys.path insert
+from powerbot.experiments.paper import run_paper  # noqa: E402 - after the importorskip and sys.path insert
+from powerbot.model.robot import PhysicalParams  # noqa: E402 - after the importorskip and sys.path insert
+from powerbot.observer import EnnObserver  # noqa: E402 - after the importorskip and sys.path insert
 
 DURATION_S = 2.0
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -122,7 +122,7 @@ def test_from_s_drops_the_start():
 
 
 def test_errors_name_what_was_expected():
-    with pytest.raises(TuningError, match="actuator_lag_s.*>= 0"):
+    with pytest.raises(TuningError, match=r"actuator_lag_s.*>= 0"):
         TrialSetup(actuator_lag_s=-1.0)
     with pytest.raises(TuningError, match="multiple of physics_dt_s"):
         TrialSetup(control_period_s=0.015)

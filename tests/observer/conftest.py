@@ -68,7 +68,8 @@ def line(t: np.ndarray, speed: float = 0.3, heading: float = math.pi / 4) -> Tra
 
 def circle(t: np.ndarray, radius: float = 31.0, speed: float = 1.0, phase: float = 1.4088) -> Track:
     om = speed / radius
-    a = lambda t: om * t + phase
+    def a(t):
+        return om * t + phase
     return _from_path(
         t,
         lambda t: (radius * np.cos(a(t)), radius * np.sin(a(t))),

@@ -259,9 +259,9 @@ def test_bad_files_fail_loudly_naming_the_problem(tmp_path) -> None:
     _net, path = _trained(tmp_path)
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip file")
-    with pytest.raises(WeightsFileError, match="expected an .npz"):
+    with pytest.raises(WeightsFileError, match=r"expected an \.npz"):
         ElmanNetwork.load(junk)
-    with pytest.raises(WeightsFileError, match="expected an .npz"):
+    with pytest.raises(WeightsFileError, match=r"expected an \.npz"):
         ElmanNetwork.load(tmp_path / "missing.npz")
     bad = _rewrite(path, tmp_path / "fmt.npz", format=np.array("other-v9"))
     with pytest.raises(WeightsFileError, match="other-v9"):

@@ -292,7 +292,8 @@ def test_make_estimator_kinds_and_errors(kit) -> None:
     assert isinstance(_est(kit, "enn"), EnnObserver)
     assert isinstance(_est(kit, "kalman"), KalmanEstimator)
     assert isinstance(_est(kit, "finite-difference"), FiniteDifferenceEstimator)
-    with pytest.raises(ObserverConfigError, match=r"kind: expected one of \['enn', 'enn-sg', 'finite-difference', 'kalman'\], found 'sip'"):
+    with pytest.raises(ObserverConfigError, match=r"kind: expected one of "
+                       r"\['enn', 'enn-sg', 'finite-difference', 'kalman'\], found 'sip'"):
         _est(kit, "sip")
     with pytest.raises(ObserverConfigError, match="bogus"):
         _est(kit, "kalman", bogus=1)

@@ -40,7 +40,8 @@ pytestmark = [pytest.mark.peer, pytest.mark.slow, pytest.mark.timeout(300),
 
 
 def _sim(*args: str):
-    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "--log-level", "info", "sim", *args], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "--log-level", "info",
+                             "sim", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, json.loads(proc.stdout.readline())
 

@@ -6,6 +6,7 @@ project's own ``arcos.codec``/``arcos.packets``, so every assertion is on real w
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -78,7 +79,7 @@ def test_sip_cadence_is_exactly_the_cycle():
     h.log.clear()
     h.run(3.0, step=0.001)
     times = [t for t, p in h.log if isinstance(p, Sip)]
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert len(times) == 60
     assert max(gaps) == pytest.approx(0.05, abs=1.5e-3)
     assert min(gaps) == pytest.approx(0.05, abs=1.5e-3)
@@ -119,7 +120,7 @@ def test_config_reports_session_values_after_setv():
     h.open()
     h.send(C.setv(0.6))
     h.send(C.int_command(5, -500))   # SETA -500: decel
-    cfg = [p for p in h.send(C.config_request(1)) if isinstance(p, ConfigPacket)][0]
+    cfg = next(p for p in h.send(C.config_request(1)) if isinstance(p, ConfigPacket))
     assert cfg.trans_vel_max == 600 and cfg.trans_decel == 500 and cfg.trans_accel == 300
 
 

@@ -5,6 +5,7 @@ watchdog, hangup/reconnect. Every byte crosses both codecs; nothing sleeps.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import statistics
 import time
@@ -170,7 +171,7 @@ def test_fast_drive_wraps_xpos_but_the_client_pose_stays_continuous():
             xs.append(s.x_m)
             raw.append(s.sip.xpos)
     assert max(raw) > 30000 and min(raw) < 2000              # the counter wrapped
-    steps = [b - a for a, b in zip(xs, xs[1:])]
+    steps = [b - a for a, b in itertools.pairwise(xs)]
     assert max(steps) < 0.25 and min(steps) > -1e-3          # continuous, monotonic
     assert xs[-1] > 50.0
     assert xs[-1] == pytest.approx(robot.truth()["x_a_m"], abs=0.25)   # <= one SIP of travel

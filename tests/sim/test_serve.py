@@ -7,6 +7,7 @@ ephemeral ports on 127.0.0.1.
 
 from __future__ import annotations
 
+import itertools
 import os
 import statistics
 import threading
@@ -69,7 +70,7 @@ def test_handshake_identity_config_and_sip_cadence(sim):
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
             times += [s.t_s for s in c.poll(0.2)]
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert 13 <= len(times) <= 17
     assert statistics.mean(gaps) == pytest.approx(0.1, abs=0.01)
     assert max(gaps) < 0.2          # ARIA's "no SIP within 2 cycles" warning never fires

@@ -3,6 +3,7 @@ the reported pty/port, truth log, SIGTERM/SIGINT -> exit 0."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -118,7 +119,7 @@ def test_speed_factor_and_initial_pose(tmp_path):
                 wall += [time.monotonic() for _ in c.poll(0.05)]
     finally:
         assert _stop(proc) == 0
-    gaps = [b - a for a, b in zip(wall, wall[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(wall)]
     assert len(wall) >= 20
     assert sorted(gaps)[len(gaps) // 2] == pytest.approx(0.025, abs=0.01)   # 100 ms / 4
     first = json.loads(truth.read_text().splitlines()[0])
