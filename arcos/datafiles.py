@@ -132,14 +132,6 @@ def _check_rel(relpath: str) -> pathlib.PurePosixPath:
     return rel
 
 
-@overload
-def find_data_file(relpath: str) -> DataFile: ...
-@overload
-def find_data_file(relpath: str, *, required: Literal[True]) -> DataFile: ...
-@overload
-def find_data_file(relpath: str, *, required: bool) -> DataFile | None: ...
-
-
 _announced: set[pathlib.Path] = set()
 
 
@@ -156,6 +148,14 @@ def _announce(relpath: str, path: pathlib.Path, dirs: list[tuple[str, pathlib.Pa
                     shadows=str(shadowed[0]), note="your file wins over the shipped one")
     else:
         log.info("etc_user_file", file=str(path), relpath=relpath)
+
+
+@overload
+def find_data_file(relpath: str) -> DataFile: ...
+@overload
+def find_data_file(relpath: str, *, required: Literal[True]) -> DataFile: ...
+@overload
+def find_data_file(relpath: str, *, required: bool) -> DataFile | None: ...
 
 
 def find_data_file(relpath: str, *, required: bool = True) -> DataFile | None:

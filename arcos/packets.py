@@ -72,7 +72,8 @@ class _Reader:
         self.pos += size
         if len(chunk) < size:
             chunk = chunk + bytes(size - len(chunk))
-        return struct.unpack(_FMT[kind], chunk)[0]
+        value: int = struct.unpack(_FMT[kind], chunk)[0]
+        return value
 
     def string(self) -> str:
         end = self.data.find(b"\x00", self.pos)

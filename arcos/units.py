@@ -46,12 +46,17 @@ _TWO_PI = 2.0 * math.pi
 _DEFAULT_ANGLE_CONV = _TWO_PI / 4096.0
 
 
-class _Params(Protocol):  # the attributes of arcos.params.RobotParams used here
-    dist_conv_mm: float
-    angle_conv_rad: float
-    vel_conv: float
-    range_conv: float
-    diff_conv: float
+class _Params(Protocol):  # the attributes of arcos.params.RobotParams used here (read-only)
+    @property
+    def dist_conv_mm(self) -> float: ...
+    @property
+    def angle_conv_rad(self) -> float: ...
+    @property
+    def vel_conv(self) -> float: ...
+    @property
+    def range_conv(self) -> float: ...
+    @property
+    def diff_conv(self) -> float: ...
 
 
 #: bits on the line per byte of an 8N1 serial frame (start bit, 8 data bits, stop bit)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import Field, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -158,7 +158,7 @@ class PhysicalParams:
         return {f.name: getattr(self, f.name) for f in _dataclass_fields()}
 
 
-def _dataclass_fields():  # small indirection: the method above shadows ``fields``
+def _dataclass_fields() -> tuple[Field[Any], ...]:  # the method above shadows ``fields``
     return fields(PhysicalParams)
 
 
@@ -652,7 +652,8 @@ class DynamicModel:
         s_dot = phidot * np.array([[k * (-b * sn - d * cs), k * (-b * sn + d * cs)],
                                    [k * (b * cs - d * sn), k * (b * cs + d * sn)],
                                    [0, 0], [0, 0], [0, 0]])
-        return s_mat @ eta_dot + s_dot @ np.array([w_r, w_l])
+        qdd: np.ndarray = s_mat @ eta_dot + s_dot @ np.array([w_r, w_l])
+        return qdd
 
     # -- helpers bound to this model's parameters ----------------------------------------------
     def wheel_rates(self, v: float, w: float) -> tuple[float, float]:
