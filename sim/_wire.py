@@ -30,25 +30,42 @@ from powerbot.arcos.packets import (
 class FirmwareConfig(Protocol):
     """What the packet builders read of the firmware's configuration
     (``sim.firmware.FirmwareConfig`` satisfies it; declared here so that this module does
-    not import the firmware that imports it)."""
+    not import the firmware that imports it). Read-only: the firmware's config is frozen."""
 
-    name: str
-    robot_class: str
-    subclass: str
-    serial: str
-    firmware_version: str
-    sip_cycle_s: float
-    watchdog_s: float
-    sip_tail: bool
-    sip_moving_type: bool
-    nominal_battery_v: float
-    trans_vel_top_m_s: float
-    rot_vel_top_rad_s: float
-    trans_accel_top_m_s2: float
-    rot_accel_top_rad_s2: float
-    autobaud: int
-    front_bumps: int
-    rear_bumps: int
+    @property
+    def name(self) -> str: ...
+    @property
+    def robot_class(self) -> str: ...
+    @property
+    def subclass(self) -> str: ...
+    @property
+    def serial(self) -> str: ...
+    @property
+    def firmware_version(self) -> str: ...
+    @property
+    def sip_cycle_s(self) -> float: ...
+    @property
+    def watchdog_s(self) -> float: ...
+    @property
+    def sip_tail(self) -> bool: ...
+    @property
+    def sip_moving_type(self) -> bool: ...
+    @property
+    def nominal_battery_v(self) -> float: ...
+    @property
+    def trans_vel_top_m_s(self) -> float: ...
+    @property
+    def rot_vel_top_rad_s(self) -> float: ...
+    @property
+    def trans_accel_top_m_s2(self) -> float: ...
+    @property
+    def rot_accel_top_rad_s2(self) -> float: ...
+    @property
+    def autobaud(self) -> int: ...
+    @property
+    def front_bumps(self) -> int: ...
+    @property
+    def rear_bumps(self) -> int: ...
 
 
 class _Session(Protocol):
@@ -61,7 +78,9 @@ class _Session(Protocol):
     rot_accel: float
     rot_decel: float
 
-__all__ = ["Conversions", "PlantPort", "Sensed", "config_packet", "encoder", "identity", "sip"]
+__all__ = [
+    "Conversions", "PlantPort", "Reading", "Sensed", "config_packet", "encoder", "identity", "sip",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +119,26 @@ class Sensed:
     enc_right: int
     stall_left: bool
     stall_right: bool
+
+
+class Reading(Protocol):
+    """What the firmware reads of a plant's sensing: ``sim.plant.Sensing``, or :class:`Sensed`
+    from a test double."""
+
+    @property
+    def left_m_s(self) -> float: ...
+    @property
+    def right_m_s(self) -> float: ...
+    @property
+    def w_rad_s(self) -> float: ...
+    @property
+    def enc_left(self) -> int: ...
+    @property
+    def enc_right(self) -> int: ...
+    @property
+    def stall_left(self) -> bool: ...
+    @property
+    def stall_right(self) -> bool: ...
 
 
 def _clip16(v: float) -> int:
@@ -250,10 +289,12 @@ class PlantPort:
         self.plant.advance(dt)
 
     def odometry(self) -> tuple[float, float, float]:
-        return self.plant.odometry()
+        pose: tuple[float, float, float] = self.plant.odometry()
+        return pose
 
     def true_pose(self) -> tuple[float, float, float]:
-        return self.plant.true_pose()
+        pose: tuple[float, float, float] = self.plant.true_pose()
+        return pose
 
     #: measured rim speed below which a wheel counts as stopped (m/s). Generous on purpose:
     #: encoder quantisation (one count per window) and optional noise show in the measured speed.
@@ -263,5 +304,6 @@ class PlantPort:
         s = self.sense()
         return abs(s.left_m_s) < self.REST_M_S and abs(s.right_m_s) < self.REST_M_S
 
-    def sense(self) -> Sensed:
-        return self.plant.sense()
+    def sense(self) -> Reading:
+        reading: Reading = self.plant.sense()
+        return reading

@@ -69,6 +69,7 @@ from powerbot.arcos.datafiles import find_data_file, list_data_files
 from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
+    State,
     load_physical_params,
 )
 from powerbot.sim.errors import SimError
@@ -987,7 +988,7 @@ class Plant:
         self._ticks += 1
         self._sense(dt)
 
-    def _collide(self, new: tuple[float, ...]) -> tuple[float, ...]:
+    def _collide(self, new: State) -> State:
         """The contact rule: refuse a tick that ends overlapping an obstacle (see the module
         docstring). ``self._state`` is the start of the tick, ``new`` its free end."""
         assert self._overlaps is not None
@@ -1009,7 +1010,7 @@ class Plant:
                 return slid
         return (old[0], old[1], old[2], old[3], old[4], 0.0, 0.0)
 
-    def _slide(self, old: tuple[float, ...], new: tuple[float, ...]) -> tuple[float, ...] | None:
+    def _slide(self, old: State, new: State) -> State | None:
         """The sliding contact: the free end pose shoved clear of the wall, the forward speed
         into the wall removed (see the module docstring); None if no small shove clears it."""
         assert self._push_out is not None
@@ -1031,8 +1032,7 @@ class Plant:
         return (new[0] + dx, new[1] + dy, new[2], old[3] + h * (old[5] + w_r),
                 old[4] + h * (old[6] + w_l), w_r, w_l)
 
-    def _rk4_blocked(self, s: tuple[float, ...], tau: tuple[float, float],
-                     h: float) -> tuple[float, ...]:
+    def _rk4_blocked(self, s: State, tau: tuple[float, float], h: float) -> State:
         """RK4 with one or both wheels held at zero rate (the obstacle supplies the torque)."""
         m = self.model
         br, bl = self._blocked
@@ -1060,7 +1060,8 @@ class Plant:
             out[5] = 0.0
         if bl:
             out[6] = 0.0
-        return tuple(out)
+        x_g, y_g, phi, th_r, th_l, w_r, w_l = out
+        return (x_g, y_g, phi, th_r, th_l, w_r, w_l)
 
     def _sense(self, dt: float) -> None:
         c = self.config
@@ -1122,7 +1123,9 @@ class Plant:
             self._stall[i] = stalled
 
 
-def _observer_gains(j: float, dt: float, pole_rad_s: float):
+def _observer_gains(j: float, dt: float, pole_rad_s: float
+                    ) -> tuple[tuple[float, float, float, float, float],
+                               tuple[float, float, float]]:
     """Discrete observer for θ̇ = ω, ω̇ = (τ + d)/J, ḋ = 0 with a triple pole at
     exp(−pole·dt) (Ackermann, predictor–corrector form). Returns the transition entries
     (F01, F02, F12, G0, G1) and the gains (L0, L1, L2)."""
