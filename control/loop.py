@@ -290,6 +290,7 @@ class ControlLoop:
         # align on a SIP received now, not one that has been waiting in client.state
         if have is not None and state is have:
             state = self._wait_fresh(have.t_s, self.clock.now() + 2.0 * self.sip_cycle_s)
+            assert state is not None  # _wait_fresh returns client.state, set since `have`
         t0 = state.t_s + self.sip_phase_s
         now = self.clock.now()
         return max(t0, now)  # no fresh SIP (or slow to see it): start now
@@ -345,11 +346,14 @@ class ControlLoop:
                     reason = "should_stop"
                     break
                 state = self.client.state
+                # a link keeps its last state once it had one (_start_time waited for it)
+                assert state is not None
                 now = self.clock.now()
                 fresh = state is not None and (last_used_t is None or state.t_s > last_used_t)
                 if not fresh and state is not None and self.sip_wait_s > 0 and \
                         now - state.t_s >= 0.9 * self.sip_cycle_s:
                     state = self._wait_fresh(last_used_t, deadline + self.sip_wait_s)
+                    assert state is not None  # client.state, which was set
                     fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
                 if not fresh:
                     self.stale_ticks += 1

@@ -25,7 +25,7 @@ tangent (line direction, circle tangent, waypoint path tangent).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -509,7 +509,7 @@ def seed001_line(speed_m_s: float = 0.31415, length_m: float = 5.0) -> LineRefer
                          initial_pose=InitialPose(0.0, 0.0, 0.0, "axle"), name="seed001-line")
 
 
-_PRESETS = {
+_PRESETS: dict[str, Callable[[], Reference]] = {
     "seed000-line": seed000_line,
     "seed000-circle": seed000_circle,
     "seed000-circle-compact": seed000_circle_compact,
