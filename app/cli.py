@@ -16,6 +16,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from powerbot.app.version import package_version
 
@@ -31,7 +32,7 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
-def _load(name: str):
+def _load(name: str) -> ModuleType:
     return importlib.import_module(SUBCOMMANDS[name])
 
 
@@ -43,11 +44,11 @@ def _add_common(parser: argparse._ActionsContainer, *, top: bool) -> None:
     default to SUPPRESS, so the value given before it is kept)."""
     parser.add_argument(
         "--log-level", choices=LOG_LEVELS,
-        **({"default": "warning"} if top else {"default": argparse.SUPPRESS}),
+        default="warning" if top else argparse.SUPPRESS,
         help="console event log level (default: warning)",
     )
     parser.add_argument(
-        "--etc", metavar="DIR", **({"default": None} if top else {"default": argparse.SUPPRESS}),
+        "--etc", metavar="DIR", default=None if top else argparse.SUPPRESS,
         help="data directory (robots/, sim/, trajectories/, powerbot.yaml) used instead of the "
              "user directory ~/.config/powerbot and the shipped data; sets $POWERBOT_ETC",
     )

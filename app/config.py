@@ -258,7 +258,7 @@ def _convert(value: Any, tp: Any, src: str, key: str) -> Any:
             return None
         inner = [a for a in args if a is not type(None)]
         return _convert(value, inner[0], src, key)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _from_mapping(tp, value, src, key)
     expected = _type_name(tp)
     if tp is bool:
@@ -345,7 +345,7 @@ def config_from_mapping(data: Any, src: str = "<mapping>") -> Config:
     Raises:
         ConfigError: unknown key, wrong type or out-of-range value (names ``src`` and the key).
     """
-    cfg = _from_mapping(Config, data, src, "")
+    cfg: Config = _from_mapping(Config, data, src, "")
     _cross_checks(cfg, src)
     return cfg
 

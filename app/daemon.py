@@ -188,8 +188,8 @@ def initial_axle_pose(reference: Any, com_offset_m: float | None = None
     if ip is None:
         return None
     if com_offset_m is None:
-        return tuple(ip.axle())  # type: ignore[return-value]
-    return tuple(ip.axle(com_offset_m))  # type: ignore[return-value]
+        return tuple(ip.axle())
+    return tuple(ip.axle(com_offset_m))
 
 
 # -------------------------------------------------------------------- stale-state guard
@@ -236,7 +236,8 @@ class StaleGuard:
             if self._on_change is not None:
                 self._on_change(False, age)
             self._inner.reset(t_s, pose, wheel_rates)
-        return self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
+        rates: tuple[float, float] = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
+        return rates
 
 
 # -------------------------------------------------------------------- the daemon

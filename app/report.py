@@ -153,7 +153,8 @@ def truth_wheel_rates(path: pathlib.Path, t0_s: float = 0.0
             tt = rec.get("t_s")
             r = rec.get("w_r_rad_s")
             lft = rec.get("w_l_rad_s")
-            if all(isinstance(v, (int, float)) for v in (tt, r, lft)):
+            if (isinstance(tt, (int, float)) and isinstance(r, (int, float))
+                    and isinstance(lft, (int, float))):
                 t.append(float(tt) + t0_s)
                 wr.append(float(r))
                 wl.append(float(lft))
