@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import structlog
 
 from powerbot.arcos.angles import wrap_angle
@@ -139,7 +140,7 @@ def damping_ratio(gains: KanayamaGains) -> float:
     return gains.k_theta / (2.0 * math.sqrt(gains.k_y))
 
 
-def rmse(runs: Sequence[Sequence[float]]) -> float:
+def rmse(runs: Sequence[npt.ArrayLike]) -> float:
     """Seed 001's RMSE over m repeated runs (model.md §4.5):
     sqrt( (1/m) sum_i (1/N_i) sum_k e_i(k)^2 )."""
     if len(runs) == 0:

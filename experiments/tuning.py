@@ -159,7 +159,9 @@ class TrialSetup:
 
     def with_(self, **changes: float) -> TrialSetup:
         """A copy with some fields changed (for sensitivity studies)."""
-        return replace(self, **changes)
+        # float values for float fields; mypy's replace() check also matches them against the
+        # one int field (pulses_per_rev), which no caller varies
+        return replace(self, **changes)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, slots=True)
