@@ -163,8 +163,7 @@ class Decoder:
                     ck ^= raw[count]
                 if ck != (raw[count + 1] << 8 | raw[count + 2]):
                     rejected["bad_checksum"] += 1
-                    if end > quiet:
-                        quiet = end
+                    quiet = max(quiet, end)
                     i = j + 2
                     continue
                 out.append(Packet(raw[3], raw[4 : count + 1], raw))

@@ -96,7 +96,7 @@ def main(argv: list[str]) -> int:
     echo = sys.stderr if json_path == "-" else sys.stdout
     per_module: dict[str, dict[str, object]] = {}
     results: dict[str, object] = {
-        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": machine(), "benchmarks": per_module}
     for name in names:
         tee = _Tee(echo)

@@ -41,7 +41,7 @@ def _full_state(walls):
     st.add_truth({"t_s": 50.0, "x_a_m": 8.0, "y_a_m": 6.0, "phi_rad": 0.0,
                   "laser": {"pose": [8.25, 6.0, 0.0], "start_rad": -math.pi / 2,
                             "increment_rad": math.pi / 180, "ranges_m": [2.0] * 181}})
-    st.sonar_m = {n: 1.5 for n in range(31)}
+    st.sonar_m = dict.fromkeys(range(31), 1.5)
     return st
 
 
@@ -114,9 +114,8 @@ def live(duration_s: float = 10.0) -> dict:
 
 
 def main() -> None:
-    from powerbot.sim.mapfile import load_map, parse_map
-
     from benchmarks.bench_map import office_map
+    from powerbot.sim.mapfile import load_map, parse_map
 
     example = load_map(MAP).walls()
     big = parse_map(office_map()).walls()

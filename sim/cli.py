@@ -118,11 +118,11 @@ def run(args: argparse.Namespace) -> int:
         load_firmware_params,
         parse_quirks,
     )
+    from .laser import LaserConfig, SimLaser
     from .lockstep import make_plant
+    from .mapfile import load_map
     from .serve import PtyEndpoint, ScaledClock, ServeError, Server, TcpEndpoint, parse_hostport
     from .truthlog import TruthLog
-    from .laser import LaserConfig, SimLaser
-    from .mapfile import load_map
     from .world import Bumpers, World, WorldError, parse_wall, sonar_units
 
     try:

@@ -24,11 +24,10 @@ class _BareProjectNames(importlib.abc.MetaPathFinder):
     ``benchmarks/``, which is not installed), and without this a test could import a second,
     checkout copy of a package under its bare name and pass while the installed one is broken."""
 
-    def find_spec(self, name, path=None, target=None):  # noqa: ANN001, ANN201 - finder API
+    def find_spec(self, name, path=None, target=None):
         if name in _BARE:
             raise ModuleNotFoundError(f"import powerbot.{name}, not the checkout's bare "
                                       f"{name!r}", name=name)
-        return None
 
 
 sys.meta_path.insert(0, _BareProjectNames())

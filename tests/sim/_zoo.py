@@ -39,6 +39,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import serial
+
 from powerbot.arcos import commands as C
 from powerbot.arcos.codec import Decoder, Packet, encode_packet
 from powerbot.arcos.packets import ConfigPacket, Sip, decode_packet

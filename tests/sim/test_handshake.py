@@ -11,6 +11,7 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from powerbot.arcos import commands as C
 from powerbot.arcos.codec import encode_packet
 from powerbot.arcos.packets import Identity, Sip, SyncReply

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from powerbot.arcos import commands as C
 from powerbot.arcos.packets import RawPacket, Sip
 from powerbot.sim.firmware import FirmwareConfig

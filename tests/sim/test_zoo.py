@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 
 import pytest
+
 from powerbot.sim.firmware import FirmwareConfig, SessionState
 from powerbot.sim.handshake import HandshakeRules
 
