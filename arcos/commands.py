@@ -135,7 +135,7 @@ def to_wire_int(cmd: int, value: float, *, unit: str = "") -> int:
     if isinstance(value, float) and not math.isfinite(value):
         raise CommandError("argument is not finite", command=_cmd(cmd),
                            expected=f"|value| <= {INT_ARG_MAX}{unit}", found=value)
-    iv = int(round(value))  # noqa: RUF046 (numpy floats round to floats)
+    iv = int(round(value))  # int(): numpy floats round to floats
     if abs(iv) > INT_ARG_MAX:
         raise CommandError("argument out of range", command=_cmd(cmd),
                            expected=f"-{INT_ARG_MAX}..{INT_ARG_MAX}{unit}", found=iv)
@@ -455,7 +455,7 @@ def vel2(left_m_s: float, right_m_s: float, vel2_divisor: float = 20) -> bytes:
         if not math.isfinite(v):
             raise CommandError(f"{label} wheel speed not finite", command=Command.VEL2,
                                expected="finite m/s", found=v)
-        b = int(round(v * 1000.0 / vel2_divisor))  # noqa: RUF046
+        b = int(round(v * 1000.0 / vel2_divisor))
         if not -128 <= b <= 127:
             raise CommandError(f"{label} wheel speed out of range", command=Command.VEL2,
                                expected=f"-128..127 x {vel2_divisor} mm/s",

@@ -374,7 +374,7 @@ def decode_packet(pkt: Packet) -> ServerPacket:
     if t == PacketType.ENCODER:
         r = _Reader(payload)
         return EncoderPacket(r.num("i32"), r.num("i32"))
-    if t == PacketType.SIM_LASER or t == PacketType.SIM_LASER_EXT:
+    if t in (PacketType.SIM_LASER, PacketType.SIM_LASER_EXT):
         return decode_sim_laser(t, payload)
     return RawPacket(t, payload)
 
@@ -424,7 +424,8 @@ def decode_sip(sip_type: int, payload: bytes) -> Sip:
                 return Sip(sip_type, *fixed[:-1], sonar)
             k = _TAIL_WHOLE.get(rest)
             if k is not None:
-                return Sip(sip_type, *fixed[:-1], sonar, *_TAIL_STRUCTS[k].unpack_from(payload, pos))
+                return Sip(sip_type, *fixed[:-1], sonar,
+                           *_TAIL_STRUCTS[k].unpack_from(payload, pos))
     return _decode_sip_slow(sip_type, payload)
 
 
@@ -604,13 +605,13 @@ def encode_sim_laser(pkt: SimLaserPacket) -> bytes:
     out.append(n)
     if any(not 0 <= r <= 0xFFFF for r in pkt.ranges_mm):
         raise ProtocolError("laser range does not fit u16", expected="0..65535",
-                            found=max(pkt.ranges_mm, key=lambda r: abs(r)))
+                            found=max(pkt.ranges_mm, key=abs))
     if pkt.extended:
         refl = pkt.reflectance or (0,) * n
         if any(not 0 <= v <= 0xFF for v in refl):
             raise ProtocolError("reflectance does not fit u8", expected="0..255",
-                                found=max(refl, key=lambda v: abs(v)))
-        flat = [v for pair in zip(pkt.ranges_mm, refl) for v in pair]
+                                found=max(refl, key=abs))
+        flat = [v for pair in zip(pkt.ranges_mm, refl, strict=False) for v in pair]
         out += struct.pack("<" + "HBxx" * n, *flat)
     else:
         out += struct.pack(f"<{n}H", *pkt.ranges_mm)

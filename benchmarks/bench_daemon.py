@@ -132,7 +132,7 @@ def main() -> None:
         if aria is not None and peer_w:
             print(f"aria_cpu_per_cycle_window: {min(peer_w):.3f} ms (simpleMotionCommands, "
                   f"same windows, range {min(peer_w):.3f}-{max(peer_w):.3f})")
-            ratios = [o / p for o, p in zip(ours_w, peer_w) if p > 0]
+            ratios = [o / p for o, p in zip(ours_w, peer_w, strict=False) if p > 0]
             if ratios:
                 print(f"daemon_ratio_to_aria: {min(ratios):.1f} x (ours / ARIA per window, "
                       f"range {min(ratios):.1f}-{max(ratios):.1f})")

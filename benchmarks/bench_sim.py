@@ -121,7 +121,7 @@ def main() -> None:
             peer = col(f"peer_{what}", 0)
             print(f"amrisim_cpu_per_cycle_{what}: {min(peer):.3f} ms (same windows, range "
                   f"{span(peer)})")
-            ratios = [o / p for o, p in zip(ours, peer) if p > 0]
+            ratios = [o / p for o, p in zip(ours, peer, strict=False) if p > 0]
             if ratios:
                 print(f"sim_ratio_{what}: {min(ratios):.2f} x (ours / AMRISim, per window, "
                       f"range {span(ratios)})")

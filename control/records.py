@@ -81,7 +81,7 @@ class TickRecord:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict in field order (``clamps`` as a list); every field is a
         scalar, so no deep copy (``dataclasses.asdict``) is needed."""
-        d = dict(zip(_TICK_FIELDS, _tick_values(self)))
+        d = dict(zip(_TICK_FIELDS, _tick_values(self), strict=True))
         d["clamps"] = list(self.clamps)
         return d
 

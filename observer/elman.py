@@ -183,7 +183,7 @@ def _flat_views(shapes: tuple[tuple[int, ...], ...]) -> tuple[np.ndarray, list[n
     sizes = [math.prod(sh) for sh in shapes]
     flat = np.zeros(sum(sizes))
     views, pos = [], 0
-    for sh, n in zip(shapes, sizes):
+    for sh, n in zip(shapes, sizes, strict=True):
         views.append(flat[pos : pos + n].reshape(sh))
         pos += n
     return flat, views

@@ -141,7 +141,7 @@ class SimLaser:
     def angles_rad(self) -> npt.NDArray[np.float64]:
         """Reading angles relative to the laser heading, smaller angle first."""
         lo, hi = sorted((self.start_deg, self.end_deg))
-        n = int(math.floor((hi - lo) / self.increment_deg + 1e-9)) + 1
+        n = math.floor((hi - lo) / self.increment_deg + 1e-9) + 1
         return np.radians(lo + self.increment_deg * np.arange(n))
 
     def cast(self, world: World, x_m: float, y_m: float, th_rad: float

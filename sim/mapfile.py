@@ -191,12 +191,12 @@ def _cairn(source: str, lineno: int, rest: str) -> Cairn:
     nums = _numbers(" ".join(tok[1:4]), 3)
     if nums is None:
         raise MapError(source, lineno, expected, repr(rest.strip()))
-    names = (tok[4:7] + ["", "", ""])[:3]
+    names = ([*tok[4:7], "", "", ""])[:3]
     return Cairn(tok[0], nums[0] * _MM, nums[1] * _MM, math.radians(nums[2]), names[0],
                  names[1], names[2], tuple(tok[7:]), lineno)
 
 
-def parse_map(text: str, source: str = "<map>") -> AriaMap:
+def parse_map(text: str, source: str = "<map>") -> AriaMap:  # noqa: C901 - a branch per map section
     """Parse the text of an ARIA map. Raises :class:`MapError` on the first bad line."""
     intro: str | None = None
     section: str | None = None       # None (metadata), "lines" or "points"

@@ -513,10 +513,8 @@ class Server:
 
     def stop(self) -> None:
         self.stop_event.set()
-        try:
+        with contextlib.suppress(OSError):  # pipe full (already woken) or closed
             os.write(self._wake_w, b"x")
-        except OSError:  # pipe full (already woken) or closed
-            pass
 
     def _timeout(self, now: float, quiet: bool) -> float | None:
         """Wall seconds to wait: to the next due time; ``None`` (no limit) when quiet."""
@@ -526,7 +524,7 @@ class Server:
             return None if quiet else self.max_wait_s
         return self._wall_wait(due - now)
 
-    def step(self, wait: bool = True) -> None:
+    def step(self, wait: bool = True) -> None:  # noqa: C901 - the serve loop: inputs, timers, link
         """One loop iteration: wait for input or the next due time, then serve."""
         fw, ep = self.firmware, self.endpoint
         now = self.clock.now()
@@ -548,10 +546,8 @@ class Server:
         if quiet:
             fw.skip_idle(now)  # the idle time up to this wake-up cost no plant ticks
         if self._wake_r in r:
-            try:
+            with contextlib.suppress(OSError):
                 os.read(self._wake_r, 64)
-            except OSError:
-                pass
             r = [fd for fd in r if fd != self._wake_r]
         if isinstance(ep, TcpEndpoint) and not listen_tcp and ep.listener.fileno() in r:
             ep.refuse_pending()
@@ -606,8 +602,6 @@ class Server:
     def close(self) -> None:
         self.endpoint.close()
         for fd in (self._wake_r, self._wake_w):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
         self._wake_r = self._wake_w = -1

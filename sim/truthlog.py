@@ -63,9 +63,9 @@ def truth_snapshot(firmware: Any) -> dict[str, Any]:
             except TypeError:  # a str, tuple, numpy scalar...: value by value
                 plain = False
             if plain:
-                snap.update(zip(names, values))
+                snap.update(zip(names, values, strict=True))
             else:
-                snap.update({k: _plain(v) for k, v in zip(names, values)})
+                snap.update({k: _plain(v) for k, v in zip(names, values, strict=True)})
         elif isinstance(t, dict):
             snap.update({k: _plain(v) for k, v in t.items()})
     snap.update(t_s=firmware.now, motors_enabled=firmware.motors_enabled,

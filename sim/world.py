@@ -361,7 +361,7 @@ class World:
         hc = self.half_cone_rad
         ang = (th_rad + uh[:, None] + np.array([-hc, 0.0, hc])[None, :]).ravel()
         r = self.index.cast(ox, oy, ang, self.max_range_m, (x_m, y_m), reach)
-        best = dict(zip(live, r.reshape(-1, 3).min(axis=1).tolist()))
+        best = dict(zip(live, r.reshape(-1, 3).min(axis=1).tolist(), strict=True))
         return [(u.number, best.get(u.number, self.max_range_m) if not u.placeholder
                  else self.max_range_m) for u in self.sonar]
 

@@ -9,6 +9,7 @@ runs only with ``POWERBOT_PEER_SLOW=1``. Nothing of ARIA is part of this reposit
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -99,7 +100,7 @@ def test_aria_wander_60_s_in_the_map_without_touching_a_wall(tmp_path):
     assert not any(r.get("wall_blocked") for r in rows)
     assert not any(world.body_overlaps_wall(r["x_a_m"], r["y_a_m"], r["phi_rad"]) for r in rows)
     travelled = sum(math.hypot(b["x_a_m"] - a["x_a_m"], b["y_a_m"] - a["y_a_m"])
-                    for a, b in zip(rows, rows[1:]))
+                    for a, b in itertools.pairwise(rows))
     assert travelled > 5.0, "wander did not drive"
 
 

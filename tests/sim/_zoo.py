@@ -632,7 +632,7 @@ class Rebaud:
         self.i = 0
 
     def __call__(self, link: Link, *, drive_s: float = 1.5) -> Result:
-        for attempt in range(1, 6):
+        for attempt in range(1, 6):  # noqa: B007 - read after the loop
             link.reopen(REBAUD_BAUDS[self.i % len(REBAUD_BAUDS)])
             self.i += 1
             ok = True

@@ -134,7 +134,7 @@ def test_laser_packets_decode_to_the_true_ranges(inc_x100, total):
     truth = robot.truth()
     pose = (truth["x_a_m"], truth["y_a_m"], truth["phi_rad"])
     want = _brute_scan(world, pose, cfg, -90.0, inc_x100 / 100.0, total)
-    for got, w in zip(scans[-1], want):
+    for got, w in zip(scans[-1], want, strict=True):
         assert got == pytest.approx(w * 1000.0, abs=0.5 + 1e-6)
     # a real scene, not max range everywhere: the corridor walls are 1-3 m away
     assert min(scans[-1]) < 1500 and sorted(scans[-1])[total // 2] < 20000
@@ -154,7 +154,7 @@ def test_noise_stays_within_its_spread_and_the_basic_packet_carries_odometry():
     want = _brute_scan(world, (truth["x_a_m"], truth["y_a_m"], truth["phi_rad"]), cfg, -90.0,
                        1.0, 181)
     got = _scans(pkts)[-1]
-    err = [g - w * 1000.0 for g, w in zip(got, want) if w < cfg.max_range_m]
+    err = [g - w * 1000.0 for g, w in zip(got, want, strict=True) if w < cfg.max_range_m]
     assert max(abs(e) for e in err) < 50.0                     # 5 sigma
     assert any(abs(e) > 1.0 for e in err)                      # the noise is really there
 

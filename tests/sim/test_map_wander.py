@@ -60,5 +60,5 @@ def test_sonar_wander_60_s_in_the_example_map_without_touching_a_wall():
     assert not any(world.body_overlaps_wall(r["x_a_m"], r["y_a_m"], r["phi_rad"])
                    for r in truth[::5])
     travelled = sum(math.hypot(b["x_a_m"] - a["x_a_m"], b["y_a_m"] - a["y_a_m"])
-                    for a, b in zip(truth[::10], truth[10::10]))
+                    for a, b in zip(truth[::10], truth[10::10], strict=False))
     assert travelled > 8.0, f"the wander hardly moved ({travelled:.1f} m)"

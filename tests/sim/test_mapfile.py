@@ -54,7 +54,8 @@ def test_header_keys_bounds_lines_points_and_cairns():
     assert m.line_max_pos == pytest.approx((4.0, 3.0))
     assert m.resolution_m == pytest.approx(0.05)
     assert m.lines == (Wall(0.0, 0.0, 4.0, 0.0), Wall(4.0, 0.0, 4.0, 3.0))
-    assert [c for p in m.points for c in p] == pytest.approx([-1.0, -0.5, 0.0, 3.0, 4.0005, 1.20025])
+    assert [c for p in m.points for c in p] == pytest.approx(
+        [-1.0, -0.5, 0.0, 3.0, 4.0005, 1.20025])
     assert [c.type for c in m.cairns] == ["Goal", "RobotHome", "ForbiddenLine"]
     home = m.cairns[1]
     assert (home.x_m, home.y_m) == pytest.approx((1.0, 2.0))

@@ -63,7 +63,7 @@ def test_world_queries_match_brute_force_on_a_cluttered_world():
         x, y, th = rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi)
         # sonar: each transducer's three-ray cone against every wall
         c, s = math.cos(th), math.sin(th)
-        for (num, got), unit in zip(world.ranges_m(x, y, th), world.sonar):
+        for (num, got), unit in zip(world.ranges_m(x, y, th), world.sonar, strict=True):
             want = world.max_range_m
             if not unit.placeholder:
                 ox, oy = x + c * unit.x_m - s * unit.y_m, y + s * unit.x_m + c * unit.y_m
