@@ -387,8 +387,8 @@ def last_laser_scan(contents: LogContents
     for i, mm in enumerate(ranges):
         if mm >= 31_900:
             continue
-        a = th + start + i * inc
-        pts.append((lx + mm / 1000.0 * math.cos(a), ly + mm / 1000.0 * math.sin(a)))
+        ang = th + start + i * inc
+        pts.append((lx + mm / 1000.0 * math.cos(ang), ly + mm / 1000.0 * math.sin(ang)))
     return t, (x, y, th), pts
 
 

@@ -420,11 +420,12 @@ def decode_sip(sip_type: int, payload: bytes) -> Sip:
             sonar = tuple(_SONAR_PAIR.iter_unpack(memoryview(payload)[pos:end]))
             pos = end
             rest = n_payload - pos
+            # positional, in field order (the fast path); mypy can't count a *tuple[Any, ...]
             if rest == 0:
-                return Sip(sip_type, *fixed[:-1], sonar)
+                return Sip(sip_type, *fixed[:-1], sonar)  # type: ignore[call-arg]
             k = _TAIL_WHOLE.get(rest)
             if k is not None:
-                return Sip(sip_type, *fixed[:-1], sonar,
+                return Sip(sip_type, *fixed[:-1], sonar,  # type: ignore[call-arg]
                            *_TAIL_STRUCTS[k].unpack_from(payload, pos))
     return _decode_sip_slow(sip_type, payload)
 

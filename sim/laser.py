@@ -84,7 +84,9 @@ class LaserConfig:
         base = cls()
         if params is not None and params.laser is not None:
             base = replace(base, x_m=float(params.laser.x_m), flipped=params.laser.flipped)
-        return replace(base, **overrides) if overrides else base
+        # float values for the float fields; mypy's replace() check also matches them against
+        # the one bool field (flipped), which overrides never set
+        return replace(base, **overrides) if overrides else base  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +144,8 @@ class SimLaser:
         """Reading angles relative to the laser heading, smaller angle first."""
         lo, hi = sorted((self.start_deg, self.end_deg))
         n = math.floor((hi - lo) / self.increment_deg + 1e-9) + 1
-        return np.radians(lo + self.increment_deg * np.arange(n))
+        angles: npt.NDArray[np.float64] = np.radians(lo + self.increment_deg * np.arange(n))
+        return angles
 
     def cast(self, world: World, x_m: float, y_m: float, th_rad: float
              ) -> tuple[tuple[float, float, float], npt.NDArray[np.float64],

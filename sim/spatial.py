@@ -260,4 +260,5 @@ class SegmentGrid:
             u = (qx * dyc - qy * dxc) * inv
             ok = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
         t = np.where(ok, t, np.inf)
-        return t.min(axis=1)
+        nearest: npt.NDArray[np.float64] = t.min(axis=1)
+        return nearest

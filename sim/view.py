@@ -306,29 +306,29 @@ class Renderer:
         self.walls = LineCollection([((w.x0, w.y0), (w.x1, w.y1)) for w in state.walls],
                                     colors="0.2", linewidths=1.2, label="world")
         ax.add_collection(self.walls)
-        anim = {"animated": True}
         self.laser = LineCollection([], colors="tab:red", linewidths=0.4, alpha=0.45,
-                                    label="laser", **anim)
+                                    label="laser", animated=True)
         ax.add_collection(self.laser)
         self.sonar = LineCollection([], colors="tab:green", linewidths=0.9, alpha=0.7,
-                                    label="sonar", **anim)
+                                    label="sonar", animated=True)
         ax.add_collection(self.sonar)
         (self.true_trail,) = ax.plot([], [], "-", color="0.45", lw=1.0, label="true trail",
-                                     **anim)
+                                     animated=True)
         (self.odom_trail,) = ax.plot([], [], ":", color="tab:orange", lw=1.2,
-                                     label="odometry trail", **anim)
-        (self.ref_trail,) = ax.plot([], [], "--", color="k", lw=0.8, label="reference", **anim)
+                                     label="odometry trail", animated=True)
+        (self.ref_trail,) = ax.plot([], [], "--", color="k", lw=0.8, label="reference",
+                                    animated=True)
         (self.body,) = ax.plot([], [], "-", color="tab:blue", lw=1.8, label="true footprint",
-                               **anim)
-        (self.heading,) = ax.plot([], [], "-", color="tab:blue", lw=2.5, **anim)
+                               animated=True)
+        (self.heading,) = ax.plot([], [], "-", color="tab:blue", lw=2.5, animated=True)
         (self.odom,) = ax.plot([], [], "o", color="tab:orange", ms=5, label="odometry pose",
-                               **anim)
-        (self.odom_dir,) = ax.plot([], [], "-", color="tab:orange", lw=1.5, **anim)
+                               animated=True)
+        (self.odom_dir,) = ax.plot([], [], "-", color="tab:orange", lw=1.5, animated=True)
         (self.point,) = ax.plot([], [], "o", color="tab:purple", ms=5, label="controlled P",
-                                **anim)
-        (self.ref,) = ax.plot([], [], "x", color="k", ms=7, label="P reference", **anim)
+                                animated=True)
+        (self.ref,) = ax.plot([], [], "x", color="k", ms=7, label="P reference", animated=True)
         self.clock = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", fontsize=8,
-                             family="monospace", **anim)
+                             family="monospace", animated=True)
         self.dynamic = [self.laser, self.sonar, self.true_trail, self.odom_trail,
                         self.ref_trail, self.body, self.heading, self.odom, self.odom_dir,
                         self.point, self.ref, self.clock]
@@ -381,8 +381,9 @@ class Renderer:
         canvas = self.fig.canvas
         if self._background is None:
             canvas.draw()                     # the static part (animated artists skipped)
-            self._background = canvas.copy_from_bbox(self.fig.bbox)
-        canvas.restore_region(self._background)
+            # Agg canvases (every backend that blits) have these; FigureCanvasBase doesn't
+            self._background = canvas.copy_from_bbox(self.fig.bbox)  # type: ignore[attr-defined]
+        canvas.restore_region(self._background)  # type: ignore[attr-defined]
         for a in self.dynamic:
             self.ax.draw_artist(a)
         canvas.blit(self.fig.bbox)
@@ -410,7 +411,8 @@ class Renderer:
         import matplotlib.image
         import numpy as np
 
-        matplotlib.image.imsave(path, np.asarray(self.fig.canvas.buffer_rgba()),
+        buf = self.fig.canvas.buffer_rgba()  # type: ignore[attr-defined]  # an Agg canvas
+        matplotlib.image.imsave(path, np.asarray(buf),
                                 pil_kwargs={"compress_level": 1})
 
     def show(self) -> None:
