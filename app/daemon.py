@@ -31,13 +31,13 @@ from typing import Any
 
 import structlog
 
+from powerbot.app.config import Config
+from powerbot.app.errors import AppError
+from powerbot.app.fieldlog import FieldLog, TrackStats
 from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.client import LINE_LOAD_WARN
 from powerbot.arcos.constants import Command, PacketType, command_names
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
-from powerbot.app.config import Config
-from powerbot.app.errors import AppError
-from powerbot.app.fieldlog import FieldLog, TrackStats
 from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord

@@ -35,6 +35,7 @@ import math
 from collections import deque
 
 import numpy as np
+
 from powerbot.observer.enn import EnnObserver
 from powerbot.observer.errors import ObserverConfigError
 from powerbot.observer.kinematics import body_finite_difference

@@ -143,6 +143,7 @@ def make_plant(physics: str | Any = "default", *,
 def variant_faults(variants: Iterable[str]) -> list[str]:
     """The link faults (``sim.faults`` specs) the robot variants ask for (``sip-jitter``)."""
     from powerbot.model.robot import PhysicalParams
+
     from .plant import PlantConfig
     from .variants import apply_variants
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 
 import pytest
+
+from benchmarks.robot_variants import run_cell
 from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.control.gains import (
     GainsError,
@@ -17,8 +19,6 @@ from powerbot.control.kanayama import KanayamaGains
 from powerbot.control.latency import DelayIdentifier, LatencyError, ProfileModel
 from powerbot.control.linearizing import LinearizingGains
 from powerbot.control.safety import Limits
-
-from benchmarks.robot_variants import run_cell
 
 ABSOLUTE = {"limits.v_max_m_s": 2.0, "limits.w_max_rad_s": 6.28, "limits.accel_m_s2": 2.0,
             "limits.decel_m_s2": 2.0, "limits.rot_accel_rad_s2": 5.23,

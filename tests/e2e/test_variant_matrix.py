@@ -15,9 +15,9 @@ of them. Runs are 25 s (the line reference ends at 20 s) to keep the matrix unde
 from __future__ import annotations
 
 import pytest
-from powerbot.sim.variants import MATRIX
 
 from benchmarks.robot_variants import REFERENCES, run_cell
+from powerbot.sim.variants import MATRIX
 
 DURATION_S = 25.0
 #: (controller) -> (RMS bound, max bound), m

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from powerbot.app.config import Config
 from powerbot.control.references import seed000_circle, seed000_circle_compact, seed000_line
 from powerbot.experiments.paper import run_paper

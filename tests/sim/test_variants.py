@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+
 from powerbot.model.robot import PhysicalParams
 from powerbot.sim.faults import FaultInjector
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock, make_plant, variant_faults
