@@ -248,7 +248,8 @@ class LatencyCompensator:
                  reference: Reference, limits: Limits,
                  *, period_s: float, mode: str = "auto", fixed_delay_s: float = 0.0,
                  lead_periods: float = 0.5, max_delay_s: float = 0.5,
-                 min_delay_s: float = 0.0, wheel_radius_m: float = 0.135, half_track_m: float = 0.313,
+                 min_delay_s: float = 0.0, wheel_radius_m: float = 0.135,
+                 half_track_m: float = 0.313,
                  on_delay: Callable[[float], None] | None = None,
                  identifier: DelayIdentifier | None = None,
                  timestamps: SipTimestamps | None = None) -> None:

@@ -18,8 +18,8 @@ Spec syntax: ``KIND[:VALUE][@START]`` with times in seconds from the start of th
     estop@4            press the e-stop button at t=4 s (VALUE = hold time, default forever)
     battery-low@2      battery reads low from t=2 s (VALUE = volts, default 0.8 x nominal)
 
-``drop``/``corrupt``/``delay``/``jitter`` accept ``@START`` too (active from START on). Every activation
-and expiry is logged through structlog with its simulated time (event ``fault``).
+``drop``/``corrupt``/``delay``/``jitter`` accept ``@START`` too (active from START on). Every
+activation and expiry is logged through structlog with its simulated time (event ``fault``).
 
 Exceptions: :class:`FaultError` (a ``ValueError``) for a malformed spec.
 """

@@ -29,7 +29,8 @@ ABSOLUTE = {"limits.v_max_m_s": 2.0, "limits.w_max_rad_s": 6.28, "limits.accel_m
 
 def _drive(delay_s: float, T: float = 0.1, n: int = 120) -> DelayIdentifier:
     """Commands that change every tick; the 'robot' moves at R(t - delay) exactly."""
-    lim = Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=0.5, decel_m_s2=0.5, rot_accel_rad_s2=1.0, rot_decel_rad_s2=1.0)
+    lim = Limits(v_max_m_s=1.0, w_max_rad_s=1.0, accel_m_s2=0.5, decel_m_s2=0.5,
+                 rot_accel_rad_s2=1.0, rot_decel_rad_s2=1.0)
     model, truth = ProfileModel(lim), ProfileModel(lim)
     ident = DelayIdentifier(max_delay_s=0.5)
     x = y = th = 0.0
@@ -78,7 +79,9 @@ def test_identifier_rejects_bad_settings():
 # ----------------------------------------------------------------------------- gains
 
 def test_seed_kanayama_on_the_r31_circle_is_too_fast_for_the_rotational_acceleration():
-    lim = Limits(v_max_m_s=2.0, w_max_rad_s=6.28, accel_m_s2=2.0, decel_m_s2=2.0, rot_accel_top_rad_s2=5.23, rot_accel_rad_s2=5.23, rot_decel_rad_s2=5.23, accel_top_m_s2=2.0)
+    lim = Limits(v_max_m_s=2.0, w_max_rad_s=6.28, accel_m_s2=2.0, decel_m_s2=2.0,
+                 rot_accel_top_rad_s2=5.23, rot_accel_rad_s2=5.23, rot_decel_rad_s2=5.23,
+                 accel_top_m_s2=2.0)
     c = check_gains(KanayamaGains(), lim, period_s=0.1, v_ref_m_s=1.0)
     assert not c.ok
     assert c.bandwidth_rad_s == pytest.approx(math.sqrt(30.0), rel=1e-9)   # v_r sqrt(K_y)
@@ -95,7 +98,8 @@ def test_seed_kanayama_on_the_r31_circle_is_too_fast_for_the_rotational_accelera
 def test_scaling_keeps_the_ratios():
     g = scale_gains(KanayamaGains(), 0.5)
     assert (g.k_x, g.k_y, g.k_theta) == pytest.approx((0.135, 7.5, 3.0))
-    lim = Limits(rot_accel_top_rad_s2=5.23, rot_accel_rad_s2=5.23, rot_decel_rad_s2=5.23, v_max_m_s=2.0)
+    lim = Limits(rot_accel_top_rad_s2=5.23, rot_accel_rad_s2=5.23, rot_decel_rad_s2=5.23,
+                 v_max_m_s=2.0)
     c0 = check_gains(KanayamaGains(), lim, period_s=0.1, v_ref_m_s=1.0)
     c1 = check_gains(scale_gains(KanayamaGains(), c0.scale), lim, period_s=0.1, v_ref_m_s=1.0)
     assert c1.ok and c1.zeta == pytest.approx(c0.zeta)
