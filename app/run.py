@@ -246,7 +246,8 @@ def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
     kind = cfg.run.velocity_source
 
     def make(client: Any) -> Any:
-        from powerbot.control.loop import DEFAULT_SIP_CYCLE_S, sip_cycle_from_config
+        from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
+        from powerbot.control.loop import sip_cycle_from_config
 
         # estimators take the SIPs on the robot's SIP grid (control.velocity.SipTimestamps)
         cycle = sip_cycle_from_config(getattr(client, "config", None)) or DEFAULT_SIP_CYCLE_S

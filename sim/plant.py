@@ -971,20 +971,21 @@ class Plant:
         s0 = (x0[0], x0[1], x0[2], x0[3], x0[4], w_r, w_l)
         deriv = self.model.derivative
         h = self.config.physics_dt_s
-        state = s0
+        state: tuple[float, ...] = s0
         for _ in range(self._nsub):
             def f(x: tuple[float, ...]) -> tuple[float, ...]:
                 d = deriv((*x[:5], w_r, w_l), (0.0, 0.0))
                 return (d[0], d[1], d[2], d[3], d[4], 0.0, 0.0)
             k1 = f(state)
-            k2 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k1)))
-            k3 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k2)))
-            k4 = f(tuple(a + h * b for a, b in zip(state, k3)))
+            k2 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k1, strict=True)))
+            k3 = f(tuple(a + 0.5 * h * b for a, b in zip(state, k2, strict=True)))
+            k4 = f(tuple(a + h * b for a, b in zip(state, k3, strict=True)))
             state = tuple(a + h / 6 * (p + 2 * q + 2 * r + w)
-                          for a, p, q, r, w in zip(state, k1, k2, k3, k4))
+                          for a, p, q, r, w in zip(state, k1, k2, k3, k4, strict=True))
+        end: State = (state[0], state[1], state[2], state[3], state[4], state[5], state[6])
         if self._overlaps is not None:
-            state = self._collide(state)
-        self._state = state  # type: ignore[assignment]
+            end = self._collide(end)
+        self._state = end
         self._ticks += 1
         self._sense(dt)
 
