@@ -18,7 +18,7 @@ from powerbot.arcos.packets import Sip, encode_sip
 from powerbot.arcos.units import OdometryUnwrapper, sip_to_state
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from tests.arcos.scripted_peer import (  # noqa: E402 - test helpers, not library code
+from tests.arcos.scripted_peer import (
     FakeClock,
     PeerRunner,
     PeerScript,
@@ -118,10 +118,9 @@ def bench_keepalive_gap() -> None:
     master, slave = os.openpty()
     peer = ScriptedPeer()
     try:
-        with PeerRunner(peer, fd=master):
-            with ArcosClient.open(os.ttyname(slave)) as c:
-                for _ in c.stream(3.0):
-                    pass
+        with PeerRunner(peer, fd=master), ArcosClient.open(os.ttyname(slave)) as c:
+            for _ in c.stream(3.0):
+                pass
         times = [t for t, _ in peer.received]
         t_conn = next(t for t, p in peer.received if p.type == 62)  # BATTERYINFO: connected
         idle = [t for t in times if t >= t_conn]

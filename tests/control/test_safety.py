@@ -166,10 +166,10 @@ def test_rate_limit_boundaries(prev, target, dt, out, clamps):
 
 def test_limits_for_starts_from_the_robot_and_warns_only_about_a_robot():
     # a robot unlike the Limits defaults (TransVelTop 1500, accel 0.5 / decel 0.4)
+    from powerbot.app.config import LimitsConfig
     from powerbot.arcos.limits import compute_limits
     from powerbot.arcos.packets import ConfigPacket
     from powerbot.arcos.params import load_robot_params
-    from powerbot.app.config import LimitsConfig
     from powerbot.control.safety import limits_for
 
     cfg = ConfigPacket(trans_vel_top=1500, rot_vel_top=360, trans_accel_top=1000,

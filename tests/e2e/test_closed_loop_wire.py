@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import pytest
 
+from powerbot.arcos.limits import Limits
 from powerbot.control.kanayama import KanayamaController
 from powerbot.control.linearizing import LinearizingController
 from powerbot.control.loop import ControlLoop
@@ -33,7 +34,6 @@ from powerbot.control.references import (
     seed000_circle_compact,
     seed000_line,
 )
-from powerbot.arcos.limits import Limits
 from powerbot.control.velocity import make_velocity_source
 from powerbot.model.robot import preset
 

@@ -7,13 +7,14 @@ from __future__ import annotations
 import threading
 
 import pytest
+from structlog.testing import capture_logs
+
 from powerbot.arcos.client import LINE_LOAD_WARN, ArcosClient
 from powerbot.arcos.units import line_load
 from powerbot.sim.faults import FaultInjector
 from powerbot.sim.firmware import Firmware, FirmwareConfig
 from powerbot.sim.lockstep import make_plant
 from powerbot.sim.serve import PtyEndpoint, Server
-from structlog.testing import capture_logs
 
 from ..support import lockstep_session
 
