@@ -6,6 +6,8 @@ Run: ``.venv/bin/python -m benchmarks client``.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import os
 import socket
 import sys
@@ -95,10 +97,8 @@ def bench_real_handshakes() -> None:
 
         def cleanup() -> None:
             for fd in (master, slave):
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         return os.ttyname(slave), runner, cleanup
 
     def tcp():
@@ -124,15 +124,13 @@ def bench_keepalive_gap() -> None:
         times = [t for t, _ in peer.received]
         t_conn = next(t for t, p in peer.received if p.type == 62)  # BATTERYINFO: connected
         idle = [t for t in times if t >= t_conn]
-        gap = max(b - a for a, b in zip(idle, idle[1:]))
+        gap = max(b - a for a, b in itertools.pairwise(idle))
         print(f"keepalive_max_gap_pty: {gap * 1000:.0f} ms (idle client over 3 s; firmware "
               f"watchdog 2000 ms, target < 500 ms)")
     finally:
         for fd in (master, slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
 
 def main() -> None:

@@ -34,7 +34,7 @@ sys.meta_path.insert(0, _BareProjectNames())
 if str(ROOT) not in sys.path:  # benchmarks/ is a top-level directory, not an installed package
     sys.path.insert(0, str(ROOT))
 
-from .support import close_fds, open_pty
+from .support import close_fds, open_pty  # noqa: E402 - after the finder and sys.path set-up
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ fixture in ``tests/conftest.py`` wraps :func:`open_pty`.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -33,10 +34,8 @@ def close_fds(*fds: int | None) -> None:
     for fd in fds:
         if fd is None:
             continue
-        try:
+        with contextlib.suppress(OSError):
             os.close(fd)
-        except OSError:
-            pass
 
 
 def powerbot(*args: object, cwd: str | os.PathLike[str] | None = None, timeout: float = 60,

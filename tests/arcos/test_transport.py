@@ -165,7 +165,7 @@ def test_bare_host_port_gets_a_tcp_hint(url):
 
 def test_missing_device_is_a_clear_error(tmp_path):
     path = str(tmp_path / "ttyNOPE0")
-    with pytest.raises(TransportError, match="no such device .*ttyNOPE0"):
+    with pytest.raises(TransportError, match=r"no such device .*ttyNOPE0"):
         open_transport(path)
 
 

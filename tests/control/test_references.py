@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -140,10 +141,10 @@ def test_waypoints_rejects_bad_input(pts, msg):
 def _proper_polyline(pts: list[tuple[float, float]]) -> bool:
     """No two consecutive points coincide and the path never exactly reverses (the inputs
     the constructor rejects, tested above), with a margin from both rules' thresholds."""
-    for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+    for (x0, y0), (x1, y1) in itertools.pairwise(pts):
         if math.hypot(x1 - x0, y1 - y0) <= 1e-6:
             return False
-    for a, b, c in zip(pts, pts[1:], pts[2:]):
+    for a, b, c in zip(pts, pts[1:], pts[2:], strict=False):
         h0 = math.atan2(b[1] - a[1], b[0] - a[0])
         h1 = math.atan2(c[1] - b[1], c[0] - b[0])
         turn = math.atan2(math.sin(h1 - h0), math.cos(h1 - h0))

@@ -89,6 +89,7 @@ def test_log_without_handshake_is_refused(tmp_path):
 
 # ------------------------------------------------------------------ end to end
 
+import itertools  # noqa: E402
 import json  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
@@ -146,7 +147,7 @@ def test_replay_as_robot_on_a_pty_serves_probe_twice(recorded, tmp_path):
             # the recorded SIPs, in order (probe prints those after its handshake)
             start = logged.index(poses[-1]) - len(poses) + 1
             assert 0 <= start <= 5 and poses == logged[start:start + len(poses)]
-            dts = [b["t_s"] - a["t_s"] for a, b in zip(sips, sips[1:])]
+            dts = [b["t_s"] - a["t_s"] for a, b in itertools.pairwise(sips)]
             assert all(0.05 < dt < 0.2 for dt in dts)  # with their original timing
     finally:
         proc.send_signal(signal.SIGTERM)
