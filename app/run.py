@@ -411,6 +411,7 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
                 client.close()
             raise
         return client
+    # the simulated robot rides on the connector for the callers that drive it directly
     connect.robot = robot  # type: ignore[attr-defined]
     return clock, connect
 

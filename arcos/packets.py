@@ -447,6 +447,7 @@ def _decode_sip_slow(sip_type: int, payload: bytes) -> Sip:
             break
         for name, kind in group:
             values[name] = r.num(kind)
+    # built field by field from the layout, so each value has its field's type
     return Sip(**values)  # type: ignore[arg-type]
 
 
@@ -493,6 +494,7 @@ def decode_config(payload: bytes) -> ConfigPacket:
         if r.remaining() <= 0:
             break
         values[name] = r.string() if kind == "str" else r.num(kind)
+    # built field by field from CONFIG_LAYOUT, so each value has its field's type
     return ConfigPacket(**values)  # type: ignore[arg-type]
 
 

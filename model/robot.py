@@ -317,6 +317,7 @@ def _parallel_axis(inertia: np.ndarray, m: float, offset: Iterable[float]) -> np
 
 
 def _tensor(a: np.ndarray) -> Tensor:
+    # a is 3×3 (an inertia tensor): three rows of three
     return tuple(tuple(float(x) for x in row) for row in a)  # type: ignore[return-value]
 
 

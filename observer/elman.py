@@ -448,6 +448,7 @@ class ElmanNetwork:
         for name in _PARAM_NAMES:
             arrays[name] = getattr(self, name).copy()
             arrays["momentum_" + name] = getattr(self, "_d" + name).copy()
+        # numpy's stub also matches **arrays against the bool allow_pickle keyword
         np.savez(path, **arrays)  # type: ignore[arg-type]
 
     @classmethod

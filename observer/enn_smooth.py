@@ -82,6 +82,7 @@ class SmoothedEnnObserver(EnnObserver):
         self._buf: deque[tuple[float, float, float, float]] = deque()
         self._th_unwrapped = 0.0
         self.last_rate_factor = 1.0
+        # **kw: EnnObserver's own keyword arguments, which it checks itself
         super().__init__(wheel_radius_m, half_track_m, learning_rate=learning_rate,
                          **kw)  # type: ignore[arg-type]
 

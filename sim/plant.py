@@ -708,7 +708,7 @@ class Plant:
         if on and not self._blocked[i]:
             s = list(self._state)
             s[5 + i] = 0.0
-            self._state = tuple(s)  # type: ignore[assignment]
+            self._state = tuple(s)  # type: ignore[assignment]  # the 7 floats, one rate zeroed
         self._blocked[i] = bool(on)
         log.info("wheel_blocked", side=side, on=bool(on), t_s=round(self.time_s, 4))
 

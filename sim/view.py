@@ -115,7 +115,7 @@ class Follower:
 def _num(rec: dict[str, Any], *keys: str) -> tuple[float, ...] | None:
     vals = [rec.get(k) for k in keys]
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
-        return tuple(float(v) for v in vals)  # type: ignore[arg-type]
+        return tuple(float(v) for v in vals)  # type: ignore[arg-type]  # all numbers (above)
     return None
 
 
