@@ -418,7 +418,7 @@ def run(args: argparse.Namespace) -> int:
         stem = log.name.removesuffix(".jsonl")
         out = log.with_name(stem + "_report")
     try:
-        import matplotlib  # noqa: F401
+        import matplotlib  # noqa: F401 - is the report extra installed?
     except ImportError:
         print("powerbot report: matplotlib is not installed; it is the optional 'report' "
               "extra: pip install 'powerbot[report]'", file=sys.stderr)

@@ -210,7 +210,7 @@ class _OdometryStart:
 def main() -> None:
     try:
         import powerbot.arcos.client
-        import powerbot.sim.serve  # noqa: F401
+        import powerbot.sim.serve  # noqa: F401 - are they in this build?
     except ImportError as exc:
         print(f"loop: skipped ({exc}): needs arcos.client and sim.serve")
         return

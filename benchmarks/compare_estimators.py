@@ -261,7 +261,7 @@ def _wire_rows() -> tuple[list[str], str]:
     try:
         import powerbot.arcos.client
         import powerbot.control.loop
-        import powerbot.sim.lockstep  # noqa: F401
+        import powerbot.sim.lockstep  # noqa: F401 - are they in this build?
     except ImportError as exc:
         return [], f"not available in this build ({exc})"
     period = 0.1

@@ -471,7 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(f"--{name.replace('_', '-')}: expected a positive number of seconds, "
                      f"found {getattr(args, name)}")
     try:
-        import matplotlib  # noqa: F401
+        import matplotlib  # noqa: F401 - is the report extra installed?
     except ImportError:
         print("paper_figures: matplotlib is not installed; it is the optional 'report' extra",
               file=sys.stderr)

@@ -54,11 +54,11 @@ def _isolate_structlog_config():
 
 # Property tests are deterministic in CI and locally: a fixed derandomized search, so a red
 # run is reproducible. Explore more with HYPOTHESIS_PROFILE=explore.
-from hypothesis import settings  # noqa: E402
+from hypothesis import settings  # noqa: E402 - kept with the profiles it loads
 
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 settings.register_profile("explore", max_examples=2000, deadline=None)
-import os  # noqa: E402
+import os  # noqa: E402 - kept with the profiles it loads
 
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 

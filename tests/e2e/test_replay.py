@@ -3,6 +3,11 @@
 
 from __future__ import annotations
 
+import itertools
+import json
+import signal
+import subprocess
+
 import pytest
 
 from powerbot.app.fieldlog import FieldLog, read_log
@@ -18,6 +23,9 @@ from powerbot.arcos.packets import (
     encode_sip,
     encode_sync_reply,
 )
+
+from ..support import PY
+from ..support import powerbot as _powerbot
 
 
 def _synthetic_log(path, n_sips=20):
@@ -88,14 +96,6 @@ def test_log_without_handshake_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ end to end
-
-import itertools  # noqa: E402
-import json  # noqa: E402
-import signal  # noqa: E402
-import subprocess  # noqa: E402
-
-from ..support import PY  # noqa: E402
-from ..support import powerbot as _powerbot  # noqa: E402
 
 
 @pytest.fixture(scope="module")
