@@ -22,9 +22,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from powerbot.app.errors import AppError
 from powerbot.arcos.datafiles import find_data_file
 from powerbot.arcos.errors import DataFileError
-from powerbot.app.errors import AppError
 from powerbot.control.strictyaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, StrictYamlError
 from powerbot.control.strictyaml import load_yaml_file as _strict_load
 

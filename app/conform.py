@@ -22,6 +22,8 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import TextIO
 
+from powerbot.app.daemon import command_name, packet_type_name
+from powerbot.app.fieldlog import FieldLog, FieldLogError
 from powerbot.arcos.clock import MonotonicClock
 from powerbot.arcos.conform import CHECKS, CheckResult, Result, Summary, summarize
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
@@ -29,8 +31,6 @@ from powerbot.arcos.conform.bench import Bench, WireRecord
 from powerbot.arcos.conform.core import ConformError, select
 from powerbot.arcos.errors import ConnectError, TransportError
 from powerbot.arcos.transport import Transport, open_transport, validate_url
-from powerbot.app.daemon import command_name, packet_type_name
-from powerbot.app.fieldlog import FieldLog, FieldLogError
 
 HELP = "run the ARCOS conformance suite against a robot or simulator (docs/conform.md)"
 

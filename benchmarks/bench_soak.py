@@ -37,8 +37,8 @@ def soak(duration_s: float = SOAK_S) -> dict[str, float]:
 
     from powerbot.app.config import load_config
     from powerbot.app.daemon import Daemon
-    from powerbot.control.references import seed000_circle_compact
     from powerbot.app.run import controller_factory, lockstep_connector, velocity_source_factory
+    from powerbot.control.references import seed000_circle_compact
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(40))
     cfg = load_config(None, {"sim.lockstep": True, "run.duration_s": duration_s})

@@ -58,9 +58,8 @@ from typing import Any
 
 import structlog
 
-from powerbot.sim.errors import SimError
-
 from powerbot.arcos.constants import Command
+from powerbot.sim.errors import SimError
 
 from .faults import FaultInjector
 from .firmware import Firmware
