@@ -61,7 +61,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list", action="store_true", help="list the checks and exit")
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot conform`, in order
     out: TextIO = sys.stdout
     err: TextIO = sys.stderr
     if args.list:

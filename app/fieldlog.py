@@ -17,6 +17,7 @@ Imports: stdlib and structlog only.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -270,10 +271,8 @@ class FieldLog:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            try:
+            with contextlib.suppress(OSError):
                 self._sink.fsync()
-            except OSError:
-                pass
             try:
                 self._sink.close()
             except OSError as exc:  # the flush of a full disk

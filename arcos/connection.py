@@ -493,7 +493,7 @@ class Connection:
     def _decode(self, pkt: Packet) -> ServerPacket:
         return decode_packet(pkt)
 
-    def _on_packet(self, out: list[Event], pkt: Packet, now: float) -> None:
+    def _on_packet(self, out: list[Event], pkt: Packet, now: float) -> None:  # noqa: C901 - by packet type and state
         st = self.state
         decoded = self._decode(pkt)
         out.append(PacketReceived(pkt, decoded, now))  # every valid packet, for logging hooks

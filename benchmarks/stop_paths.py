@@ -15,6 +15,7 @@ or TCP, and map times with the session's ``truth_t0_s`` (or the simulator's read
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -127,10 +128,8 @@ def _cli(*args: str) -> list[str]:
 def _truth_file(p: pathlib.Path) -> list[dict[str, Any]]:
     out = []
     for line in p.read_text().splitlines():
-        try:
+        with contextlib.suppress(ValueError):
             out.append(json.loads(line))
-        except ValueError:
-            pass
     return out
 
 
@@ -213,7 +212,7 @@ def main() -> None:
                       ("divergence (R 31 m circle)", {"trajectory": "seed000-circle",
                                                       "duration": 40.0})):
         out, recs, snaps = lockstep(tmp, **kw)  # type: ignore[arg-type]
-        t = [r for r in recs if r.get("event") == "fault"][0]["t"]
+        t = next(r for r in recs if r.get("event") == "fault")["t"]
         how = "lockstep, from the fault record"
         if event.startswith("e-stop"):  # the robot brakes itself before the SIP says so
             t, how = 5.0, "lockstep, from the press"
@@ -242,7 +241,7 @@ def main() -> None:
         t, _ = _child_event(c)
         row(event, "real time, pty", _rest(snaps, t), _speed(snaps, t), _motors(snaps[-1]), code)
     code, c, snaps = realtime_child(tmp, "stall-rt", faults=("stall-right@3",), duration=8.0)
-    f = [r for r in c.of("fault") if r["kind"] == "stall"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "stall")
     t = f["t"] - c.session["truth_t0_s"]
     row("wheel stall (right)", "real time, pty", _rest(snaps, t), _speed(snaps, t),
         _motors(snaps[-1]), code)

@@ -296,7 +296,7 @@ class ControlLoop:
         return max(t0, now)  # no fresh SIP (or slow to see it): start now
 
     # ------------------------------------------------------------------ run
-    def run(self, duration_s: float | None = None,
+    def run(self, duration_s: float | None = None,  # noqa: C901 - every exit path of the loop
             should_stop: Callable[[], bool] = _never) -> LoopSummary:
         """Run ticks until the reference ends, ``duration_s`` passes or ``should_stop()``.
 

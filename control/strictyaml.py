@@ -57,7 +57,8 @@ def read_yaml_text(p: pathlib.Path, src: str) -> str:
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
-        raise StrictYamlError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
+        raise StrictYamlError(src, "<file>", "a readable YAML file",
+                              exc.strerror or str(exc)) from exc
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
@@ -77,7 +78,8 @@ def read_yaml_text(p: pathlib.Path, src: str) -> str:
             raise StrictYamlError(src, "<file>", f"at most {MAX_YAML_BYTES} bytes",
                               "a file that keeps growing")
     except OSError as exc:
-        raise StrictYamlError(src, "<file>", "a readable YAML file", exc.strerror or str(exc)) from exc
+        raise StrictYamlError(src, "<file>", "a readable YAML file",
+                              exc.strerror or str(exc)) from exc
     finally:
         os.close(fd)
     raw = b"".join(chunks)

@@ -39,6 +39,7 @@ Exceptions: :class:`ServeError` (an ``OSError``) when the pty or socket cannot b
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import errno
@@ -334,19 +335,15 @@ class PtyEndpoint:
         old, old_fds = self.path, (self.slave, self.master)
         self._open()               # the new device first, so it never reuses the old number
         for fd in old_fds:
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
         log.warning("pty_hangup", old=old, new=self.path, link=self.link)
 
     def _close_fds(self) -> None:
         for fd in (self.slave, self.master):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self.master = self.slave = -1
 
     def close(self) -> None:
@@ -463,10 +460,8 @@ class TcpEndpoint:
             return
         if reset:
             self.client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-        try:
+        with contextlib.suppress(OSError):
             self.client.close()
-        except OSError:
-            pass
         self.client = None
 
     def hangup(self) -> None:
@@ -538,7 +533,7 @@ class Server:
         elif isinstance(ep, PtyEndpoint) and ep.openers.fd >= 0:
             fds.append(ep.openers.fd)
         try:
-            r, _, _ = select.select(fds + [self._wake_r], [], [], timeout)
+            r, _, _ = select.select([*fds, self._wake_r], [], [], timeout)
         except (OSError, ValueError):
             r = []
         now = self.clock.now()

@@ -60,7 +60,7 @@ def test_only_regular_files_are_read(tmp_path):
     fifo = tmp_path / "c.fifo"
     os.mkfifo(fifo)
     t0 = time.monotonic()
-    with pytest.raises(ConfigError, match="regular file.*FIFO"):
+    with pytest.raises(ConfigError, match=r"regular file.*FIFO"):
         load_config(fifo)
     assert time.monotonic() - t0 < 1.0                  # no hang waiting for a writer
     with pytest.raises(ConfigError, match="directory"):

@@ -77,9 +77,9 @@ def test_battery_thresholds_and_their_cross_check():
     assert battery_thresholds(SafetyConfig(), None) == (None, None)
     assert battery_thresholds(SafetyConfig(battery_stop_v=11.0), None) == (None, 11.0)
     assert battery_thresholds(SafetyConfig(battery_warn_v=12.0), 20.4) == (12.0, 0.95 * 12.0)
-    with pytest.raises(ConfigError, match="safety.battery_stop_v"):
+    with pytest.raises(ConfigError, match=r"safety\.battery_stop_v"):
         config_from_mapping({"safety": {"battery_warn_v": 12.0, "battery_stop_v": 12.5}})
-    with pytest.raises(ConfigError, match="safety.policy"):
+    with pytest.raises(ConfigError, match=r"safety\.policy"):
         config_from_mapping({"safety": {"policy": "ignore"}})
 
 

@@ -9,6 +9,7 @@ time over a pty, against the child ``powerbot sim``."""
 from __future__ import annotations
 
 import errno
+import itertools
 import json
 import math
 import os
@@ -138,7 +139,7 @@ def test_wall_contact_stops_the_run(tmp_path):
 def test_a_stalled_wheel_stops_the_run(tmp_path, side):
     out, c, snaps, robot = run_lockstep(tmp_path, faults=[f"stall-{side}@5"])
     assert out.code == EXIT_SAFETY
-    f = [r for r in c.of("fault") if r["kind"] == "stall"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "stall")
     assert f[f"stall_{side}"] is True and f"{side} wheel" in f["message"]
     assert 5.0 < f["t"] < 5.6                         # seen within a few SIPs of the stall
     assert_stopped(c, snaps, robot, "stall")
@@ -147,7 +148,7 @@ def test_a_stalled_wheel_stops_the_run(tmp_path, side):
 def test_the_robots_estop_stops_the_run_and_nothing_re_enables(tmp_path):
     out, c, snaps, robot = run_lockstep(tmp_path, faults=["estop@5"])
     assert out.code == EXIT_SAFETY
-    f = [r for r in c.of("fault") if r["kind"] == "estop"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "estop")
     assert f["estop"] is True
     # the simulated e-stop brakes at the torque limit, then cuts motor power below the
     # plant's at-rest speed, and the robot creeps on at < 15 mm/s (sim.firmware, not the daemon)
@@ -166,7 +167,7 @@ def test_battery_low_warns_then_a_lower_level_stops(tmp_path):
     # the default battery-low fault (0.8 x 24 V = 19.2 V) is below the stop level
     out, c, snaps, robot = run_lockstep(tmp_path, faults=["battery-low@3"])
     assert out.code == EXIT_SAFETY
-    f = [r for r in c.of("fault") if r["kind"] == "battery"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "battery")
     assert f["battery_v"] == pytest.approx(19.2) and 4.0 <= f["t"] < 4.3  # 1 s debounce
     assert_stopped(c, snaps, robot, "battery")
 
@@ -182,7 +183,7 @@ def test_divergence_stops_the_run(tmp_path):
     more than a metre: the guard stops it."""
     out, c, snaps, robot = run_lockstep(tmp_path, trajectory="seed000-circle", duration=40.0)
     assert out.code == EXIT_SAFETY
-    f = [r for r in c.of("fault") if r["kind"] == "divergence"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "divergence")
     assert f["e_track_m"] > 0.5
     ticks = c.of("tick")
     over = [r["t"] for r in ticks if r["e_track"] > 0.5]
@@ -245,7 +246,7 @@ def test_realtime_stall_over_a_pty(tmp_path):
     assert "safety stop (stall)" in p.stderr
     c = read_log(tmp_path / "rt.jsonl")
     assert validate_log(c) == []
-    f = [r for r in c.of("fault") if r["kind"] == "stall"][0]
+    f = next(r for r in c.of("fault") if r["kind"] == "stall")
     t0 = c.session["truth_t0_s"]
     snaps = [json.loads(line) for line in (tmp_path / "rt.truth.jsonl").read_text().splitlines()]
     t_fault = f["t"] - t0
@@ -337,7 +338,7 @@ def test_log_on_a_full_64k_tmpfs_over_the_cli(tmp_path):
 def _motor_offs(snaps, t_from):
     """(t, |v|, |w|) at every truth sample where the motors went from on to off."""
     out = []
-    for a, b in zip(snaps, snaps[1:]):
+    for a, b in itertools.pairwise(snaps):
         if b["t_s"] >= t_from and a["motors_enabled"] and not b["motors_enabled"]:
             out.append((b["t_s"], abs(a["v_m_s"]), abs(a["w_rad_s"])))
     return out

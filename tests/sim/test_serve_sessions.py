@@ -7,6 +7,7 @@ a process that opens the slave, writes the same and closes it."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import threading
@@ -46,10 +47,9 @@ def _rogue_pty(path):
 
 def _rogue_tcp(port):
     s = socket.create_connection(("127.0.0.1", port))
-    try:
+    # refused (reset) before it could write: as intended
+    with contextlib.suppress(ConnectionResetError):
         s.sendall(ROGUE)
-    except ConnectionResetError:     # refused (reset) before it could write: as intended
-        pass
     s.close()
 
 
