@@ -368,7 +368,9 @@ class ControlLoop:
                     reason = "fault"
                     break
                 if sup is not None and self.last_record is not None:
-                    self.trip = sup.track(state, self.clock.now(), self.last_record.e_track)
+                    # reachable: _tick sets last_record (mypy keeps run()'s reset narrowing)
+                    self.trip = sup.track(  # type: ignore[unreachable]
+                        state, self.clock.now(), self.last_record.e_track)
                     if self.trip is not None:
                         reason = "safety"
                         break

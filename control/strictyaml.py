@@ -100,16 +100,17 @@ class _StrictLoader(yaml.SafeLoader):
 
     def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
-            ev = self.peek_event()
+            ev = self.peek_event()  # type: ignore[no-untyped-call]  # unannotated in the stub
             raise _YamlRefusal("no aliases (*name)",
                                f"an alias *{ev.anchor} at line {ev.start_mark.line + 1}")
         self._depth += 1
         try:
             if self._depth > MAX_YAML_DEPTH:
-                mark = self.peek_event().start_mark
+                mark = self.peek_event().start_mark  # type: ignore[no-untyped-call]  # as above
                 raise _YamlRefusal(f"nesting at most {MAX_YAML_DEPTH} levels deep",
                                    f"deeper nesting at line {mark.line + 1}")
-            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+            # PyYAML passes a key node, an int or None as index; its stub says int
+            return super().compose_node(parent, index)  # type: ignore[arg-type]
         finally:
             self._depth -= 1
 
