@@ -27,7 +27,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, overload
 
 import structlog
 
@@ -38,6 +38,7 @@ from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.client import LINE_LOAD_WARN
 from powerbot.arcos.constants import Command, PacketType, command_names
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
+from powerbot.arcos.units import RobotState
 from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import ControlLoop, LoopError
 from powerbot.control.records import TickRecord
@@ -77,7 +78,7 @@ class DaemonError(AppError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
 
-def _at_rest(st: Any) -> bool:
+def _at_rest(st: RobotState) -> bool:
     return abs(st.v_m_s) < _REST_V_M_S and abs(st.w_rad_s) < _REST_W_RAD_S
 
 
@@ -929,6 +930,11 @@ class Daemon:
                         "robot stopped")
             return Outcome(EXIT_ERROR, "error", "non-finite command")
         return Outcome(EXIT_ERROR, "error", f"loop ended: {reason}")
+
+    @overload
+    def _safety_outcome(self, trip: Trip, *, hold: Literal[False]) -> Outcome: ...
+    @overload
+    def _safety_outcome(self, trip: Trip, *, hold: bool) -> Outcome | None: ...
 
     def _safety_outcome(self, trip: Trip, *, hold: bool) -> Outcome | None:
         """Record a trip as a ``fault``; ``None`` (and ``self._held``) to hold, else the
