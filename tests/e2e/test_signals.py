@@ -103,7 +103,13 @@ def _assert_stopped_after(sim, t_signal_mono, decel_s):
     assert before and max(abs(r["w_r_rad_s"]) for r in before) > 0.5  # it was driving
     t_stop = t_sig + HANDLING_S + decel_s
     after = [r for r in truth if "w_r_rad_s" in r and r["t_s"] >= t_stop]
-    assert len(after) >= 10, "truth log does not reach past the deceleration time"
+    if len(after) < 10:
+        # the simulator stops ticking (and writing truth) once nothing is connected and the
+        # robot rests with its motors off (issue 14): then its last records are the rest it
+        # came to, and they must lie past the signal
+        wheels = [r for r in truth if "w_r_rad_s" in r]
+        assert wheels[-1]["t_s"] > t_sig + HANDLING_S, "truth log ends before the stop"
+        after = wheels[-10:]
     worst = max(max(abs(r["w_r_rad_s"]), abs(r["w_l_rad_s"])) for r in after)
     assert worst < STOPPED_RAD_S, f"wheels at {worst:.3f} rad/s {t_stop - t_sig:.2f} s after"
     return truth
