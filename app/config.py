@@ -109,7 +109,7 @@ class ReconnectConfig:
 class RunConfig:
     """What the daemon runs."""
 
-    trajectory: str = "seed000-circle"
+    trajectory: str = "seed000-circle-compact"
     controller: str = field(default="linearizing", metadata=_rng(choices=CONTROLLERS))
     velocity_source: str = field(default="enn-sg", metadata=_rng(choices=VELOCITY_SOURCES))
     duration_s: float | None = field(default=None, metadata=_rng(0.0, 86400.0, lo_open=True))

@@ -21,7 +21,7 @@ reconnect:
   backoff_max_s: 8.0         # the wait doubles per failure, capped here
 
 run:
-  trajectory: seed000-circle # a preset name (any etc/trajectories/ file; `powerbot run --help` lists them) or FILE.yaml
+  trajectory: seed000-circle-compact # a preset name (any etc/trajectories/ file; `powerbot run --help` lists them) or FILE.yaml
   controller: linearizing    # linearizing | kanayama
   velocity_source: enn-sg    # enn-sg | enn | kalman | finite-difference | sip; enn-sg is
                              # seed 000's ENN with a Savitzky-Golay teacher (model.md §7.5

@@ -33,7 +33,7 @@ def test_run_help_lists_choices_defaults_and_presets(capsys: pytest.CaptureFixtu
     for name in (*CONTROLLERS, *VELOCITY_SOURCES):
         assert name in out
     assert "linearizing as shipped" in out and "enn-sg as shipped" in out
-    assert "seed000-circle as shipped" in out
+    assert "seed000-circle-compact as shipped" in out
     presets = out.split("presets:", 1)[1]
     for name in PRESET_FILES:
         assert name in presets, name

@@ -98,7 +98,7 @@ def test_overrides_apply_and_are_validated(tmp_path):
     cfg = load_config(p, {"run.duration_s": 7.5, "log.path": "x.jsonl", "run.trajectory": None})
     assert cfg.run.controller == "kanayama"  # from the file
     assert cfg.run.duration_s == 7.5          # flag beats file
-    assert cfg.run.trajectory == "seed000-circle"  # None = flag not given
+    assert cfg.run.trajectory == "seed000-circle-compact"  # None = flag not given
     assert isinstance(cfg.run.duration_s, float)
     with pytest.raises(ConfigError) as ei:
         apply_overrides(cfg, {"run.duration_s": -1.0})
