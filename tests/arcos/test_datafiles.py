@@ -65,7 +65,7 @@ def test_user_files_win_for_every_reader_with_a_log_line(
           "diff_conv: 0.0056", "diff_conv: 0.006")
     _edit(REPO_ETC / "sim" / "default.yaml", user / "sim" / "mine.yaml", "", "")
     _edit(REPO_ETC / "powerbot.yaml", user / "powerbot.yaml",
-          "trajectory: seed000-circle", "trajectory: my-loop")
+          "trajectory: seed000-circle-compact", "trajectory: my-loop")
     _edit(REPO_ETC / "trajectories" / "figure-eight.yaml", user / "trajectories" / "my-loop.yaml",
           "period_s: 40.0", "period_s: 30.0")
     with capture_logs() as logs:

@@ -26,7 +26,7 @@ def test_clamped_ticks_record_the_request_before_the_clamp(tmp_path: pathlib.Pat
     log = tmp_path / "c.jsonl"
     # seed000-circle runs at 1 m/s = the default speed limit: the controller asks for more
     assert main(["--log-level", "error", "run", "--lockstep", "--duration", "6",
-                 "--log", str(log)]) == 0
+                 "--trajectory", "seed000-circle", "--log", str(log)]) == 0
     records = [json.loads(ln) for ln in log.read_text().splitlines()]
     clamped = [r for r in records if r["event"] == "tick" and r["clamps"]]
     warnings = [r for r in records if r["event"] == "warning" and r["kind"] == "clamp"]
