@@ -36,11 +36,15 @@ from collections import deque
 
 import numpy as np
 
+from powerbot.observer.baselines import KalmanEstimator
 from powerbot.observer.enn import EnnObserver
 from powerbot.observer.errors import ObserverConfigError
 from powerbot.observer.kinematics import body_finite_difference
 
-__all__ = ["SmoothedEnnObserver"]
+__all__ = ["LOW_RATE_MODES", "SmoothedEnnObserver"]
+
+#: what the network hears when the fitting window holds too few poses (a 10 Hz SIP stream)
+LOW_RATE_MODES = ("kalman", "seed")
 
 
 class SmoothedEnnObserver(EnnObserver):
@@ -61,7 +65,9 @@ class SmoothedEnnObserver(EnnObserver):
     def __init__(self, wheel_radius_m: float, half_track_m: float, *, window_s: float = 0.3,
                  degree: int = 2, min_points: int = 6, adaptive: bool = False,
                  error_ref_rad_s: float = 1.0, rate_floor: float = 0.125,
-                 learning_rate: float = 0.8, **kw: object) -> None:
+                 learning_rate: float = 0.8, low_rate: str = "kalman",
+                 normalized: bool = True,
+                 kalman_kw: dict[str, float] | None = None, **kw: object) -> None:
         if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)
                 and window_s >= 0):
             raise ObserverConfigError("window_s", "a duration >= 0 in seconds", window_s)
@@ -79,19 +85,34 @@ class SmoothedEnnObserver(EnnObserver):
         if not (isinstance(rate_floor, (int, float)) and 0 < rate_floor <= 1):
             raise ObserverConfigError("rate_floor", "a factor in (0, 1]", rate_floor)
         self.rate_floor = float(rate_floor)
+        if low_rate not in LOW_RATE_MODES:
+            raise ObserverConfigError("low_rate", f"one of {LOW_RATE_MODES}", low_rate)
+        self.low_rate = low_rate
+        self.normalized = bool(normalized)
+        self._kalman_kw = dict(kalman_kw or {})
         self._buf: deque[tuple[float, float, float, float]] = deque()
         self._th_unwrapped = 0.0
         self.last_rate_factor = 1.0
         # **kw: EnnObserver's own keyword arguments, which it checks itself
         super().__init__(wheel_radius_m, half_track_m, learning_rate=learning_rate,
                          **kw)  # type: ignore[arg-type]
+        self._kf = KalmanEstimator(self.wheel_radius_m, self.half_track_m,
+                                   point_offset_m=self.point_offset_m, max_dt_s=self.max_dt_s,
+                                   **self._kalman_kw)
+        self.last_source = "seed"
 
     def _reset_model(self) -> None:
         super()._reset_model()
         self._buf = deque()
+        kf = getattr(self, "_kf", None)     # None while EnnObserver.__init__ resets
+        if kf is not None:
+            kf.reset()
 
     def _start(self, t_s: float, x_m: float, y_m: float, th_rad: float) -> None:
         super()._start(t_s, x_m, y_m, th_rad)
+        if self.low_rate == "kalman":
+            self._kf.reset()
+            self._kf.update(t_s, x_m, y_m, th_rad)
         self._buf = deque([(t_s, x_m, y_m, th_rad)])
         self._th_unwrapped = th_rad
 
@@ -113,6 +134,39 @@ class SmoothedEnnObserver(EnnObserver):
         v = dx * math.cos(th) + dy * math.sin(th)
         return float(v), float(dth)
 
+    def _step_gain(self) -> float:
+        """How far one training step at rate 1 moves the output, per unit of its error.
+
+        For output i the step changes y_i by alpha * G_i * (error of y_i), with
+        G_i = |dz_i/dtheta|^2 (z = the linear layer before the output scale):
+        1 (b_o) + |h|^2 (W_o) + sum_j (W_o[i, j] h_j (1 - h_j))^2 (|s|^2 + |c|^2 + 1) (the
+        hidden layer, the last step of the window). The seed's step (alpha 0.8, G about 2)
+        overshoots its teacher, so its error alternates from one step to the next; dividing
+        the rate by max_i G_i (the normalised LMS step) moves the output alpha of the way.
+        """
+        net = self.net
+        head = net._head
+        h = net._H_rows[head]
+        s = net._S_rows[head]
+        c = net._C_rows[head]
+        hh = ss = 1.0
+        for j in range(len(h)):
+            hj = float(h[j])
+            hh += hj * hj
+            ss += float(c[j]) ** 2
+        for x in s:
+            ss += float(x) ** 2
+        g = 0.0
+        W_o = net.W_o
+        for i in range(W_o.shape[0]):
+            acc = 0.0
+            for j in range(len(h)):
+                hj = float(h[j])
+                q = float(W_o[i, j]) * hj * (1.0 - hj)
+                acc += q * q
+            g = max(g, hh + acc * ss)
+        return g
+
     def _step(self, t_s: float, dt_s: float, x_m: float, y_m: float, th_rad: float,
               dth_rad: float) -> tuple[float, float]:
         if self.window_s <= 0 and not self.adaptive:
@@ -122,8 +176,16 @@ class SmoothedEnnObserver(EnnObserver):
         buf.append((t_s, x_m, y_m, self._th_unwrapped))
         while buf[-1][0] - buf[0][0] > self.window_s + 1e-9:
             buf.popleft()
+        if self.low_rate == "kalman":
+            self._kf.update(t_s, x_m, y_m, th_rad)
         fit = self._fit() if self.window_s > 0 else None
+        self.last_source = "sg"
+        if fit is None and self.low_rate == "kalman":
+            # too few poses for the fit: the Kalman filter's (v, w) is what the network hears
+            fit = self._kf.body_rates()
+            self.last_source = "kalman"
         if fit is None:      # too few poses: the seed's one-step difference
+            self.last_source = "seed"
             if not self.adaptive:
                 return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
             fit = body_finite_difference(x_m - self._x, y_m - self._y, dth_rad, th_rad, dt_s,
@@ -137,16 +199,20 @@ class SmoothedEnnObserver(EnnObserver):
         self.teacher = (tgt[0], tgt[1])
         net = self.net
         if self._has_output and self.training:
+            k = 1.0
+            if self.normalized:
+                k = 1.0 / self._step_gain()
             if self.adaptive:
                 # the gradient of E = 1/2 |eps|^2 is linear in eps: training on the error
                 # scaled by k is one step at alpha k (the network's own rate untouched)
-                y_prev = net.output
-                eps = tgt - y_prev
+                eps = tgt - net.output
                 err = float(np.max(np.abs(eps)))
                 q = min(1.0, (err / self.error_ref_rad_s) ** 2)
-                k = self.rate_floor + (1.0 - self.rate_floor) * q
+                k *= self.rate_floor + (1.0 - self.rate_floor) * q
+            if k != 1.0:
+                y_prev = net.output
                 self.last_rate_factor = k
-                self.last_loss = net.train(y_prev + k * eps)
+                self.last_loss = net.train(y_prev + k * (tgt - y_prev))
             else:
                 self.last_loss = net.train(tgt)
         s = self._s

@@ -6,8 +6,9 @@ with the daemon's default velocity source. Bounded tracking is asserted per cell
 
 Bounds (RMS / max after ``run.settle_s`` = 10 s; the measured figures are in
 docs/robustness.md, ``python -m benchmarks.robot_variants``): the linearizing controller
-within the issue's 5 mm RMS on every variant except the encoder-noise + SIP-jitter one
-(measured 5.8 / 7.0 mm RMS: its bound is 10 mm, see docs/robustness.md); Kanayama within
+within the issue's 5 mm RMS on every variant (the encoder-noise + SIP-jitter cell, the
+worst, measured 3.9 / 3.6 mm RMS; it was 5.8 / 7.0 mm before ``enn-sg`` heard the Kalman
+filter at 10 Hz with a normalised step, and had a 10 mm exception); Kanayama within
 20 mm RMS (measured 5-14 mm) -- before latency compensation it diverged by metres on three
 of them. Runs are 25 s (the line reference ends at 20 s) to keep the matrix under a minute.
 """
@@ -22,10 +23,8 @@ from powerbot.sim.variants import MATRIX
 DURATION_S = 25.0
 #: (controller) -> (RMS bound, max bound), m
 BOUNDS = {"linearizing": (0.005, 0.015), "kanayama": (0.020, 0.050)}
-#: cells with their own bound (measured value in the comment)
-EXCEPTIONS = {
-    ("encoder-noise+sip-jitter", "linearizing"): (0.010, 0.025),   # 5.8 / 7.0 mm RMS
-}
+#: cells with their own bound (measured value in the comment); none since issue 15's fix
+EXCEPTIONS: dict[tuple[str, str], tuple[float, float]] = {}
 
 CELLS = [(v, c, r) for v in MATRIX for c in BOUNDS for r in REFERENCES]
 
