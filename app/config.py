@@ -187,7 +187,7 @@ class LatencyConfig:
     delay_s: float = field(default=0.0, metadata=_rng(0.0, 2.0))
     lead_periods: float = field(default=0.5, metadata=_rng(0.0, 3.0))
     max_delay_s: float = field(default=0.5, metadata=_rng(0.01, 2.0))
-    min_delay_s: float = field(default=0.0, metadata=_rng(0.0, 2.0))
+    min_delay_s: float = field(default=0.02, metadata=_rng(0.0, 2.0))
 
 
 @dataclass(frozen=True, slots=True)

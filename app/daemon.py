@@ -655,6 +655,7 @@ class Daemon:
             if comp is not None:
                 d["delay_s"] = round(comp.identified_delay_s, 4)
                 d["horizon_s"] = round(comp.horizon_s, 4)
+                d["sip_age_s"] = round(comp.sip_age_s, 4)
             self.fieldlog.tick(d)
             if self._last_tick is not None and rec.tick > self._last_tick + 1:
                 self.fieldlog.warning("overrun", f"skipped {rec.tick - self._last_tick - 1} "

@@ -9,7 +9,9 @@ building blocks: config, reference, controller and velocity-source factories, th
 connector with ``--robot-variant``), with the daemon's default velocity source (``enn``),
 ``--duration`` seconds (default 40) and the RMS of the tracking error after the settle window
 (``run.settle_s``, 10 s). Variants: ``sim.variants.MATRIX``. ``--set KEY=VALUE`` overrides a
-config key (dotted, as in ``etc/powerbot.yaml``). Prints a markdown table (mm RMS / mm max).
+config key (dotted, as in ``etc/powerbot.yaml``). Prints a markdown table (mm RMS / mm max;
+with ``--pose-time`` also, in brackets, the RMS against the reference at the pose's own time,
+``pose_time_rmse``).
 """
 
 from __future__ import annotations
@@ -38,6 +40,41 @@ class Cell:
     ticks: int
     exit: str
     summary: Mapping[str, Any]
+    #: RMS after settle_s of the pose against the reference at the pose's own time
+    #: (``t - sip_age_s``, the SIP grid), from the field log; NaN without one
+    rmse_pose_time_m: float = math.nan
+
+
+def pose_time_rmse(log_path: str, settle_s: float) -> float:
+    """RMS of |P - P_ref(t - sip_age_s)| over ticks with ``t_ref >= settle_s`` (field log).
+
+    ``e_track`` compares the SIP's pose with the reference at the tick; with SIP jitter the
+    pose is 0-20 ms older than the tick, which at 0.3 m/s is up to 6 mm of apparent lag that a
+    controller predicting to the present (latency compensation) is charged for.
+    """
+    import json
+
+    import numpy as np
+
+    rows = []
+    with open(log_path, encoding="utf-8") as f:
+        for line in f:
+            if '"event":"tick"' not in line:
+                continue
+            r = json.loads(line)
+            if r.get("px") is None or r.get("px_ref") is None:
+                continue
+            rows.append((r["t"], r["t_ref"], r["px"], r["py"], r["px_ref"], r["py_ref"],
+                         r.get("sip_age_s") or 0.0))
+    if not rows:
+        return math.nan
+    a = np.array(rows, dtype=float)
+    t = a[:, 0]
+    ts = t - a[:, 6]
+    ex = a[:, 2] - np.interp(ts, t, a[:, 4])
+    ey = a[:, 3] - np.interp(ts, t, a[:, 5])
+    m = a[:, 1] >= settle_s
+    return float(np.sqrt(np.mean(ex[m] ** 2 + ey[m] ** 2))) if m.any() else math.nan
 
 
 def run_cell(controller: str, reference: str, variants: Sequence[str], *,
@@ -73,10 +110,11 @@ def run_cell(controller: str, reference: str, variants: Sequence[str], *,
     s = outcome.summary
     rmse = s.get("rmse_track")
     mx = s.get("max_track")
+    pt = pose_time_rmse(log_path, cfg.run.settle_s) if log_path is not None else math.nan
     return Cell(variant_name or ",".join(variants) or "nominal", controller, reference,
                 float(rmse) if isinstance(rmse, (int, float)) else math.nan,
                 float(mx) if isinstance(mx, (int, float)) else math.nan,
-                int(s.get("ticks") or 0), outcome.exit, s)
+                int(s.get("ticks") or 0), outcome.exit, s, pt)
 
 
 def _parse_set(items: Sequence[str]) -> dict[str, Any]:
@@ -91,7 +129,7 @@ def _parse_set(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def table(cells: Sequence[Cell], variants: Sequence[str]) -> str:
+def table(cells: Sequence[Cell], variants: Sequence[str], pose_time: bool = False) -> str:
     cols = [(c, r) for c in CONTROLLERS for r in REFERENCES]
     head = "| variant | " + " | ".join(f"{c[:3]} {r}" for c, r in cols) + " |"
     lines = [head, "|" + "---|" * (len(cols) + 1)]
@@ -100,7 +138,13 @@ def table(cells: Sequence[Cell], variants: Sequence[str]) -> str:
         row = [v]
         for c, r in cols:
             cell = by.get((v, c, REFERENCES[r]))
-            row.append("" if cell is None else f"{cell.rmse_m * 1e3:.1f} / {cell.max_m * 1e3:.0f}")
+            if cell is None:
+                row.append("")
+                continue
+            txt = f"{cell.rmse_m * 1e3:.1f} / {cell.max_m * 1e3:.0f}"
+            if pose_time:
+                txt += f" ({cell.rmse_pose_time_m * 1e3:.1f})"
+            row.append(txt)
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -115,6 +159,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="comma-separated names from sim.variants.MATRIX")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--pose-time", action="store_true",
+                    help="also the RMS against the reference at the pose's own time (in "
+                         "brackets; each run writes a temporary field log)")
     args = ap.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
     unknown = [v for v in names if v not in MATRIX]
@@ -125,17 +172,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = _parse_set(args.set)
     cells = []
     t0 = time.perf_counter()
+    import os
+    import tempfile
+
+    tmp = tempfile.TemporaryDirectory(prefix="robot_variants_")
     for v in names:
         for c in args.controllers.split(","):
             for r in REFERENCES.values():
+                log = os.path.join(tmp.name, "cell.jsonl") if args.pose_time else None
                 cell = run_cell(c, r, MATRIX[v], duration_s=args.duration, overrides=overrides,
-                                variant_name=v)
+                                variant_name=v, log_path=log)
                 cells.append(cell)
                 print(f"{v:26s} {c:12s} {r:24s} rmse {cell.rmse_m * 1e3:8.2f} mm  max "
                       f"{cell.max_m * 1e3:8.1f} mm  {cell.exit}", flush=True)
     print(f"(matrix took {time.perf_counter() - t0:.1f} s; RMS / max in mm after settle_s; "
           f"overrides {overrides or 'none'})\n")
-    print(table(cells, names))
+    tmp.cleanup()
+    print(table(cells, names, pose_time=args.pose_time))
     return 0
 
 

@@ -234,9 +234,10 @@ class LatencyCompensator:
             identification still runs and is logged).
         lead_periods: predict ``lead_periods`` x T beyond the delay (the zero-order hold of
             one command over the period acts on average half a period late).
-        min_delay_s: ``auto`` predicts only once the identified delay is at least this long
-            (0: always). Docs/robustness.md has the trade-off: 0.02 s helps under odometry
-            noise and costs the half-period lead on fast references.
+        min_delay_s: below this identified delay ``auto`` predicts only the zero-order hold's
+            lead (``lead_periods`` x T from the SIP's receipt), not over the delay and the SIP's
+            age on the SIP grid (docs/robustness.md: under SIP jitter that prediction fed the
+            jitter into the command). 0: always the full prediction.
         wheel_radius_m, half_track_m: the controller's geometry (rates <-> (v, w)).
         on_delay: called with the new delay when the identified value moves by > 5 ms.
         identifier: a :class:`DelayIdentifier` to use (e.g. one kept across reconnections).
@@ -275,6 +276,9 @@ class LatencyCompensator:
         self._reported = math.nan
         self._last_sip_t: float | None = None
         self.horizon_s = 0.0
+        #: age of the pose the controller is given, on the robot's SIP grid: now - the SIP's
+        #: de-jittered time (the loop's ``state_age`` is from the receipt)
+        self.sip_age_s = 0.0
 
     def __getattr__(self, name: str) -> object:
         # everything else (gains, params, lookahead ...) is the wrapped controller's
@@ -327,14 +331,19 @@ class LatencyCompensator:
                ref: RefSample) -> tuple[float, float]:
         now = self._clock.now()
         st = self._observe(now)
-        if self.mode == "off" or st is None or (
-                self.mode == "auto" and self.identifier.delay_s < self.min_delay_s):
+        self.sip_age_s = 0.0 if st is None else now - self._sip_time(float(st.t_s))
+        if self.mode == "off" or st is None:
             self.horizon_s = 0.0
             v, w = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
             self.model.command(now, float(v), float(w))
             return v, w
         d = self.delay_s
         t_meas = self._sip_time(float(st.t_s))
+        if self.mode == "auto" and d < self.min_delay_s:
+            # no significant delay: only the zero-order hold's lead, from the SIP's receipt
+            # (predicting over the receive jitter as well fed the jitter into the command)
+            d = 0.0
+            t_meas = float(st.t_s)
         t_pred = now + d + self.lead_periods * self.period_s
         horizon = t_pred - t_meas
         self.horizon_s = horizon

@@ -56,9 +56,9 @@ controller:
     lead_periods: 0.5        # predict this many control periods beyond the delay (the
                              # zero-order hold acts on average half a period late)
     max_delay_s: 0.5         # largest delay the identification considers (s)
-    min_delay_s: 0.0         # auto predicts only over an identified delay at least this long
-                             # (s). 0.02 helps under odometry noise but drops the half-period
-                             # lead that keeps Kanayama on the R 31 m circle (docs/robustness.md)
+    min_delay_s: 0.02        # below this identified delay (s) auto predicts only the half-
+                             # period lead, from the SIP's receipt (docs/robustness.md); 0:
+                             # always over the delay and the SIP's age on the SIP grid
 
 limits:                      # command limits; null = the robot's current CONFIG/params limit.
                              # Values above its absolute (CONFIG "Top") limits are lowered to

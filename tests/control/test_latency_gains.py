@@ -158,3 +158,23 @@ def test_latency_identified_and_compensated_on_a_mobilesim_like_robot(tmp_path):
     assert off.rmse_m > 0.010                      # what compensation removes
     assert off.summary["latency"]["identified_delay_s"] == pytest.approx(
         lat["identified_delay_s"], abs=0.02)       # identified even when not used
+
+
+def test_no_significant_delay_predicts_only_the_lead_from_the_receipt(tmp_path):
+    """Under SIP jitter with no delay to compensate (identified 0 s < min_delay_s), ``auto``
+    predicts only the half-period lead from the SIP's receipt; the full prediction over the
+    SIP's age on its grid fed the 0-20 ms jitter into Kanayama's command (7.6 mm RMS against
+    5.2 mm without compensation, docs/robustness.md)."""
+    log = tmp_path / "run.jsonl"
+    jit = ("sip-jitter:0.02",)
+    auto = run_cell("kanayama", "seed000-circle-compact", jit, duration_s=25.0,
+                    log_path=str(log))
+    off = run_cell("kanayama", "seed000-circle-compact", jit, duration_s=25.0,
+                   overrides={"controller.latency.compensation": "off"})
+    assert auto.summary["latency"]["identified_delay_s"] < 0.02
+    ticks = read_log(log).of("tick")[20:]
+    # the lead only: T/2 beyond the receipt (the SIP's grid age is logged, and larger)
+    assert all(abs(r["horizon_s"] - 0.05 - r["state_age"]) < 2e-3 for r in ticks)
+    assert sum(r["sip_age_s"] for r in ticks) > sum(r["state_age"] for r in ticks) + 0.003 * len(
+        ticks)
+    assert auto.rmse_m < off.rmse_m + 0.001
