@@ -15,9 +15,18 @@ only what the network hears:
   derivative at the newest sample gives ``(x', y', th')``, hence ``v = x' cos th + y' sin th``
   and ``w = th'`` (an end-point Savitzky-Golay differentiator). Degree 2 is exact under
   constant acceleration, so the smoothing adds no lag on the seed's ramps and circles; its
-  noise falls as ``window^-1.5``. A window holding fewer than ``min_points`` poses (the
-  wire's 10 Hz SIPs: 3-4 poses in 0.3 s, where a fit would be noisier than the difference)
-  falls back to the seed's step, so on the wire this *is* seed 000's ENN.
+  noise falls as ``window^-1.5``.
+* **Kalman teacher and input at low rates** (``low_rate="kalman"``, the default). A window
+  holding fewer than ``min_points`` poses (the wire's 10 Hz SIPs: 3-4 poses in 0.3 s, where a
+  fit would be noisier than the difference) hears the ``(v, w)`` of a ``KalmanEstimator``
+  fed the same poses (the issue's "ENN fed by the Kalman estimate"). ``low_rate="seed"``
+  falls back to the seed's one-step difference instead.
+* **Normalised training step** (``normalized=True``, the default). The seed's step (alpha
+  0.8) moves the output by about 1.8x its error (``_step_gain``: the bias, the output weights
+  and the hidden layer each move it), so the output overshoots the teacher and its error
+  alternates from one step to the next (lag-1 autocorrelation -0.7 on the wire): it passes
+  3x the finite difference's noise. The step is divided by that gain (normalised LMS), so
+  it moves the output alpha of the way to the teacher.
 * **Adaptive learning rate** (option ``adaptive``, off by default). ``alpha_k = alpha (f +
   (1 - f) min(1, (|eps| / eps_ref)^2))``: the full rate while the prediction error is large
   (a transient), down to ``f`` = ``rate_floor`` (0.125: 0.8 -> 0.1, model.md §7.5's
@@ -25,8 +34,9 @@ only what the network hears:
   the noise. Applied by training on the error scaled by the factor, which is one step at
   that rate. It also acts at 10 Hz (where the fit falls back to the seed's step).
 
-``SmoothedEnnObserver(..., window_s=0)`` (adaptive off) is seed 000's ENN exactly (the
-parent's ``_step``). The seed's configuration stays the ``enn`` kind.
+``SmoothedEnnObserver(..., window_s=0, normalized=False)`` (adaptive off) is seed 000's ENN
+exactly (the parent's ``_step``), and so is ``low_rate="seed", normalized=False`` on a 10 Hz
+stream. The seed's configuration stays the ``enn`` kind.
 """
 
 from __future__ import annotations
@@ -58,6 +68,9 @@ class SmoothedEnnObserver(EnnObserver):
         adaptive: tie the learning rate to the prediction error (module docstring).
         error_ref_rad_s: eps_ref of the adaptive rate, rad/s.
         rate_floor: the adaptive rate's smallest factor f.
+        low_rate: what a too-short window hears: ``kalman`` (default) or ``seed``.
+        kalman_kw: arguments of that ``KalmanEstimator`` (its tuning).
+        normalized: divide the training step by its gain on the output (NLMS).
     """
 
     kind = "enn-sg"
