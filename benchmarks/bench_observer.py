@@ -1,7 +1,7 @@
 """Cost of one observer step (forward + training update) per estimator.
 
 Prints ``name: value unit`` lines: microseconds per ``update()`` call on a 100 Hz circle
-stream, the bare network step, and the share of the 10 ms (paper mode) and 100 ms (ARCOS SIP)
+stream (``enn-sg_10hz``: a 10 Hz one, where ``enn-sg`` hears its Kalman filter), the bare network step, and the share of the 10 ms (paper mode) and 100 ms (ARCOS SIP)
 control periods that one step takes.
 """
 
@@ -17,10 +17,10 @@ from powerbot.observer import ElmanConfig, ElmanNetwork, make_estimator
 R, B = 0.135, 0.313
 
 
-def _stream(n: int) -> list[tuple[float, float, float, float]]:
+def _stream(n: int, dt: float = 0.01) -> list[tuple[float, float, float, float]]:
     out = []
     for k in range(n):
-        t = 0.01 * k
+        t = dt * k
         a = t / 31.0 + 1.4
         out.append((t, 31.0 * math.cos(a), 31.0 * math.sin(a), a + math.pi / 2))
     return out
@@ -40,15 +40,20 @@ def _time_updates(est, stream, repeats: int = 3) -> float:
 def main() -> None:
     n = 20000
     stream = _stream(n)
+    slow = _stream(n // 4, 0.1)        # the wire's 10 Hz SIPs
     for label, kind, kw in (
         ("enn", "enn", {}),
+        ("enn-sg", "enn-sg", {}),
+        ("enn-sg_10hz", "enn-sg", {"stream": slow}),
         ("enn-bptt3", "enn", {"bptt_depth": 3}),
         ("enn-h10", "enn", {"n_hidden": 10}),
         ("kalman", "kalman", {}),
         ("finite-difference", "finite-difference", {}),
     ):
+        kw = dict(kw)
+        st = kw.pop("stream", stream)
         est = make_estimator(kind, wheel_radius_m=R, half_track_m=B, **kw)
-        us = _time_updates(est, stream)
+        us = _time_updates(est, st)
         print(f"observer_step_{label}: {us:.1f} us")
         print(f"observer_step_{label}_share_of_10ms: {us / 1e4 * 100:.2f} %")
         print(f"observer_step_{label}_share_of_100ms: {us / 1e5 * 100:.3f} %")
