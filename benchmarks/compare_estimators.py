@@ -71,6 +71,7 @@ def _sources(model: PhysicalParams) -> list[tuple[str, Callable[[], Any]]]:
         ("enn", lambda: make_estimator("enn", **geo)),
         ("enn a0.8->0.1", lambda: make_estimator("enn", schedule=decay, **geo)),
         ("enn-sg", lambda: make_estimator("enn-sg", **geo)),
+        ("enn-sg seed step", lambda: make_estimator("enn-sg", normalized=False, **geo)),
         ("kalman", lambda: make_estimator("kalman", **geo)),
         ("finite-difference", lambda: make_estimator("finite-difference", **geo)),
     ]
@@ -271,6 +272,8 @@ def _wire_rows() -> tuple[list[str], str]:
         ("enn", "enn", {}),
         ("enn a0.8->0.1", "enn", {"schedule": decay}),
         ("enn-sg", "enn-sg", {}),
+        ("enn-sg seed step", "enn-sg", {"normalized": False}),
+        ("enn-sg seed 10 Hz", "enn-sg", {"low_rate": "seed", "normalized": False}),
         ("kalman", "kalman", {}),
         ("finite-difference", "finite-difference", {}),
     ]
