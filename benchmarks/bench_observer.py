@@ -1,14 +1,16 @@
 """Cost of one observer step (forward + training update) per estimator.
 
 Prints ``name: value unit`` lines: microseconds per ``update()`` call on a 100 Hz circle
-stream (``enn-sg_10hz``: a 10 Hz one, where ``enn-sg`` hears its Kalman filter), the bare network step, and the share of the 10 ms (paper mode) and 100 ms (ARCOS SIP)
-control periods that one step takes.
+stream (``enn-sg_10hz``: a 10 Hz one, where ``enn-sg`` hears its Kalman filter), the bare
+network step, and the share of the 10 ms (paper mode) and 100 ms (ARCOS SIP) control periods
+that one step takes.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +43,7 @@ def main() -> None:
     n = 20000
     stream = _stream(n)
     slow = _stream(n // 4, 0.1)        # the wire's 10 Hz SIPs
-    for label, kind, kw in (
+    for label, kind, opts in (
         ("enn", "enn", {}),
         ("enn-sg", "enn-sg", {}),
         ("enn-sg_10hz", "enn-sg", {"stream": slow}),
@@ -50,7 +52,7 @@ def main() -> None:
         ("kalman", "kalman", {}),
         ("finite-difference", "finite-difference", {}),
     ):
-        kw = dict(kw)
+        kw: dict[str, Any] = dict(opts)
         st = kw.pop("stream", stream)
         est = make_estimator(kind, wheel_radius_m=R, half_track_m=B, **kw)
         us = _time_updates(est, st)

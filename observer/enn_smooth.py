@@ -148,12 +148,12 @@ class SmoothedEnnObserver(EnnObserver):
         inv = 1.0 / scale
         s1 = s2 = s3 = s4 = 0.0
         mx0 = mx1 = mx2 = my0 = my1 = my2 = mt0 = mt1 = mt2 = 0.0
-        for t, x, y, th in buf:
+        for t, x_abs, y_abs, th_abs in buf:
             u = (t - t_last) * inv
             u2 = u * u
-            x -= x_last
-            y -= y_last
-            th -= th_last
+            x = x_abs - x_last
+            y = y_abs - y_last
+            th = th_abs - th_last
             s1 += u
             s2 += u2
             s3 += u2 * u
