@@ -6,7 +6,10 @@ truncated back-propagation through time with momentum, deterministic initialisat
 ``.npz`` weights format. numpy only.
 
 Hot path: ``forward`` and ``train`` allocate no arrays. Every buffer is created in the
-constructor; each step writes through ``out=`` arguments and preallocated row views.
+constructor; each step writes through ``out=`` arguments and preallocated row views. Each
+layer is one matrix with its bias as the last column (``[W_s | W_c | b_h]`` times ``[s; c; 1]``,
+``[W_o | b_o]`` times ``[h; 1]``), so a step is about 26 numpy calls (45 before issue 15;
+the same numbers to rounding, ``benchmarks observer``).
 
 Equations (n_i inputs, n_h hidden, n_o outputs)::
 
@@ -200,34 +203,53 @@ class ElmanNetwork:
     def __init__(self, config: ElmanConfig | None = None) -> None:
         self.config = cfg = config if config is not None else ElmanConfig()
         ni, nh, no, depth = cfg.n_inputs, cfg.n_hidden, cfg.n_outputs, cfg.bptt_depth
+        nx = ni + nh + 1
         self.scale = np.empty(no)
         self.scale[:] = cfg.output_scale
         self._inv_scale = 1.0 / self.scale
-        # parameters, momentum (previous update) and negative gradients: each set is views
-        # into one flat buffer (W_s, W_c, b_h, W_o, b_o in that order), so the update is four
-        # element-wise numpy calls over the buffer instead of four per array (same numbers)
-        shapes = ((nh, ni), (nh, nh), (nh,), (no, nh), (no,))
-        self._theta, (self.W_s, self.W_c, self.b_h, self.W_o, self.b_o) = _flat_views(shapes)
-        self._dtheta, (self._dW_s, self._dW_c, self._db_h, self._dW_o, self._db_o) = \
-            _flat_views(shapes)
-        self._gtheta, (self._gW_s, self._gW_c, self._gb_h, self._gW_o, self._gb_o) = \
-            _flat_views(shapes)
-        self._g_hidden = self._gtheta[: nh * ni + nh * nh + nh]  # gW_s, gW_c, gb_h
-        self._tW_s = np.zeros_like(self.W_s)
-        self._tW_c = np.zeros_like(self.W_c)
+        # parameters, momentum (previous update) and negative gradients: each set is one flat
+        # buffer holding two matrices, the hidden layer's W_in = [W_s | W_c | b_h] (n_h x
+        # (n_i + n_h + 1)) and the output layer's W_out = [W_o | b_o] (n_o x (n_h + 1)), so
+        # a layer is one np.dot of the extended input [s; c; 1] or [h; 1] and its gradient one
+        # outer product; W_s, W_c, b_h, W_o, b_o are (strided) views into them, and the update
+        # is four element-wise calls over the flat buffer
+        shapes = ((nh, nx), (no, nh + 1))
+        self._theta, (self._W_in, self._W_out) = _flat_views(shapes)
+        self._dtheta, (self._dW_in, self._dW_out) = _flat_views(shapes)
+        self._gtheta, (self._gW_in, self._gW_out) = _flat_views(shapes)
+        hs, hc, hb = slice(0, ni), slice(ni, ni + nh), ni + nh
+        w, dw, g = self._W_in, self._dW_in, self._gW_in
+        self.W_s, self.W_c, self.b_h = w[:, hs], w[:, hc], w[:, hb]
+        self._dW_s, self._dW_c, self._db_h = dw[:, hs], dw[:, hc], dw[:, hb]
+        self._gW_s, self._gW_c, self._gb_h = g[:, hs], g[:, hc], g[:, hb]
+        w, dw, g = self._W_out, self._dW_out, self._gW_out
+        self.W_o, self.b_o = w[:, :nh], w[:, nh]
+        self._dW_o, self._db_o = dw[:, :nh], dw[:, nh]
+        self._gW_o, self._gb_o = g[:, :nh], g[:, nh]
+        self._tW_in = np.zeros_like(self._W_in)
         # per-step scratch
         self._context = np.empty(nh)  # c for the next forward
         self._a = np.empty(nh)
         self._tmp_h = np.empty(nh)
-        self._tmp_h2 = np.empty(nh)
-        self._delta_h = np.empty(nh)
+        # d_h = W_o^T delta_o as delta_o W_out (contiguous; the last entry, the bias
+        # column's, is unused), and W_c^T d_h as d_h W_in's context columns: a product with a
+        # transposed strided view would copy it each step
+        self._dh_ext = np.empty(nh + 1)
+        self._delta_h = self._dh_ext[:nh]
+        self._back_x = np.empty(nx)
+        self._back_c = self._back_x[ni:ni + nh]
         self._z = np.empty(no)
         self._y = np.empty(no)
         self._delta_o = np.empty(no)
-        # history ring for BPTT: inputs, contexts, hidden outputs of the last `depth` steps
-        self._S = np.zeros((depth, ni))
-        self._C = np.zeros((depth, nh))
-        self._H = np.zeros((depth, nh))
+        # history ring for BPTT, the last `depth` steps: the extended inputs [s; c; 1] and the
+        # extended hidden outputs [h; 1] (the trailing ones are set once, here)
+        self._X = np.ones((depth, nx))
+        self._HX = np.ones((depth, nh + 1))
+        self._S = self._X[:, :ni]
+        self._C = self._X[:, ni:ni + nh]
+        self._H = self._HX[:, :nh]
+        self._X[:, :-1] = 0.0
+        self._HX[:, :-1] = 0.0
         self._S_rows = [self._S[i] for i in range(depth)]
         self._C_rows = [self._C[i] for i in range(depth)]
         self._H_rows = [self._H[i] for i in range(depth)]
@@ -235,11 +257,10 @@ class ElmanNetwork:
         # views made once (a .T, a reshape or a tuple per step would allocate); outer
         # products are np.dot of an (n, 1) column view and a (1, m) row view, which writes
         # into ``out`` without temporaries (np.multiply.outer does not)
-        self._W_o_T = self.W_o.T
-        self._W_c_T = self.W_c.T
-        self._S_rows2 = [self._S[i : i + 1] for i in range(depth)]
-        self._C_rows2 = [self._C[i : i + 1] for i in range(depth)]
-        self._H_rows2 = [self._H[i : i + 1] for i in range(depth)]
+        self._X_rows2 = [self._X[i : i + 1] for i in range(depth)]
+        self._HX_rows2 = [self._HX[i : i + 1] for i in range(depth)]
+        self._HX_rows = [self._HX[i] for i in range(depth)]
+        self._X_rows = [self._X[i] for i in range(depth)]
         self._delta_o_col = self._delta_o.reshape(no, 1)
         self._delta_h_col = self._delta_h.reshape(nh, 1)
         self._ones_h = np.ones(nh)
@@ -306,16 +327,11 @@ class ElmanNetwork:
         self._head = head
         if self._n_hist < self._depth:
             self._n_hist += 1
-        s_row = self._S_rows[head]
-        c_row = self._C_rows[head]
         h_row = self._H_rows[head]
-        np.copyto(s_row, s)
-        np.copyto(c_row, self._context)
+        np.copyto(self._S_rows[head], s)
+        np.copyto(self._C_rows[head], self._context)
         a = self._a
-        np.dot(self.W_s, s_row, out=a)
-        np.dot(self.W_c, c_row, out=self._tmp_h)
-        a += self._tmp_h
-        a += self.b_h
+        np.dot(self._W_in, self._X_rows[head], out=a)      # W_s s + W_c c + b_h
         # sigmoid in place: h = 1 / (1 + exp(-a)); clipping only avoids exp overflow
         np.minimum(a, self._a_max, out=a)
         np.maximum(a, self._a_min, out=a)
@@ -324,8 +340,7 @@ class ElmanNetwork:
         a += 1.0
         np.reciprocal(a, out=h_row)
         np.copyto(self._context, h_row)
-        np.dot(self.W_o, h_row, out=self._z)
-        self._z += self.b_o
+        np.dot(self._W_out, self._HX_rows[head], out=self._z)   # W_o h + b_o
         np.multiply(self._z, self.scale, out=self._y)
         return self._y
 
@@ -343,34 +358,32 @@ class ElmanNetwork:
         loss = 0.5 * float(np.dot(d_o, d_o))
         head = self._head
         h_row = self._H_rows[head]
-        np.dot(self._delta_o_col, self._H_rows2[head], out=self._gW_o)
-        np.copyto(self._gb_o, d_o)
+        np.dot(self._delta_o_col, self._HX_rows2[head], out=self._gW_out)   # gW_o, gb_o
         d_h = self._delta_h
         d_h_col = self._delta_h_col
         tmp = self._tmp_h
-        tmp2 = self._tmp_h2
         ones = self._ones_h
-        np.dot(self._W_o_T, d_o, out=d_h)
+        np.dot(d_o, self._W_out, out=self._dh_ext)                 # W_o^T delta_o
         np.subtract(ones, h_row, out=tmp)
         tmp *= h_row
         d_h *= tmp
-        self._g_hidden.fill(0.0)
-        idx = head
         n = self._n_hist
+        if n == 1:
+            np.dot(d_h_col, self._X_rows2[head], out=self._gW_in)   # gW_s, gW_c, gb_h
+            return loss
+        self._gW_in.fill(0.0)
+        idx = head
         for j in range(n):
-            np.dot(d_h_col, self._S_rows2[idx], out=self._tW_s)
-            self._gW_s += self._tW_s
-            np.dot(d_h_col, self._C_rows2[idx], out=self._tW_c)
-            self._gW_c += self._tW_c
-            self._gb_h += d_h
+            np.dot(d_h_col, self._X_rows2[idx], out=self._tW_in)
+            self._gW_in += self._tW_in
             if j + 1 >= n:
                 break
             # the context row is h of the previous step: push delta back through it
             c_row = self._C_rows[idx]
-            np.dot(self._W_c_T, d_h, out=tmp2)
+            np.dot(d_h, self._W_in, out=self._back_x)              # W_c^T d_h
             np.subtract(ones, c_row, out=tmp)
             tmp *= c_row
-            np.multiply(tmp2, tmp, out=d_h)
+            np.multiply(self._back_c, tmp, out=d_h)
             idx = idx - 1 if idx > 0 else self._depth - 1
         return loss
 
