@@ -110,3 +110,23 @@ def test_over_the_wire_within_1_5x_of_the_finite_difference_and_tracking_better(
         assert sg["trk_rms"] <= seed["trk_rms"] < fd["trk_rms"]
     else:
         assert sg["trk_rms"] < fd["trk_rms"] + 2e-4
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+def test_fit_by_normal_equations_equals_lstsq(kit, degree):
+    """The plain-Python fit is the least-squares polynomial fit ``np.linalg.lstsq`` gives."""
+    rng = np.random.default_rng(5)
+    est = SmoothedEnnObserver(kit.R, kit.B, degree=degree)
+    t = np.sort(rng.uniform(0.0, 0.3, 31)) + 100.0
+    xyz = np.stack([3.0 + 0.3 * (t - 100) + rng.normal(0, 1e-3, t.size),
+                    -2.0 + 0.1 * (t - 100) ** 2 + rng.normal(0, 1e-3, t.size),
+                    1.0 + 0.5 * (t - 100) + rng.normal(0, 1e-3, t.size)], 1)
+    est._buf.extend(zip(t, *xyz.T, strict=True))
+    v, w = est._fit()
+    u = (t - t[-1]) / (t[-1] - t[0])
+    vand = np.stack([u ** k for k in range(degree + 1)], 1)
+    coef = np.linalg.lstsq(vand, xyz, rcond=None)[0]
+    dx, dy, dth = coef[1] / (t[-1] - t[0])
+    th = coef[0][2]
+    assert v == pytest.approx(dx * np.cos(th) + dy * np.sin(th), rel=1e-9, abs=1e-12)
+    assert w == pytest.approx(dth, rel=1e-9, abs=1e-12)

@@ -299,3 +299,12 @@ def test_make_estimator_kinds_and_errors(kit) -> None:
         _est(kit, "kalman", bogus=1)
     with pytest.raises(ObserverConfigError, match="wheel_radius_m"):
         make_estimator("enn", wheel_radius_m=0.0, half_track_m=0.3)
+
+
+def test_kalman_gain_inverse_is_the_inverse():
+    from powerbot.observer.baselines import _inv3
+
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(3, 3))
+    s = a @ a.T + 1e-6 * np.eye(3)          # an innovation covariance: SPD
+    np.testing.assert_allclose(_inv3(s.tolist()) @ s, np.eye(3), atol=1e-9)
