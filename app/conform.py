@@ -15,10 +15,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import contextlib
 import pathlib
+import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from typing import TextIO
 
@@ -28,8 +31,8 @@ from powerbot.arcos.clock import MonotonicClock
 from powerbot.arcos.conform import CHECKS, CheckResult, Result, Summary, summarize
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench, WireRecord
-from powerbot.arcos.conform.core import ConformError, select
-from powerbot.arcos.errors import ConnectError, TransportError
+from powerbot.arcos.conform.core import Check, ConformError, select
+from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
 from powerbot.arcos.transport import Transport, open_transport, validate_url
 
 HELP = "run the ARCOS conformance suite against a robot or simulator (docs/conform.md)"
@@ -92,22 +95,26 @@ def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot
         return EXIT_USAGE
     url: str = args.url
     baud: int = args.baud
-    try:
-        open_transport(url, baud=baud).close()
-    except TransportError as exc:
-        print(f"powerbot conform: {exc}", file=err)
-        return EXIT_NO_ROBOT if "refused" in str(exc) else EXIT_USAGE
 
     def open_link() -> Transport:
         return open_transport(url, baud=baud)
 
     device = "://" not in url
+    # one link for the whole run (arcos.conform.bench): opened by discover(), lent to every
+    # check, closed by bench.close() on every exit path (SIGTERM included)
     bench = Bench(open_link, clock=MonotonicClock(), url=url, allow_motion=args.allow_motion,
                   allow_long_drive=args.allow_long_drive,
                   warn_motion=(lambda line: print(f"powerbot conform: WARNING: moving the "
                                                   f"robot on {url}: {line}", file=err,
                                                   flush=True)) if device else None,
                   connect_timeout_s=args.timeout)
+    with _sigterm_exits(bench), bench:
+        return _run_bench(bench, args, chosen, out, err)
+
+
+def _run_bench(bench: Bench, args: argparse.Namespace, chosen: list[Check], out: TextIO,
+               err: TextIO) -> int:
+    url: str = args.url
     t0 = time.monotonic()
     started = datetime.datetime.now(datetime.UTC)
     try:
@@ -116,6 +123,9 @@ def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot
         print(f"powerbot conform: {exc}", file=err)
         return EXIT_NO_ROBOT
     except TransportError as exc:
+        print(f"powerbot conform: {exc}", file=err)
+        return EXIT_NO_ROBOT if "refused" in str(exc) else EXIT_USAGE
+    except LinkLost as exc:
         print(f"powerbot conform: {exc}", file=err)
         return EXIT_NO_ROBOT
     if not args.json:
@@ -138,6 +148,26 @@ def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot
             print(f"powerbot conform: --report {args.report}: {exc}", file=err)
             return EXIT_USAGE
     return EXIT_OK if summary.musts_pass else EXIT_FAIL
+
+
+@contextlib.contextmanager
+def _sigterm_exits(bench: Bench) -> Iterator[None]:
+    """SIGTERM raises SystemExit, so the bench's stop path runs; during that stop path it
+    is ignored (as ArcosClient does). A handler someone else installed is left alone."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        yield
+        return
+
+    def on_term(signum: int, frame: object) -> None:
+        if not bench.stopping:
+            raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _server_line(b: Bench) -> str:
@@ -184,6 +214,8 @@ def document(b: Bench, results: Sequence[CheckResult], summary: Summary, *, wall
             "date": started.isoformat(timespec="seconds"), "server": server_identity(b),
             "url": b.url, "options": {"allow_motion": b.allow_motion,
                                       "allow_long_drive": b.allow_long_drive},
+            "link": {"opened": b.links_opened, "hangups": b.hangups,
+                     "hangups_after_close": b.hangups_after_close},
             "checks": [r.to_json() for r in results],
             "summary": {**summary.to_json(), "wall_s": round(wall_s, 2)}}
 

@@ -1,4 +1,5 @@
-"""The conformance bench: owns the links and the clock, records every packet, stops the robot.
+"""The conformance bench: holds the run's one link and the clock, records every packet, stops
+the robot.
 
 A check never touches a transport: it asks the :class:`Bench` for a :class:`RawLink` (bytes
 in, timestamped packets out: for the handshake and session-level checks that must misbehave
@@ -8,12 +9,28 @@ it collects. Time comes from the injected clock and passes only while the bench 
 link, so the same checks run in real time against a robot and on the virtual clock of
 ``sim.lockstep`` in tests.
 
+One link for the whole run. The bench opens the robot's link once and lends it to every raw
+link and session; nothing a check does closes it. A real serial robot has one port and many
+sessions, and MobileSim/AMRISim serve one TCP client and then leave their port (§9.1, §9.3),
+so a link per check could judge neither. Sessions are separated by CLOSE and a new
+SYNC0-SYNC2 on the same link. The session the first handshake opened is kept across checks
+(stopped, motors disabled and at rest between them) for as long as no check needs the sync
+wait, so a server that hangs up on CLOSE (AMRISim) is still judged on everything one session
+can show: :meth:`Bench.run` runs the checks in three phases, those sharing the run's session
+first (:data:`~arcos.conform.core.PHASE_SESSION`), then the one that ends it with CLOSE
+(``PHASE_CLOSE``), then those that need new handshakes (``PHASE_RESYNC``). When the server
+hangs up on CLOSE the bench opens the URL once more; if it accepts nothing the remaining
+checks are ``skip`` with that reason. A client that "vanishes" is emulated on the held link
+by going silent past the watchdog (:meth:`RawLink.vanish`).
+
 Safety (every exit path, exceptions and Ctrl-C included):
 
-* a :class:`Session` is closed through :meth:`ArcosClient.close`: stop, wait for the SIPs to
-  show the robot at rest, ENABLE 0, CLOSE(1), exactly as the daemon does;
+* after every check the run's session is brought to rest (VEL 0 + RVEL 0, three SIPs at
+  rest) and its motors disabled (ENABLE 0, FLAGS bit 0 clear); it is closed through
+  :meth:`ArcosClient.close` (stop, wait for rest, ENABLE 0, CLOSE(1), as the daemon does)
+  before a raw link, at the end of the run and by :meth:`Bench.close`;
 * a :class:`RawLink` that sent OPEN is closed the same way by hand (VEL 0 + RVEL 0, wait for
-  rest, ENABLE 0, 100 ms, CLOSE(1)) unless the check closed it itself;
+  rest, ENABLE 0, 100 ms, CLOSE(1)) unless the check closed it itself or let it vanish;
 * checks marked ``motion`` are skipped without ``allow_motion``; with it, the motion sizes
   come from :meth:`Bench.motion_limits` (CONFIG and parameter-file limits, whichever is
   lower) and ``warn_motion`` is called once, before the first one.
@@ -39,11 +56,19 @@ from ..transport import Transport
 from ..units import RobotState
 from .core import Check, CheckResult, ConformError, Outcome
 
-__all__ = ["Bench", "Clock", "MotionLimits", "RawLink", "Rx", "Session", "WireRecord"]
+__all__ = ["Bench", "Clock", "CloseSeen", "LinkGone", "MotionLimits", "RawLink", "Rx", "Session",
+           "WireRecord"]
 
 SYNC_REPLY_TIMEOUT_S = 1.0   # ARIA waits this long for each SYNC reply (spec §4.2 step 2)
 REST_M_S = 0.005             # below this both wheels count as standing still
 STOP_WAIT_S = 5.0            # longest wait for the robot to come to rest before ENABLE 0
+REOPEN_S = 3.0               # after a hangup, how long the URL is tried again (every 0.25 s)
+DRAIN_MAX_S = 0.5            # before a raw link: read (and record) leftovers at most this long
+VANISH_MARGIN_S = 0.5        # a vanished client stays silent this long past the watchdog
+
+
+class LinkGone(ConformError):
+    """The server hung up on CLOSE and accepts no new link: the check cannot run (skip)."""
 
 
 @dataclass(slots=True)
@@ -89,6 +114,85 @@ class MotionLimits:
     move_m: float         # test MOVE distance (0.1 m)
     v_max_m_s: float
     w_max_rad_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class CloseSeen:
+    """What followed the CLOSE(1) that ended a session (:meth:`Bench.close_observed`)."""
+
+    t_close: float
+    after: list[Rx]       # packets received after the CLOSE
+    hung_up: bool         # the server closed the link (MobileSim/AMRISim on TCP, §9.3)
+
+
+def _rx(r: WireRecord) -> Rx:
+    """A recorded packet as an :class:`Rx` (its first framed packet)."""
+    pkt = _packets(r.raw)[0]
+    return Rx(r.t, pkt, decode_packet(pkt))
+
+
+class _HeldLink:
+    """The run's one transport, lent to raw links and sessions: ``close()`` does nothing (the
+    bench closes the real one); a hangup is remembered (``lost``), with whether it followed a
+    CLOSE the bench or a check sent (``after_close``)."""
+
+    def __init__(self, transport: Transport) -> None:
+        self.transport = transport
+        self.url = transport.url
+        self.is_serial = transport.is_serial
+        self.lost: str | None = None
+        self.close_sent = False
+        self.after_close = False
+
+    @property
+    def baud(self) -> int:
+        return self.transport.baud
+
+    def _gone(self, exc: LinkLost) -> None:
+        if self.lost is None:
+            self.lost = str(exc) or "hangup"
+            self.after_close = self.close_sent
+
+    def write(self, data: bytes) -> None:
+        if self.lost is not None:
+            raise LinkLost(f"{self.url}: {self.lost}")
+        try:
+            self.transport.write(data)
+        except LinkLost as exc:
+            self._gone(exc)
+            raise
+        if _has_close(data):
+            self.close_sent = True
+        elif self.close_sent and _has_command(data, (0,)):
+            self.close_sent = False   # SYNC0: a new handshake; a later hangup is not CLOSE's
+
+    def read(self, timeout_s: float) -> bytes:
+        if self.lost is not None:
+            raise LinkLost(f"{self.url}: {self.lost}")
+        try:
+            return self.transport.read(timeout_s)
+        except LinkLost as exc:
+            self._gone(exc)
+            raise
+
+    def set_baud(self, baud: int) -> None:
+        self.transport.set_baud(baud)
+
+    def close(self) -> None:
+        """Lent links are never closed by their borrower."""
+
+
+def _packets(data: bytes) -> list[Packet]:
+    return Decoder(inter_byte_timeout_s=math.inf).feed(data, 0.0)
+
+
+def _has_close(data: bytes) -> bool:
+    """A CLOSE with its argument (ARIA's form; bare, command 2 is SYNC2)."""
+    return any(p.type == 2 and p.payload for p in _packets(data))
+
+
+def _has_command(data: bytes, numbers: tuple[int, ...]) -> bool:
+    return any(p.type in numbers for p in _packets(data))
 
 
 class RawLink:
@@ -172,40 +276,48 @@ class RawLink:
                 self.collect(0.1)
         return None
 
+    def vanish(self) -> float:
+        """Emulate a client that vanished without CLOSE, on the held link: send nothing for
+        the watchdog time + :data:`VANISH_MARGIN_S` (what arrives is recorded), and leave the
+        session open (no stop path at the end). Returns how long it stayed silent."""
+        self.opened = False
+        quiet = self.bench.watchdog_s + VANISH_MARGIN_S
+        self.collect(quiet)
+        return quiet
+
     def finish(self) -> None:
         """The stop path for a raw session the check left open (or CLOSE(1) after a bare
-        identity exchange), then release the link."""
-        try:
-            if self.opened and not self.closed and not self.eof:
-                vel_conv = self.bench.params.vel_conv if self.bench.params else 1.0
-                self.send(cmds.vel(0.0) + cmds.rvel(0.0), "stop")
+        identity exchange). The link itself stays open (the bench holds it)."""
+        if self.opened and not self.closed and not self.eof:
+            vel_conv = self.bench.params.vel_conv if self.bench.params else 1.0
+            self.send(cmds.vel(0.0) + cmds.rvel(0.0), "stop")
 
-                def at_rest(rx: Rx) -> bool:
-                    sip = rx.sip
-                    return sip is not None and max(abs(sip.left_vel), abs(sip.right_vel)) \
-                        * vel_conv / 1000.0 < REST_M_S
+            def at_rest(rx: Rx) -> bool:
+                sip = rx.sip
+                return sip is not None and max(abs(sip.left_vel), abs(sip.right_vel)) \
+                    * vel_conv / 1000.0 < REST_M_S
 
-                self.collect(STOP_WAIT_S, until=at_rest)
-                self.send(cmds.enable(False), "ENABLE 0")
-                self.collect(0.1)
-                self.send(cmds.close(1), "CLOSE")
-                self.collect(0.2)
-            elif self.synced and not self.eof:
-                # identity given, no OPEN: back to the sync wait as ARIA does when it gives
-                # up after SYNC2 (CLOSE(1); a bare 2 would be SYNC2 again)
-                self.send(cmds.close(1), "CLOSE")
-                self.collect(0.1)
-        finally:
-            self.transport.close()
+            self.collect(STOP_WAIT_S, until=at_rest)
+            self.send(cmds.enable(False), "ENABLE 0")
+            self.collect(0.1)
+            self.send(cmds.close(1), "CLOSE")
+            self.collect(0.2)
+        elif self.synced and not self.eof:
+            # identity given, no OPEN: back to the sync wait as ARIA does when it gives
+            # up after SYNC2 (CLOSE(1); a bare 2 would be SYNC2 again)
+            self.send(cmds.close(1), "CLOSE")
+            self.collect(0.1)
 
 
 class Session:
-    """A connected :class:`ArcosClient` whose every packet the bench records."""
+    """One check's view of the run's connected :class:`ArcosClient`: every packet the bench
+    records, and those that arrived during the check in :attr:`received`."""
 
     def __init__(self, bench: Bench, client: ArcosClient) -> None:
         self.bench = bench
         self.client = client
         self.received: list[Rx] = []
+        client.on_rx, client.on_tx, client.on_sip = self._on_rx, self._on_tx, self._on_sip
 
     @property
     def state(self) -> RobotState | None:
@@ -253,9 +365,12 @@ class Session:
         return self.wait_state(lambda s: s.motors_enabled, 0.5) is not None
 
     def settle(self) -> None:
-        """Before the client's own stop path: if the motors are on or a wheel turns, send
-        VEL 0 + RVEL 0 and wait (≤ 5 s) for three SIPs in a row at rest, so that ENABLE 0
-        never lets a slowly creeping robot coast (wheel speeds jitter near zero)."""
+        """After every check: if the motors are on or a wheel turns, send VEL 0 + RVEL 0 and
+        wait (≤ 5 s) for three SIPs in a row at rest, so that ENABLE 0 never lets a slowly
+        creeping robot coast (wheel speeds jitter near zero); then ENABLE 0 and wait (≤ 5
+        cycles) for FLAGS bit 0 to clear. The session stays open for the next check."""
+        if not self.client.is_connected:
+            return
         st = self.state
         if st is None or not (st.motors_enabled or _moving(st)):
             return
@@ -265,6 +380,9 @@ class Session:
         while run < 3 and self.bench.clock.now() < end:
             for x in self.sips(min(0.2, max(0.0, end - self.bench.clock.now()))):
                 run = 0 if _moving(x) else run + 1
+        if self.state is not None and self.state.motors_enabled:
+            self.send(cmds.enable(False), "ENABLE 0")
+            self.wait_state(lambda x: not x.motors_enabled, 5 * self.bench.sip_cycle_s)
 
     def _on_rx(self, packet: Packet, t: float) -> None:
         self.bench.records.append(WireRecord("rx", t, packet.raw))
@@ -283,23 +401,26 @@ def _moving(st: RobotState) -> bool:
 
 
 class Bench:
-    """Runs checks against one robot (see the module docstring).
+    """Runs checks against one robot over one link (see the module docstring).
 
     Args:
-        open_link: opens a new link to the robot (a URL's transport; ``robot.transport`` of a
-            ``sim.lockstep.LockstepRobot``). Called once per raw link or session.
+        open_link: opens the link to the robot (a URL's transport; ``robot.transport`` of a
+            ``sim.lockstep.LockstepRobot``). Called once for the run, and again only when the
+            server hung up (after CLOSE, as MobileSim and AMRISim on TCP).
         clock: ``now()`` in monotonic seconds; must be the clock the links' reads advance.
         url: for messages and the report.
         allow_motion: run the checks that move the robot.
         allow_long_drive: also run the checks that drive tens of metres (position wrap).
         warn_motion: called once with a line naming the motion, before the first motion.
         connect_timeout_s: handshake limit of each session.
+        reopen_s: after a hangup, how long ``open_link`` is retried before the server counts
+            as accepting no new link.
     """
 
     def __init__(self, open_link: Callable[[], Transport], *, clock: Clock, url: str,
                  allow_motion: bool = False, allow_long_drive: bool = False,
                  warn_motion: Callable[[str], None] | None = None,
-                 connect_timeout_s: float = 10.0) -> None:
+                 connect_timeout_s: float = 10.0, reopen_s: float = REOPEN_S) -> None:
         self.open_link = open_link
         self.clock = clock
         self.url = url
@@ -307,6 +428,7 @@ class Bench:
         self.allow_long_drive = allow_long_drive
         self.warn_motion = warn_motion
         self.connect_timeout_s = connect_timeout_s
+        self.reopen_s = reopen_s
         self.records: list[WireRecord] = []
         self.identity: Identity | None = None
         self.config: ConfigPacket | None = None
@@ -316,6 +438,19 @@ class Bench:
         self.baud: int | None = None
         self.cache: dict[str, list[Rx]] = {}
         self._warned = False
+        self._link: _HeldLink | None = None
+        self._client: ArcosClient | None = None
+        self._gone: str | None = None
+        #: the stop path of a session is running (a signal handler lets it finish)
+        self.stopping = False
+        #: how often ``open_link`` opened a link (1 for a run the server never hung up on)
+        self.links_opened = 0
+        #: hangups of the held link, and how many followed a CLOSE
+        self.hangups = 0
+        self.hangups_after_close = 0
+        #: the packets of the run's first handshake and the SIPs after its OPEN (the
+        #: handshake checks judge ARIA's own sequence from these)
+        self.first_session: list[WireRecord] = []
 
     # ------------------------------------------------------------------ what the robot said
     @property
@@ -342,35 +477,195 @@ class Bench:
         w = min(math.radians(15.0), 0.5 * lim.w_max_rad_s)
         return MotionLimits(v, w, math.radians(15.0), 0.1, lim.v_max_m_s, lim.w_max_rad_s)
 
-    # ------------------------------------------------------------------ links
-    def _open(self) -> Transport:
-        return self.open_link()
+    # ------------------------------------------------------------------ the held link
+    def _held(self) -> _HeldLink:
+        """The run's link; opened on first use, and opened again (for up to ``reopen_s``)
+        after the server hung up.
 
+        Raises:
+            TransportError: the first open failed (the URL, the device, refused).
+            LinkGone: the server hung up on CLOSE and accepts no new link.
+            LinkLost: the link was lost otherwise and cannot be opened again.
+        """
+        link = self._link
+        if link is not None and link.lost is None:
+            return link
+        if self._gone is not None:
+            raise LinkGone(self._gone)
+        if link is None:
+            self._link = _HeldLink(self.open_link())
+            self.links_opened += 1
+            return self._link
+        self.hangups += 1
+        self.hangups_after_close += link.after_close
+        self._drop_client()
+        with contextlib.suppress(Exception):
+            link.transport.close()
+        why = ("the server hung up on CLOSE" if link.after_close else
+               f"the link was lost ({link.lost})")
+        end = self.clock.now() + self.reopen_s
+        while True:
+            try:
+                self._link = _HeldLink(self.open_link())
+                self.links_opened += 1
+                return self._link
+            except TransportError as exc:
+                if self.clock.now() >= end:
+                    self._gone = (f"{why} and {self.url} accepts no new link "
+                                  f"({exc}; tried {self.reopen_s:g} s)")
+                    if link.after_close:
+                        raise LinkGone(self._gone) from exc
+                    raise LinkLost(self._gone) from exc
+                self.clock.sleep(0.25)
+
+    def _drop_client(self) -> None:
+        client, self._client = self._client, None
+        if client is not None:
+            self.stopping = True
+            try:
+                client.close()   # stop, ENABLE 0, CLOSE(1); never raises for a dead link
+            finally:
+                self.stopping = False
+
+    def _live_client(self) -> ArcosClient | None:
+        """The run's session if it is still streaming (a SIP within 3 cycles), else None
+        (and it is closed: a check may have made the server end it, e.g. an obeyed
+        bad-checksum CLOSE)."""
+        client = self._client
+        if client is None:
+            return None
+        if self._link is None or self._link.lost is not None or not client.is_connected:
+            self._drop_client()
+            return None
+        st = client.state
+        cyc = self.sip_cycle_s
+        if st is not None and self.clock.now() - st.t_s <= 2 * cyc:
+            return client
+        end = self.clock.now() + 3 * cyc
+        try:
+            while self.clock.now() < end:
+                if client.poll(end - self.clock.now()):
+                    return client
+        except (LinkLost, TransportError):
+            pass
+        self._drop_client()
+        return None
+
+    def end_session(self) -> None:
+        """Close the run's session (the client's stop path: stop, rest, ENABLE 0, CLOSE(1));
+        the link stays held."""
+        self._drop_client()
+
+    def close_observed(self, window_s: float) -> CloseSeen:
+        """End the run's session (opening one first if there is none) through the client's
+        stop path and watch the link for ``window_s`` after its CLOSE(1): the packets that
+        still came, and whether the server hung up."""
+        if self._live_client() is None:
+            self._connect()
+        i0 = len(self.records)
+        self._drop_client()
+        t_close = next((r.t for r in self.records[i0:] if r.kind == "tx" and _has_close(r.raw)),
+                       self.clock.now())
+        link = self._link
+        after = [_rx(r) for r in self.records[i0:] if r.kind == "rx" and r.t >= t_close]
+        if link is not None and link.lost is None:
+            raw = RawLink(self, link)
+            raw.collect(max(0.0, t_close + window_s - self.clock.now()))
+            after += raw.received
+        hung = link is not None and link.lost is not None and link.after_close
+        return CloseSeen(t_close, after, hung)
+
+    def _drain(self) -> None:
+        """Read (and record) what is still in flight, until one SIP cycle passes quietly or
+        :data:`DRAIN_MAX_S`, so a raw check's first reply is not a stale packet."""
+        link = self._link
+        if link is None or link.lost is not None:
+            return
+        raw = RawLink(self, link)
+        end = self.clock.now() + DRAIN_MAX_S
+        while self.clock.now() < end and not raw.eof:
+            if not raw.collect(min(self.sip_cycle_s, end - self.clock.now())):
+                break
+
+    def close(self) -> None:
+        """End the run: close the session through the stop path, then release the link."""
+        try:
+            self._drop_client()
+        finally:
+            link, self._link = self._link, None
+            if link is not None:
+                with contextlib.suppress(Exception):
+                    link.transport.close()
+
+    def __enter__(self) -> Bench:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ raw links, sessions
     @contextlib.contextmanager
     def raw(self) -> Iterator[RawLink]:
-        link = RawLink(self, self._open())
+        """A bare link on the held link; the run's session is ended first (CLOSE)."""
+        self.end_session()
+        self._held()
+        self._drain()
+        raw = RawLink(self, self._held())
         try:
-            yield link
+            yield raw
         finally:
-            link.finish()
+            raw.finish()
 
     @contextlib.contextmanager
-    def session(self, *, keepalive: bool = True, enable: bool = False) -> Iterator[Session]:
-        """A connected session; closed through the client's stop path on every exit."""
-        transport = self._open()
-        client = ArcosClient(transport, clock=self.clock, url=self.url,
-                             keepalive_s=0.5 if keepalive else 3600.0,
-                             connect_timeout_s=self.connect_timeout_s)
+    def session(self, *, keepalive: bool = True, enable: bool = False,
+                fresh: bool = False) -> Iterator[Session]:
+        """The run's connected session (a new handshake on the held link when there is none,
+        or with ``fresh``: after CLOSE). On every exit it is brought to rest with its motors
+        disabled (:meth:`Session.settle`); it stays open for the next check."""
+        if fresh:
+            self.end_session()
+        client = self._live_client()
+        if client is None:
+            client = self._connect()
         sess = Session(self, client)
-        client.on_rx, client.on_tx, client.on_sip = sess._on_rx, sess._on_tx, sess._on_sip
-        with client:
-            if self.identity is None:
-                self._learn(client)
+        conn = client.connection
+        keep = conn.keepalive_s
+        if not keepalive:
+            conn.keepalive_s = 3600.0
+        ok = False
+        try:
             if enable and not sess.enable():
                 raise ConformError("ENABLE 1 was not answered by FLAGS bit 0 within 0.5 s",
                                    expected="motors enabled", found="motors off")
             yield sess
-            sess.settle()
+            ok = True
+        finally:
+            conn.keepalive_s = keep
+            try:
+                sess.settle()
+            except (LinkLost, TransportError):
+                ok = False
+            finally:
+                if not ok and self._client is client and not client.is_connected:
+                    self._drop_client()
+
+    def _connect(self) -> ArcosClient:
+        link = self._held()
+        i0 = len(self.records)
+        client = ArcosClient(link, clock=self.clock, url=self.url, keepalive_s=0.5,
+                             connect_timeout_s=self.connect_timeout_s)
+        Session(self, client)   # its callbacks record the handshake
+        try:
+            client.connect(self.connect_timeout_s)
+        except BaseException:
+            client.close()
+            raise
+        self._client = client
+        if self.identity is None:
+            self._learn(client)
+            Session(self, client).collect(2 * self.sip_cycle_s)
+            self.first_session = self.records[i0:]
+        return client
 
     def _learn(self, client: ArcosClient) -> None:
         self.identity = client.identity
@@ -381,32 +676,40 @@ class Bench:
         self.baud = client.baud
 
     def discover(self) -> None:
-        """Connect once to learn identity, CONFIG, params and limits.
+        """Open the link and the run's first session, to learn identity, CONFIG, params and
+        limits (the session stays open for the checks).
 
         Raises:
+            TransportError: the link cannot be opened.
             ConnectError: nothing answered (the CLI's exit 3).
         """
-        with self.session() as s:
-            s.collect(2 * self.sip_cycle_s)
+        with self.session():
+            pass
 
     # ------------------------------------------------------------------ running
     def run(self, checks: Sequence[Check],
             on_result: Callable[[CheckResult], None] | None = None) -> list[CheckResult]:
+        """Run ``checks`` phase by phase (those sharing the run's session, the one ending it,
+        those needing new handshakes; registry order within a phase), then end the session
+        with CLOSE (the link stays held until :meth:`close`). Results in the order run."""
         results = []
-        for c in checks:
-            t0 = self.clock.now()
-            self.records.append(WireRecord("check", t0, note=c.id))
-            out = self._run_one(c)
-            dur = self.clock.now() - t0
-            res = CheckResult(c.id, c.title, c.level, c.section, out.result, out.detail,
-                              dict(out.figures), dur)
-            self.records.append(WireRecord("result", self.clock.now(),
-                                           note=f"{c.id} {out.result.value} {out.detail}"))
-            results.append(res)
-            if on_result is not None:
-                on_result(res)
+        order = sorted(range(len(checks)), key=lambda i: (checks[i].phase, i))
+        try:
+            for c in (checks[i] for i in order):
+                t0 = self.clock.now()
+                self.records.append(WireRecord("check", t0, note=c.id))
+                out = self._run_one(c)
+                dur = self.clock.now() - t0
+                res = CheckResult(c.id, c.title, c.level, c.section, out.result, out.detail,
+                                  dict(out.figures), dur)
+                self.records.append(WireRecord("result", self.clock.now(),
+                                               note=f"{c.id} {out.result.value} {out.detail}"))
+                results.append(res)
+                if on_result is not None:
+                    on_result(res)
+        finally:
+            self.end_session()
         return results
-
     def _run_one(self, c: Check) -> Outcome:
         if c.motion is not None:
             if not self.allow_motion:
@@ -425,6 +728,8 @@ class Bench:
             return Outcome.skipped("not a serial link (TCP or in-process)")
         try:
             return c.run(self)
+        except LinkGone as exc:
+            return Outcome.skipped(f"needs a new session on the link, but {exc}")
         except (ConnectError, LinkLost, TransportError) as exc:
             return Outcome.errored(f"{type(exc).__name__}: {exc}")
         except ArcosError as exc:

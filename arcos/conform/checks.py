@@ -13,11 +13,22 @@ from itertools import pairwise
 
 from .. import commands as cmds
 from ..angles import wrap_angle
+from ..codec import Decoder
 from ..constants import SIP_TYPES, Command, PacketType
-from ..packets import ConfigPacket, Identity
+from ..packets import ConfigPacket, Identity, decode_packet
 from ..units import RobotState
 from .bench import Bench, MotionLimits, Rx, Session
-from .core import ConformError, Figure, Level, Outcome, check, median, percentile
+from .core import (
+    PHASE_CLOSE,
+    PHASE_RESYNC,
+    ConformError,
+    Figure,
+    Level,
+    Outcome,
+    check,
+    median,
+    percentile,
+)
 
 MUST, SHOULD, MAY = Level.MUST, Level.SHOULD, Level.MAY
 
@@ -105,48 +116,91 @@ def _stream(b: Bench, seconds: float = 3.0) -> list[Rx]:
 
 # ============================================================================ handshake §4
 
+def _first_handshake(b: Bench) -> tuple[dict[str, tuple[float, Rx | None]], list[Rx]]:
+    """The run's first handshake, ARIA's own sequence sent by the client on the held link:
+    for SYNC0, SYNC1, SYNC2 (of the attempt that reached SYNC2's reply) and OPEN, the send
+    time and the first packet after it; and every packet received after OPEN."""
+    recs = b.first_session
+    sent: list[tuple[str, float, int]] = []      # (name, t, index)
+    for i, r in enumerate(recs):
+        if r.kind != "tx":
+            continue
+        for pkt in Decoder(inter_byte_timeout_s=math.inf).feed(r.raw, r.t):
+            if pkt.type in (0, 1, 2) and not pkt.payload:
+                sent.append((f"SYNC{pkt.type}", r.t, i))
+            elif pkt.type == Command.OPEN:
+                sent.append(("OPEN", r.t, i))
+
+    def reply(i: int) -> Rx | None:
+        r = next((x for x in recs[i + 1:] if x.kind == "rx"), None)
+        if r is None:
+            return None
+        pkt = Decoder(inter_byte_timeout_s=math.inf).feed(r.raw, r.t)[0]
+        return Rx(r.t, pkt, decode_packet(pkt))
+
+    out: dict[str, tuple[float, Rx | None]] = {}
+    want = ["OPEN", "SYNC2", "SYNC1", "SYNC0"]   # the last of each, walking back from OPEN
+    limit = len(recs)
+    for name, t, i in reversed(sent):
+        if want and name == want[0] and i < limit:
+            out[name] = (t, reply(i))
+            want.pop(0)
+            limit = i
+    after: list[Rx] = []
+    if "OPEN" in out:
+        t_open = out["OPEN"][0]
+        for r in recs:
+            if r.kind == "rx" and r.t >= t_open:
+                pkt = Decoder(inter_byte_timeout_s=math.inf).feed(r.raw, r.t)[0]
+                after.append(Rx(r.t, pkt, decode_packet(pkt)))
+    return out, after
+
+
 @check("handshake.sync-echo", "SYNC0 and SYNC1 are echoed verbatim", "§4.1", MUST)
 def sync_echo(b: Bench) -> Outcome:
-    with b.raw() as link:
-        lat = []
-        for n in (0, 1):
-            rx, t = link.sync(n)
-            want = cmds.encode_command(n)
-            if rx is None:
-                return Outcome.failed(f"no reply to SYNC{n} within 1 s")
-            if rx.packet.raw != want:
-                return Outcome.failed(f"SYNC{n} answered with {rx.packet.raw.hex(' ')}, "
-                                      f"expected {want.hex(' ')}")
-            lat.append(rx.t - t)
-        return Outcome.passed(f"echoed in {_ms(lat[0]):g} / {_ms(lat[1]):g} ms",
-                              sync0_ms=_ms(lat[0]), sync1_ms=_ms(lat[1]))
+    """Judged on the run's first handshake (ARIA's SYNC0, SYNC1, SYNC2, OPEN(1), sent by the
+    client): a server that serves one handshake per link (AMRISim) is judged too."""
+    hs, _ = _first_handshake(b)
+    lat = []
+    for n in (0, 1):
+        t, rx = hs.get(f"SYNC{n}", (0.0, None))
+        want = cmds.encode_command(n)
+        if f"SYNC{n}" not in hs:
+            return Outcome.errored(f"the run's first handshake sent no SYNC{n}")
+        if rx is None:
+            return Outcome.failed(f"no reply to SYNC{n}")
+        if rx.packet.raw != want:
+            return Outcome.failed(f"SYNC{n} answered with {rx.packet.raw.hex(' ')}, "
+                                  f"expected {want.hex(' ')}")
+        lat.append(rx.t - t)
+    return Outcome.passed(f"echoed in {_ms(lat[0]):g} / {_ms(lat[1]):g} ms (the run's first "
+                          "handshake)", sync0_ms=_ms(lat[0]), sync1_ms=_ms(lat[1]))
 
 
 @check("handshake.identity", "SYNC2 is answered with name, class and subclass", "§4.1", MUST)
 def identity(b: Bench) -> Outcome:
-    with b.raw() as link:
-        for n in (0, 1):
-            rx, _ = link.sync(n)
-            if rx is None or rx.type != n:
-                return Outcome.errored(f"SYNC{n} was not echoed; cannot reach SYNC2")
-        rx, t = link.sync(2)
-        if rx is None:
-            return Outcome.failed("no reply to SYNC2 within 1 s")
-        if rx.type != 2 or not isinstance(rx.decoded, Identity):
-            return Outcome.failed(f"SYNC2 answered with a packet of type 0x{rx.type:02X}")
-        ident = rx.decoded
-        nuls = rx.packet.payload.count(0)
-        ok = bool(ident.name and ident.robot_class and ident.subclass) and nuls >= 3
-        return Outcome.judge(
-            ok, f"{ident.name!r} / {ident.robot_class!r} / {ident.subclass!r} in "
-                f"{_ms(rx.t - t):g} ms" + ("" if ok else
-                                          f" (expected three non-empty NUL-terminated "
-                                          f"strings, found {nuls} NULs)"),
-            name=ident.name, robot_class=ident.robot_class, subclass=ident.subclass,
-            latency_ms=_ms(rx.t - t))
+    hs, _ = _first_handshake(b)
+    if "SYNC2" not in hs:
+        return Outcome.errored("the run's first handshake sent no SYNC2")
+    t, rx = hs["SYNC2"]
+    if rx is None:
+        return Outcome.failed("no reply to SYNC2")
+    if rx.type != 2 or not isinstance(rx.decoded, Identity):
+        return Outcome.failed(f"SYNC2 answered with a packet of type 0x{rx.type:02X}")
+    ident = rx.decoded
+    nuls = rx.packet.payload.count(0)
+    ok = bool(ident.name and ident.robot_class and ident.subclass) and nuls >= 3
+    return Outcome.judge(
+        ok, f"{ident.name!r} / {ident.robot_class!r} / {ident.subclass!r} in "
+            f"{_ms(rx.t - t):g} ms" + ("" if ok else
+                                      f" (expected three non-empty NUL-terminated "
+                                      f"strings, found {nuls} NULs)"),
+        name=ident.name, robot_class=ident.robot_class, subclass=ident.subclass,
+        latency_ms=_ms(rx.t - t))
 
 
-@check("handshake.sync-retry", "a lost SYNC reply is retried from SYNC0", "§4.2", MUST)
+@check("handshake.sync-retry", "a lost SYNC reply is retried from SYNC0", "§4.2", MUST,
+       phase=PHASE_RESYNC)
 def sync_retry(b: Bench) -> Outcome:
     """ARIA, missing a reply, waits and starts again at SYNC0 (§4.2 step 2): the robot must
     answer a repeated SYNC0, and a SYNC0 after SYNC1/SYNC2 (identity reply "lost")."""
@@ -186,27 +240,39 @@ def _open_check(b: Bench, arg: int | None) -> Outcome:
 @check("handshake.open-int", "OPEN with an int argument (as ARIA sends it) starts SIPs",
        "§4.2", MUST)
 def open_int(b: Bench) -> Outcome:
-    return _open_check(b, 1)
+    """Judged on the run's first handshake, whose OPEN is ARIA's OPEN(1)."""
+    hs, after = _first_handshake(b)
+    if "OPEN" not in hs:
+        return Outcome.errored("the run's first handshake sent no OPEN")
+    t, _ = hs["OPEN"]
+    sips = _sips(after)
+    limit = 1.0 + 2 * b.sip_cycle_s
+    if not sips or sips[0].t - t > limit:
+        return Outcome.failed(f"no SIP within {limit:.1f} s of OPEN(1)")
+    return Outcome.passed(f"first SIP {_ms(sips[0].t - t):g} ms after OPEN(1) (the run's "
+                          "first handshake)", first_sip_ms=_ms(sips[0].t - t))
 
 
 @check("handshake.open-bare", "OPEN without argument (manual form, p2os) starts SIPs",
-       "§2, §4.1", SHOULD)
+       "§2, §4.1", SHOULD, phase=PHASE_RESYNC)
 def open_bare(b: Bench) -> Outcome:
     return _open_check(b, None)
 
 
 @check("handshake.stale-session", "SIPs before SYNC (stale session) are ended by CLOSE",
-       "§4.4", MUST)
+       "§4.4", MUST, phase=PHASE_RESYNC)
 def stale_session(b: Bench) -> Outcome:
-    with b.raw() as first:
-        if first.handshake() is None:
-            return Outcome.errored("SYNC0-SYNC2 did not complete")
-        first.send(cmds.open_(1), "OPEN")
-        if not _sips(first.collect(1.0, until=lambda rx: rx.is_sip)):
-            return Outcome.errored("no SIP after OPEN(1)")
-        first.opened = False          # vanish: no stop, no CLOSE
+    """A client opens a session and vanishes without CLOSE: emulated on the held link by
+    going silent past the watchdog; then a new client's SYNC0 must meet SIPs, CLOSE(1) must
+    stop them and a handshake must follow."""
     cyc = b.sip_cycle_s
     with b.raw() as link:
+        if link.handshake() is None:
+            return Outcome.errored("SYNC0-SYNC2 did not complete")
+        link.send(cmds.open_(1), "OPEN")
+        if not _sips(link.collect(1.0, until=lambda rx: rx.is_sip)):
+            return Outcome.errored("no SIP after OPEN(1)")
+        quiet = link.vanish()         # no stop, no CLOSE: silent past the watchdog
         t0 = link.send(cmds.sync0(), "SYNC0")
         got = link.collect(SYNC_WINDOW_S, until=lambda rx: rx.type == 0)
         if link.eof:
@@ -214,8 +280,8 @@ def stale_session(b: Bench) -> Outcome:
         if got and got[0].type == 0 and not _sips(got):
             ident = link.handshake()
             return Outcome.judge(ident is not None,
-                                 "the robot ended the session when the link dropped; "
-                                 "SYNC0 echoed at once" if ident else
+                                 f"the robot ended the session after {quiet:.1f} s of client "
+                                 "silence; SYNC0 echoed at once" if ident else
                                  "SYNC0 echoed but the handshake did not complete",
                                  stale=False)
         if not _sips(got):
@@ -231,8 +297,9 @@ def stale_session(b: Bench) -> Outcome:
         ident = link.handshake()
         return Outcome.judge(
             ident is not None,
-            f"SIPs answered SYNC0 ({_ms(got[0].t - t0):g} ms); CLOSE(1) stopped them; "
-            + ("re-synced" if ident else "but SYNC0-SYNC2 then failed"), stale=True)
+            f"after {quiet:.1f} s of silence SIPs answered SYNC0 ({_ms(got[0].t - t0):g} ms); "
+            "CLOSE(1) stopped them; " + ("re-synced" if ident else
+                                         "but SYNC0-SYNC2 then failed"), stale=True)
 
 
 @check("handshake.config", "CONFIG is answered, with fields sane against the parameter file",
@@ -659,7 +726,7 @@ def unknown_command(b: Bench) -> Outcome:
 # ============================================================================ sessions, safety
 
 @check("session.motors-off-after-open", "motors are disabled after OPEN (FLAGS bit 0)",
-       "§3, §4.1", MUST)
+       "§3, §4.1", MUST, phase=PHASE_RESYNC)
 def motors_off_after_open(b: Bench) -> Outcome:
     """The first session enables the motors (no motion commanded) and ends with CLOSE; the
     next one must start with them off (CLOSE disables, OPEN starts disabled)."""
@@ -667,7 +734,7 @@ def motors_off_after_open(b: Bench) -> Outcome:
         if s.state is not None and s.state.estop:
             return Outcome.skipped("the e-stop button is pressed (FLAGS bit 5)")
         s.enable()
-    with b.session() as s:
+    with b.session(fresh=True) as s:   # after the stop path's ENABLE 0 and CLOSE(1)
         sts = s.sips(0.5)
         on = [x for x in sts if x.motors_enabled]
         if not sts:
@@ -787,61 +854,65 @@ def estop(b: Bench) -> Outcome:
 
 
 @check("session.close-stops-sips", "CLOSE stops the SIPs and returns to the sync wait",
-       "§3, §4.1", MUST)
+       "§3, §4.1", MUST, phase=PHASE_CLOSE)
 def close_stops(b: Bench) -> Outcome:
+    """Ends the run's session (the client's stop path: ENABLE 0, CLOSE(1)) and watches the
+    link: no SIP more than 1.5 cycles after CLOSE, then SYNC0 echoed on the same link. A
+    server that closes the link instead (MobileSim/AMRISim on TCP, §9.3, §9.6 5) passes."""
     cyc = b.sip_cycle_s
+    seen = b.close_observed(0.5)
+    tc = seen.t_close
+    if seen.hung_up:
+        return Outcome.passed("the robot closed the link on CLOSE(1) (as MobileSim/AMRISim "
+                              "on TCP)", hung_up=True)
+    late = [rx for rx in seen.after if rx.is_sip and rx.t > tc + 1.5 * cyc]
+    if late:
+        return Outcome.failed(f"{len(late)} SIPs more than 1.5 cycles after CLOSE(1)",
+                              late_sips=len(late))
+    last = [rx.t - tc for rx in seen.after if rx.is_sip]
     with b.raw() as link:
-        if link.handshake() is None:
-            return Outcome.errored("SYNC0-SYNC2 did not complete")
-        link.send(cmds.open_(1), "OPEN")
-        if not _sips(link.collect(1.0, until=lambda rx: rx.is_sip)):
-            return Outcome.errored("no SIP after OPEN(1)")
-        tc = link.send(cmds.close(1), "CLOSE")
-        after = link.collect(0.5)
-        if link.eof:
-            return Outcome.passed("the robot closed the link on CLOSE (as MobileSim on TCP)")
-        late = [rx for rx in after if rx.is_sip and rx.t > tc + 1.5 * cyc]
-        if late:
-            return Outcome.failed(f"{len(late)} SIPs more than 1.5 cycles after CLOSE(1)",
-                                  late_sips=len(late))
         rx, _ = link.sync(0)
         if rx is None or rx.type != 0:
             return Outcome.failed("SYNC0 was not echoed after CLOSE (not back in sync wait)")
-        last = [rx.t - tc for rx in after if rx.is_sip]
-        return Outcome.passed((f"last SIP {_ms(max(last)):g} ms after CLOSE(1)" if last else
-                               "no SIP after CLOSE(1)") + "; SYNC0 echoed",
-                              last_sip_ms=_ms(max(last)) if last else None)
+    return Outcome.passed((f"last SIP {_ms(max(last)):g} ms after CLOSE(1)" if last else
+                           "no SIP after CLOSE(1)") + "; SYNC0 echoed on the same link",
+                          last_sip_ms=_ms(max(last)) if last else None, hung_up=False)
 
 
-@check("session.second-after-close", "a second session works after CLOSE", "§4.1, §4.3", MUST)
+@check("session.second-after-close", "a second session works after CLOSE", "§4.1, §4.3", MUST,
+       phase=PHASE_RESYNC)
 def second_after_close(b: Bench) -> Outcome:
     with b.session() as s:
         s.collect(0.3)
+    b.end_session()
     t = b.clock.now()
     with b.session() as s:
         dt = b.clock.now() - t
         n = len(_sips(s.collect(0.5)))
-    return Outcome.judge(n >= 2, f"reconnected in {dt:.2f} s, {n} SIPs in 0.5 s",
+    return Outcome.judge(n >= 2, f"re-synced on the same link in {dt:.2f} s, {n} SIPs in 0.5 s",
                          connect_s=round(dt, 3), sips=n)
 
 
 @check("session.second-after-vanish", "a new client connects after one vanished without CLOSE",
-       "§4.4", MUST)
+       "§4.4", MUST, phase=PHASE_RESYNC)
 def second_after_vanish(b: Bench) -> Outcome:
+    """The vanished client is emulated on the held link: OPEN, then silence past the
+    watchdog; the next client (ARIA's handshake) must find its way in, through CLOSE."""
     with b.raw() as first:
         if first.handshake() is None:
             return Outcome.errored("SYNC0-SYNC2 did not complete")
         first.send(cmds.open_(1), "OPEN")
         if not _sips(first.collect(1.0, until=lambda rx: rx.is_sip)):
             return Outcome.errored("no SIP after OPEN(1)")
-        first.opened = False   # vanish
+        quiet = first.vanish()
     t = b.clock.now()
     with b.session() as s:
         dt = b.clock.now() - t
         closes = s.client.connection.stats.sent.get("CLOSE", 0)
         n = len(_sips(s.collect(0.5)))
-    return Outcome.judge(n >= 2, f"connected in {dt:.2f} s ({closes} CLOSE sent on the way), "
-                                 f"{n} SIPs in 0.5 s", connect_s=round(dt, 3), closes=closes)
+    return Outcome.judge(n >= 2, f"after {quiet:.1f} s of silence, connected in {dt:.2f} s "
+                                 f"({closes} CLOSE sent on the way), {n} SIPs in 0.5 s",
+                         connect_s=round(dt, 3), closes=closes)
 
 
 # ============================================================================ commands §3

@@ -20,8 +20,14 @@ from ..errors import ArcosError
 if TYPE_CHECKING:  # pragma: no cover - typing only (the bench imports this module)
     from .bench import Bench
 
-__all__ = ["CHECKS", "Check", "CheckResult", "ConformError", "Figure", "Level", "Outcome",
+__all__ = ["CHECKS", "PHASE_CLOSE", "PHASE_RESYNC", "PHASE_SESSION", "Check", "CheckResult", "ConformError", "Figure", "Level", "Outcome",
            "Result", "Summary", "check", "median", "percentile", "select", "summarize"]
+
+#: run phases (:meth:`arcos.conform.bench.Bench.run` runs them in this order): checks that can
+#: share the run's one session, the check that ends it with CLOSE, and checks that need the
+#: sync wait again (new handshakes on the held link; skipped when the server hung up on CLOSE
+#: and accepts no new link, as AMRISim does)
+PHASE_SESSION, PHASE_CLOSE, PHASE_RESYNC = 0, 1, 2
 
 #: a figure in ``--json``: a number, a short string, a flag or nothing
 Figure = float | int | str | bool | None
@@ -81,6 +87,7 @@ class Check:
     motion: str | None = None   # what it does to the robot, e.g. "drives 0.10 m/s for 1 s"
     long_drive: bool = False    # needs --allow-long-drive as well (tens of metres)
     serial_only: bool = False
+    phase: int = PHASE_SESSION  # PHASE_SESSION, PHASE_CLOSE or PHASE_RESYNC
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,14 +119,17 @@ CHECKS: list[Check] = []
 
 
 def check(id: str, title: str, section: str, level: Level, *, motion: str | None = None,
-          long_drive: bool = False, serial_only: bool = False,
+          long_drive: bool = False, serial_only: bool = False, phase: int = PHASE_SESSION,
           ) -> Callable[[Callable[[Bench], Outcome]], Callable[[Bench], Outcome]]:
     """Register the decorated function as a check (ids are unique)."""
 
     def deco(fn: Callable[[Bench], Outcome]) -> Callable[[Bench], Outcome]:
         if any(c.id == id for c in CHECKS):
             raise ConformError(f"duplicate check id {id!r}")
-        CHECKS.append(Check(id, title, section, level, fn, motion, long_drive, serial_only))
+        if phase not in (PHASE_SESSION, PHASE_CLOSE, PHASE_RESYNC):
+            raise ConformError(f"check {id!r}: unknown phase {phase}")
+        CHECKS.append(Check(id, title, section, level, fn, motion, long_drive, serial_only,
+                            phase))
         return fn
 
     return deco

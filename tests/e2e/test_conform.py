@@ -8,8 +8,10 @@ import dataclasses
 import json
 import os
 import pty
+import socket
 import subprocess
 import sys
+import threading
 
 import pytest
 
@@ -17,10 +19,12 @@ from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.arcos import commands as cmds
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
-from powerbot.arcos.conform.bench import Bench
-from powerbot.arcos.conform.core import Check, Outcome
+from powerbot.arcos.conform.bench import REOPEN_S, Bench
+from powerbot.arcos.codec import Decoder
+from powerbot.arcos.conform.core import PHASE_RESYNC, Check, Outcome
+from powerbot.arcos.errors import LinkLost, TransportError
 from powerbot.sim.firmware import QUIRKS, FirmwareConfig, SessionState
-from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+from powerbot.sim.lockstep import LockstepRobot, LockstepTransport, VirtualClock
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -48,19 +52,74 @@ def _lockstep(quirks: frozenset[str] = frozenset(), *, motion: bool = True
     return bench, robot
 
 
+def _is_close(data: bytes) -> bool:
+    return any(p.type == 2 and p.payload for p in Decoder().feed(data, 0.0))
+
+
+class _OneClientServer:
+    """The transport side of MobileSim/AMRISim on TCP (spec §9.1, §9.3), over the lockstep
+    robot: the port takes one client (a second open is refused) and the server hangs up on
+    the first CLOSE after a handshake (it closes the socket; the session ends)."""
+
+    def __init__(self, robot: LockstepRobot) -> None:
+        self.robot = robot
+        self.opens = 0
+        self.link: LockstepTransport | None = None
+
+    def open_link(self) -> _OneClientServer._Link:
+        self.opens += 1
+        if self.opens > 1:
+            raise TransportError("cannot open tcp://sim: connection refused")
+        self.link = self.robot.transport()
+        return self._Link(self.link)
+
+    class _Link:
+        def __init__(self, inner: LockstepTransport) -> None:
+            self.inner, self.url, self.is_serial, self.baud = inner, "tcp://sim", False, 9600
+            self.hung_up = False
+
+        def write(self, data: bytes) -> None:
+            if self.hung_up:
+                raise LinkLost("tcp://sim: write failed, peer gone")
+            self.inner.write(data)
+            if _is_close(data):
+                self.hung_up = True
+                self.inner.close()
+
+        def read(self, timeout_s: float) -> bytes:
+            if self.hung_up:
+                raise LinkLost("tcp://sim: hangup (readable but no data)")
+            return self.inner.read(timeout_s)
+
+        def set_baud(self, baud: int) -> None:
+            pass
+
+        def close(self) -> None:
+            self.inner.close()
+
+
 def _bad(results: list[CheckResult]) -> set[str]:
     return {r.id for r in results if r.result in (Result.FAIL, Result.ERROR)}
 
 
 def test_plain_simulator_passes_every_check_with_motion():
-    bench, robot = _lockstep()
-    after: list[tuple[str, bool, bool, str]] = []
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    opened: list[LockstepTransport] = []
+
+    def open_link() -> LockstepTransport:
+        opened.append(robot.transport())
+        return opened[-1]
+
+    bench = Bench(open_link, clock=clock, url="lockstep", allow_motion=True,
+                  allow_long_drive=True)
+    bench.discover()
+    after: list[tuple[str, bool, bool]] = []
 
     def on_result(r: CheckResult) -> None:   # the robot is left safe after every check
-        fw = robot.firmware
         truth = robot.truth()
         still = abs(truth["v_m_s"]) < 0.005 and abs(truth["w_rad_s"]) < 0.01
-        after.append((r.id, fw.motors_enabled, still, fw.state.value))
+        after.append((r.id, robot.firmware.motors_enabled, still))
 
     results = bench.run(CHECKS, on_result=on_result)
     assert _bad(results) == set(), [(r.id, r.detail) for r in results if r.id in _bad(results)]
@@ -68,8 +127,59 @@ def test_plain_simulator_passes_every_check_with_motion():
     assert skipped <= ALLOWED_SKIPS, skipped
     musts = [r for r in results if r.level is Level.MUST]
     assert musts and all(r.result is Result.PASS for r in musts)
-    for cid, motors, still, state in after:   # stopped (within the client's 5 mm/s rest
-        assert not motors and still and state == SessionState.WAIT_SYNC.value, cid  # rule)
+    for cid, motors, still in after:   # stopped (within the client's 5 mm/s rest rule)
+        assert not motors and still, cid
+    # the run's session ends with CLOSE; one link held for the whole run
+    assert robot.firmware.state is SessionState.WAIT_SYNC
+    assert len(opened) == 1 and not opened[0].closed and bench.links_opened == 1
+    bench.close()
+    assert opened[0].closed
+
+
+def test_phases_run_the_session_checks_first_and_the_resync_checks_last():
+    bench, _ = _lockstep(motion=False)
+    results = bench.run(CHECKS)
+    phase = {c.id: c.phase for c in CHECKS}
+    seen = [phase[r.id] for r in results]
+    assert seen == sorted(seen) and set(seen) == {0, 1, 2}
+    assert [r.id for r in results if phase[r.id] == 1] == ["session.close-stops-sips"]
+
+
+def test_a_server_that_hangs_up_on_close_is_judged_on_one_session():
+    """MobileSim/AMRISim serve one TCP client and hang up on CLOSE (§9.3): everything one
+    session can show is judged; what needs a second handshake is skipped with the reason."""
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    server = _OneClientServer(robot)
+    bench = Bench(server.open_link, clock=clock, url="tcp://sim", allow_motion=True,
+                  allow_long_drive=True)
+    bench.discover()
+    results = {r.id: r for r in bench.run(CHECKS)}
+    resync = {c.id for c in CHECKS if c.phase == PHASE_RESYNC}
+    assert {i for i, r in results.items() if r.result is Result.SKIP} - ALLOWED_SKIPS == resync
+    for i in resync:
+        assert "hung up on CLOSE" in results[i].detail and "refused" in results[i].detail, i
+    assert _bad(list(results.values())) == set()
+    close = results["session.close-stops-sips"]
+    assert close.result is Result.PASS and close.figures["hung_up"] is True
+    # the URL was tried again for REOPEN_S once, not once per skipped check
+    assert 2 <= server.opens <= 2 + REOPEN_S / 0.25
+    assert bench.links_opened == 1 and bench.hangups_after_close == 1
+    truth = robot.truth()
+    assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
+
+
+def test_amrisim_like_simulator_fails_exactly_its_two_deviations():
+    """MobileSim's two quirks behind a one-client, hang-up-on-CLOSE port: the table expected
+    of AMRISim (§9.3): motors-gated and watchdog-stops fail, the second-session checks skip."""
+    clock = VirtualClock()
+    robot = LockstepRobot(clock, config=FirmwareConfig(
+        quirks=frozenset({"moves-without-enable", "watchdog-warns-only"})))
+    bench = Bench(_OneClientServer(robot).open_link, clock=clock, url="tcp://sim",
+                  allow_motion=True)
+    bench.discover()
+    results = bench.run(CHECKS)
+    assert _bad(results) == {"session.motors-gated", "safety.watchdog-stops"}
 
 
 @pytest.mark.parametrize("quirk", sorted(QUIRKS))
@@ -238,3 +348,86 @@ def test_motions_are_sized_from_the_robot_limits():
     assert bench.motion_limits() is None
     (r,) = bench.run([c for c in CHECKS if c.id == "cmd.vel"])
     assert r.result is Result.SKIP and "limits are unknown or 0" in r.detail
+
+
+# ------------------------------------------------------------------ one link, real sockets
+
+class _OneClientPort:
+    """A TCP port that takes exactly one client and then closes its listener (as AMRISim and
+    MobileSim do, §9.1), piping bytes to a ``powerbot sim --tcp``; with ``hangup_on_close``
+    it also hangs up on the client's first CLOSE(1) (§9.3)."""
+
+    def __init__(self, target: str, *, hangup_on_close: bool) -> None:
+        host, port = target.rsplit(":", 1)
+        self.target = (host, int(port))
+        self.hangup_on_close = hangup_on_close
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listener.getsockname()[1]
+        self.accepted = 0
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        import select
+
+        client, _ = self.listener.accept()
+        self.accepted += 1
+        self.listener.close()            # a second client is refused
+        upstream = socket.create_connection(self.target)
+        decoder = Decoder()
+        try:
+            while True:
+                ready, _, _ = select.select([client, upstream], [], [], 30.0)
+                if not ready:
+                    return
+                for src in ready:
+                    data = src.recv(65536)
+                    if not data:
+                        return
+                    (upstream if src is client else client).sendall(data)
+                    if src is client and self.hangup_on_close and any(
+                            p.type == 2 and p.payload for p in decoder.feed(data, 0.0)):
+                        return
+        finally:
+            client.close()
+            upstream.close()
+
+
+@pytest.fixture
+def sim_tcp():
+    proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "sim", "--tcp",
+                             "127.0.0.1:0"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    ready = json.loads(proc.stdout.readline())
+    assert ready["event"] == "ready"
+    yield ready["tcp"]
+    proc.terminate()
+    proc.wait(10)
+
+
+ONE_LINK_CHECKS = ("handshake.sync-echo,handshake.config,robust.garbage,"
+                   "session.close-stops-sips,handshake.stale-session,"
+                   "session.second-after-close,session.second-after-vanish")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("hangup", [False, True], ids=["one-client", "hangs-up-on-close"])
+def test_cli_holds_one_link_for_the_whole_run(sim_tcp, hangup):
+    port = _OneClientPort(sim_tcp, hangup_on_close=hangup)
+    p = _cli("conform", f"tcp://127.0.0.1:{port.port}", "--json", "--only", ONE_LINK_CHECKS)
+    assert p.returncode == 0, p.stdout + p.stderr
+    doc = json.loads(p.stdout)
+    res = {c["id"]: c for c in doc["checks"]}
+    assert port.accepted == 1 and doc["link"]["opened"] == 1
+    second = {"handshake.stale-session", "session.second-after-close",
+              "session.second-after-vanish"}
+    for cid in ("handshake.sync-echo", "handshake.config", "robust.garbage",
+                "session.close-stops-sips"):
+        assert res[cid]["result"] == "pass", res[cid]
+    assert res["session.close-stops-sips"]["figures"]["hung_up"] is hangup
+    for cid in second:
+        if hangup:   # nothing re-accepts: skipped with the reason
+            assert res[cid]["result"] == "skip" and "hung up on CLOSE" in res[cid]["detail"]
+        else:        # sessions separated by CLOSE and a new SYNC on the same link
+            assert res[cid]["result"] == "pass", res[cid]
+    assert doc["link"]["hangups_after_close"] == int(hangup)
