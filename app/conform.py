@@ -13,9 +13,9 @@ unknown ``--only`` id, bad baud); 3 nothing answers at URL.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
-import contextlib
 import pathlib
 import signal
 import sys
@@ -64,7 +64,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list", action="store_true", help="list the checks and exit")
 
 
-def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot conform`, in order
+def run(args: argparse.Namespace) -> int:
     out: TextIO = sys.stdout
     err: TextIO = sys.stderr
     if args.list:
@@ -215,7 +215,8 @@ def document(b: Bench, results: Sequence[CheckResult], summary: Summary, *, wall
             "url": b.url, "options": {"allow_motion": b.allow_motion,
                                       "allow_long_drive": b.allow_long_drive},
             "link": {"opened": b.links_opened, "hangups": b.hangups,
-                     "hangups_after_close": b.hangups_after_close},
+                     "hangups_after_close": b.hangups_after_close,
+                     "wedged_by": list(b.wedged_by)},
             "checks": [r.to_json() for r in results],
             "summary": {**summary.to_json(), "wall_s": round(wall_s, 2)}}
 

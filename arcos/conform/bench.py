@@ -42,19 +42,20 @@ import contextlib
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import NoReturn
 
 from .. import commands as cmds
 from ..client import ArcosClient
 from ..clock import Clock
 from ..codec import Decoder, Packet
-from ..constants import SIP_TYPES
+from ..constants import SIP_TYPES, PacketType
 from ..errors import ArcosError, ConnectError, LinkLost, TransportError
 from ..limits import Limits
 from ..packets import ConfigPacket, Identity, ServerPacket, Sip, decode_packet
 from ..params import RobotParams
 from ..transport import Transport
 from ..units import RobotState
-from .core import Check, CheckResult, ConformError, Outcome
+from .core import PHASE_MALFORMED, Check, CheckResult, ConformError, Outcome, Result
 
 __all__ = ["Bench", "Clock", "CloseSeen", "LinkGone", "MotionLimits", "RawLink", "Rx", "Session",
            "WireRecord"]
@@ -62,7 +63,9 @@ __all__ = ["Bench", "Clock", "CloseSeen", "LinkGone", "MotionLimits", "RawLink",
 SYNC_REPLY_TIMEOUT_S = 1.0   # ARIA waits this long for each SYNC reply (spec §4.2 step 2)
 REST_M_S = 0.005             # below this both wheels count as standing still
 STOP_WAIT_S = 5.0            # longest wait for the robot to come to rest before ENABLE 0
-REOPEN_S = 3.0               # after a hangup, how long the URL is tried again (every 0.25 s)
+REOPEN_S = 5.0               # after a hangup, how long the URL is tried again (every 0.25 s;
+                             # AMRISim retries its port 2 s and 4 s after a client leaves)
+HEALTH_S = 1.0               # after a malformed-input check: CONFIG must come back this soon
 DRAIN_MAX_S = 0.5            # before a raw link: read (and record) leftovers at most this long
 VANISH_MARGIN_S = 0.5        # a vanished client stays silent this long past the watchdog
 
@@ -143,6 +146,7 @@ class _HeldLink:
         self.lost: str | None = None
         self.close_sent = False
         self.after_close = False
+        self.reset = False      # the bench dropped it on purpose (a wedged server)
 
     @property
     def baud(self) -> int:
@@ -440,7 +444,10 @@ class Bench:
         self._warned = False
         self._link: _HeldLink | None = None
         self._client: ArcosClient | None = None
-        self._gone: str | None = None
+        self._gone: str | None = None     # why no link can be opened any more
+        self._gone_on_close = False       # ... because the server hung up on CLOSE
+        self._unverified = False          # the link was reopened and no handshake done yet
+        self._reopen: tuple[str, bool] = ("", False)   # why it was, and whether on CLOSE
         #: the stop path of a session is running (a signal handler lets it finish)
         self.stopping = False
         #: how often ``open_link`` opened a link (1 for a run the server never hung up on)
@@ -448,6 +455,8 @@ class Bench:
         #: hangups of the held link, and how many followed a CLOSE
         self.hangups = 0
         self.hangups_after_close = 0
+        #: checks after which the server stopped answering (the link was then opened anew)
+        self.wedged_by: list[str] = []
         #: the packets of the run's first handshake and the SIPs after its OPEN (the
         #: handshake checks judge ARIA's own sequence from these)
         self.first_session: list[WireRecord] = []
@@ -491,32 +500,42 @@ class Bench:
         if link is not None and link.lost is None:
             return link
         if self._gone is not None:
-            raise LinkGone(self._gone)
+            raise (LinkGone if self._gone_on_close else LinkLost)(self._gone)
         if link is None:
             self._link = _HeldLink(self.open_link())
             self.links_opened += 1
             return self._link
-        self.hangups += 1
-        self.hangups_after_close += link.after_close
+        if not link.reset:
+            self.hangups += 1
+            self.hangups_after_close += link.after_close
         self._drop_client()
         with contextlib.suppress(Exception):
             link.transport.close()
-        why = ("the server hung up on CLOSE" if link.after_close else
-               f"the link was lost ({link.lost})")
+        why = ("the server hung up on CLOSE" if link.after_close else link.lost if link.reset
+               else f"the link was lost ({link.lost})")
+        self._reopen = (why, link.after_close)
         end = self.clock.now() + self.reopen_s
         while True:
             try:
                 self._link = _HeldLink(self.open_link())
                 self.links_opened += 1
+                self._unverified = True   # a new link must answer a handshake (_connect)
                 return self._link
             except TransportError as exc:
                 if self.clock.now() >= end:
-                    self._gone = (f"{why} and {self.url} accepts no new link "
-                                  f"({exc}; tried {self.reopen_s:g} s)")
-                    if link.after_close:
-                        raise LinkGone(self._gone) from exc
-                    raise LinkLost(self._gone) from exc
+                    self._give_up(f"{why} and {self.url} accepts no new link "
+                                  f"({exc}; tried {self.reopen_s:g} s)", link.after_close,
+                                  exc)
                 self.clock.sleep(0.25)
+
+    def _give_up(self, why: str, on_close: bool, cause: BaseException) -> NoReturn:
+        """No new link will do: every later check that needs one is skipped (the server hung
+        up on CLOSE, a documented behaviour) or errs (it was lost otherwise)."""
+        self._gone, self._gone_on_close = why, on_close
+        link = self._link
+        if link is not None and link.lost is None:
+            link.lost = why
+        raise (LinkGone if on_close else LinkLost)(why) from cause
 
     def _drop_client(self) -> None:
         client, self._client = self._client, None
@@ -550,6 +569,33 @@ class Bench:
             pass
         self._drop_client()
         return None
+
+    def _health(self, after: str) -> None:
+        """After a malformed-input check: the session must still answer CONFIG(1) within
+        :data:`HEALTH_S`. A server that does not (its parser is wedged: AMRISim after an
+        over-long length byte) gets a new link: the session is dropped, the link closed and
+        the URL opened again on next use (a TCP server that re-accepts starts afresh)."""
+        client = self._live_client()
+        if client is None:
+            return
+        sess = Session(self, client)
+        end = self.clock.now() + HEALTH_S
+        try:
+            while self.clock.now() < end:
+                sess.send(cmds.config_request(1), "CONFIG (health)")
+                got = sess.collect(min(0.25, max(0.0, end - self.clock.now())),
+                                   until=lambda rx: rx.type == PacketType.CONFIG)
+                if any(rx.type == PacketType.CONFIG for rx in got):
+                    return
+        except (LinkLost, TransportError):
+            return   # a hangup: the next check opens the link again
+        self.wedged_by.append(after)
+        self._drop_client()
+        link = self._link
+        if link is not None and link.lost is None:
+            link.lost = (f"the server stopped answering commands (no CONFIG within "
+                         f"{HEALTH_S:g} s) after {after}")
+            link.reset = True
 
     def end_session(self) -> None:
         """Close the run's session (the client's stop path: stop, rest, ENABLE 0, CLOSE(1));
@@ -609,6 +655,9 @@ class Bench:
         """A bare link on the held link; the run's session is ended first (CLOSE)."""
         self.end_session()
         self._held()
+        if self._unverified:   # a reopened link: first show that it answers a handshake
+            self._connect()
+            self.end_session()
         self._drain()
         raw = RawLink(self, self._held())
         try:
@@ -657,9 +706,17 @@ class Bench:
         Session(self, client)   # its callbacks record the handshake
         try:
             client.connect(self.connect_timeout_s)
+        except ConnectError as exc:
+            client.close()
+            if self._unverified:   # reopened after a hangup: it takes a connection only
+                why, on_close = self._reopen
+                self._give_up(f"{why} and {self.url} takes a new connection but answers no "
+                              f"handshake on it ({exc.heard})", on_close, exc)
+            raise
         except BaseException:
             client.close()
             raise
+        self._unverified = False
         self._client = client
         if self.identity is None:
             self._learn(client)
@@ -699,6 +756,8 @@ class Bench:
                 t0 = self.clock.now()
                 self.records.append(WireRecord("check", t0, note=c.id))
                 out = self._run_one(c)
+                if c.phase == PHASE_MALFORMED and out.result is not Result.SKIP:
+                    self._health(c.id)
                 dur = self.clock.now() - t0
                 res = CheckResult(c.id, c.title, c.level, c.section, out.result, out.detail,
                                   dict(out.figures), dur)

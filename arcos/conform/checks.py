@@ -20,6 +20,7 @@ from ..units import RobotState
 from .bench import Bench, MotionLimits, Rx, Session
 from .core import (
     PHASE_CLOSE,
+    PHASE_MALFORMED,
     PHASE_RESYNC,
     ConformError,
     Figure,
@@ -607,7 +608,8 @@ def odometry_scale(b: Bench) -> Outcome:
 
 # ============================================================================ robustness §1
 
-@check("robust.bad-checksum-close", "a CLOSE with a bad checksum is ignored", "§1.3", MUST)
+@check("robust.bad-checksum-close", "a CLOSE with a bad checksum is ignored", "§1.3", MUST,
+       phase=PHASE_MALFORMED)
 def bad_checksum_close(b: Bench) -> Outcome:
     cyc = b.sip_cycle_s
     with b.session() as s:
@@ -621,7 +623,7 @@ def bad_checksum_close(b: Bench) -> Outcome:
 
 @check("robust.bad-checksum-vel", "a VEL with a bad checksum does not move the robot", "§1.3",
        MUST, motion="enables the motors; the robot must not move (a VEL 0.10 m/s with a bad "
-                    "checksum is sent)")
+                    "checksum is sent)", phase=PHASE_MALFORMED)
 def bad_checksum_vel(b: Bench) -> Outcome:
     m = _need_motion(b)
     with b.session(enable=True) as s:
@@ -653,7 +655,8 @@ def _still_alive(s: Session, what: str, *, retry_s: float = 0.2,
     return Outcome.failed(f"no CONFIG reply within {limit_s:g} s after {what}")
 
 
-@check("robust.garbage", "garbage between packets is survived", "§1.4, §9.6", MUST)
+@check("robust.garbage", "garbage between packets is survived", "§1.4, §9.6", MUST,
+       phase=PHASE_MALFORMED)
 def garbage(b: Bench) -> Outcome:
     junk = (b"WMS2\r" + bytes(range(0x40, 0x60)) + b"\xfa\x00\xfa\xfa\xfb\x03\x00\xff\xff"
             + b"\xfb\xfa" + bytes(17))
@@ -663,15 +666,8 @@ def garbage(b: Bench) -> Outcome:
         return _still_alive(s, f"{len(junk)} bytes of garbage", t0=t)
 
 
-@check("robust.overlong", "an over-long length byte is survived", "§1.2, §1.4", SHOULD)
-def overlong(b: Bench) -> Outcome:
-    with b.session() as s:
-        t = s.send(b"\xfa\xfb\xff\x0b\x3b\x10", "over-long header")
-        s.collect(0.15)
-        return _still_alive(s, "an FA FB FF header", retry_s=0.15, limit_s=2.0, t0=t)
-
-
-@check("robust.split-packet", "a packet arriving one byte at a time is read", "§1.4", MUST)
+@check("robust.split-packet", "a packet arriving one byte at a time is read", "§1.4", MUST,
+       phase=PHASE_MALFORMED)
 def split_packet(b: Bench) -> Outcome:
     """Serial bytes arrive one by one: 9 writes of one byte, 10 ms apart (under ARIA's
     100 ms inter-byte limit), must make one CONFIG request."""
@@ -691,7 +687,8 @@ def split_packet(b: Bench) -> Outcome:
                              latency_ms=_ms(cfg[0].t - t) if cfg else None)
 
 
-@check("robust.back-to-back", "eight packets in one write are all read", "§8", MUST)
+@check("robust.back-to-back", "eight packets in one write are all read", "§8", MUST,
+       phase=PHASE_MALFORMED)
 def back_to_back(b: Bench) -> Outcome:
     """ARIA can send 6-8 packets back to back in one cycle (§8): SONAR 0, six PULSEs and a
     CONFIG(1) in one write must give a CONFIG and switch the sonar off."""
@@ -713,7 +710,8 @@ def back_to_back(b: Bench) -> Outcome:
                           latency_ms=_ms(cfg[0].t - t))
 
 
-@check("robust.unknown-command", "unknown command numbers are ignored", "§3, §9.6", MUST)
+@check("robust.unknown-command", "unknown command numbers are ignored", "§3, §9.6", MUST,
+       phase=PHASE_MALFORMED)
 def unknown_command(b: Bench) -> Outcome:
     junk = (cmds.encode_command(14) + cmds.encode_command(16, 1)
             + cmds.encode_command(34, 0) + cmds.encode_command(27, "x"))
@@ -721,6 +719,15 @@ def unknown_command(b: Bench) -> Outcome:
         t = s.send(junk, "unknown commands 14, 16, 34, 27")
         s.collect(0.3)
         return _still_alive(s, "commands 14, 16, 34 and 27", t0=t)
+
+
+@check("robust.overlong", "an over-long length byte is survived", "§1.2, §1.4", SHOULD,
+       phase=PHASE_MALFORMED)
+def overlong(b: Bench) -> Outcome:
+    with b.session() as s:
+        t = s.send(b"\xfa\xfb\xff\x0b\x3b\x10", "over-long header")
+        s.collect(0.15)
+        return _still_alive(s, "an FA FB FF header", retry_s=0.15, limit_s=2.0, t0=t)
 
 
 # ============================================================================ sessions, safety

@@ -20,14 +20,18 @@ from ..errors import ArcosError
 if TYPE_CHECKING:  # pragma: no cover - typing only (the bench imports this module)
     from .bench import Bench
 
-__all__ = ["CHECKS", "PHASE_CLOSE", "PHASE_RESYNC", "PHASE_SESSION", "Check", "CheckResult", "ConformError", "Figure", "Level", "Outcome",
+__all__ = ["CHECKS", "PHASES", "PHASE_CLOSE", "PHASE_MALFORMED", "PHASE_RESYNC", "PHASE_SESSION",
+           "Check", "CheckResult", "ConformError", "Figure", "Level", "Outcome",
            "Result", "Summary", "check", "median", "percentile", "select", "summarize"]
 
 #: run phases (:meth:`arcos.conform.bench.Bench.run` runs them in this order): checks that can
-#: share the run's one session, the check that ends it with CLOSE, and checks that need the
-#: sync wait again (new handshakes on the held link; skipped when the server hung up on CLOSE
-#: and accepts no new link, as AMRISim does)
-PHASE_SESSION, PHASE_CLOSE, PHASE_RESYNC = 0, 1, 2
+#: share the run's one session; checks that feed it malformed or unusual bytes (each followed
+#: by a health probe: a server they wedged is reconnected, or the rest cannot run); the check
+#: that ends the session with CLOSE; checks that need the sync wait again (new handshakes on
+#: the held link; skipped when the server hung up on CLOSE and accepts no new link, as AMRISim
+#: does)
+PHASE_SESSION, PHASE_MALFORMED, PHASE_CLOSE, PHASE_RESYNC = 0, 1, 2, 3
+PHASES = (PHASE_SESSION, PHASE_MALFORMED, PHASE_CLOSE, PHASE_RESYNC)
 
 #: a figure in ``--json``: a number, a short string, a flag or nothing
 Figure = float | int | str | bool | None
@@ -87,7 +91,7 @@ class Check:
     motion: str | None = None   # what it does to the robot, e.g. "drives 0.10 m/s for 1 s"
     long_drive: bool = False    # needs --allow-long-drive as well (tens of metres)
     serial_only: bool = False
-    phase: int = PHASE_SESSION  # PHASE_SESSION, PHASE_CLOSE or PHASE_RESYNC
+    phase: int = PHASE_SESSION  # one of PHASES
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,7 +130,7 @@ def check(id: str, title: str, section: str, level: Level, *, motion: str | None
     def deco(fn: Callable[[Bench], Outcome]) -> Callable[[Bench], Outcome]:
         if any(c.id == id for c in CHECKS):
             raise ConformError(f"duplicate check id {id!r}")
-        if phase not in (PHASE_SESSION, PHASE_CLOSE, PHASE_RESYNC):
+        if phase not in PHASES:
             raise ConformError(f"check {id!r}: unknown phase {phase}")
         CHECKS.append(Check(id, title, section, level, fn, motion, long_drive, serial_only,
                             phase))

@@ -17,11 +17,18 @@ import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.arcos import commands as cmds
+from powerbot.arcos.codec import Decoder
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import REOPEN_S, Bench
-from powerbot.arcos.codec import Decoder
-from powerbot.arcos.conform.core import PHASE_RESYNC, Check, Outcome
+from powerbot.arcos.conform.core import (
+    PHASE_CLOSE,
+    PHASE_MALFORMED,
+    PHASE_RESYNC,
+    PHASES,
+    Check,
+    Outcome,
+)
 from powerbot.arcos.errors import LinkLost, TransportError
 from powerbot.sim.firmware import QUIRKS, FirmwareConfig, SessionState
 from powerbot.sim.lockstep import LockstepRobot, LockstepTransport, VirtualClock
@@ -59,30 +66,57 @@ def _is_close(data: bytes) -> bool:
 class _OneClientServer:
     """The transport side of MobileSim/AMRISim on TCP (spec §9.1, §9.3), over the lockstep
     robot: the port takes one client (a second open is refused) and the server hangs up on
-    the first CLOSE after a handshake (it closes the socket; the session ends)."""
+    the first CLOSE after a handshake (it closes the socket; the session ends). With
+    ``wedge``, an ``FA FB FF`` header wedges its packet parser for good (as AMRISim's), and
+    with ``reaccept`` the port takes new clients (``"silent"``: takes the connection but
+    never answers on it, as AMRISim's abandoned port)."""
 
-    def __init__(self, robot: LockstepRobot) -> None:
+    def __init__(self, robot: LockstepRobot, *, wedge: bool = False,
+                 reaccept: bool | str = False, hangup_on_close: bool = True) -> None:
         self.robot = robot
         self.opens = 0
-        self.link: LockstepTransport | None = None
+        self.wedge, self.reaccept, self.hangup_on_close = wedge, reaccept, hangup_on_close
 
     def open_link(self) -> _OneClientServer._Link:
         self.opens += 1
-        if self.opens > 1:
+        if self.opens > 1 and not self.reaccept:
             raise TransportError("cannot open tcp://sim: connection refused")
-        self.link = self.robot.transport()
-        return self._Link(self.link)
+        if self.opens > 1 and self.reaccept == "silent":
+            return self._Silent(self.robot.clock)
+        return self._Link(self.robot.transport(), self)
+
+    class _Silent:
+        def __init__(self, clock: VirtualClock) -> None:
+            self.clock, self.url, self.is_serial, self.baud = clock, "tcp://sim", False, 9600
+
+        def write(self, data: bytes) -> None:
+            pass
+
+        def read(self, timeout_s: float) -> bytes:
+            self.clock.sleep(timeout_s)
+            return b""
+
+        def set_baud(self, baud: int) -> None:
+            pass
+
+        def close(self) -> None:
+            pass
 
     class _Link:
-        def __init__(self, inner: LockstepTransport) -> None:
+        def __init__(self, inner: LockstepTransport, server: _OneClientServer) -> None:
             self.inner, self.url, self.is_serial, self.baud = inner, "tcp://sim", False, 9600
-            self.hung_up = False
+            self.server = server
+            self.hung_up = self.wedged = False
 
         def write(self, data: bytes) -> None:
             if self.hung_up:
                 raise LinkLost("tcp://sim: write failed, peer gone")
+            if self.server.wedge and b"\xfa\xfb\xff" in data:
+                self.wedged = True
+            if self.wedged:
+                return                 # swallowed by the wedged parser
             self.inner.write(data)
-            if _is_close(data):
+            if _is_close(data) and self.server.hangup_on_close:
                 self.hung_up = True
                 self.inner.close()
 
@@ -141,8 +175,10 @@ def test_phases_run_the_session_checks_first_and_the_resync_checks_last():
     results = bench.run(CHECKS)
     phase = {c.id: c.phase for c in CHECKS}
     seen = [phase[r.id] for r in results]
-    assert seen == sorted(seen) and set(seen) == {0, 1, 2}
-    assert [r.id for r in results if phase[r.id] == 1] == ["session.close-stops-sips"]
+    assert seen == sorted(seen) and set(seen) == set(PHASES)
+    assert [r.id for r in results if phase[r.id] == PHASE_CLOSE] == ["session.close-stops-sips"]
+    assert {r.id for r in results if phase[r.id] == PHASE_MALFORMED} == \
+        {c.id for c in CHECKS if c.id.startswith("robust.")}
 
 
 def test_a_server_that_hangs_up_on_close_is_judged_on_one_session():
@@ -165,6 +201,32 @@ def test_a_server_that_hangs_up_on_close_is_judged_on_one_session():
     # the URL was tried again for REOPEN_S once, not once per skipped check
     assert 2 <= server.opens <= 2 + REOPEN_S / 0.25
     assert bench.links_opened == 1 and bench.hangups_after_close == 1
+    truth = robot.truth()
+    assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
+
+
+@pytest.mark.parametrize("reaccept", [True, False, "silent"],
+                         ids=["reaccepts", "one-client", "silent-port"])
+def test_a_server_wedged_by_a_check_is_reconnected_or_the_rest_errs(reaccept):
+    """A malformed-input check that wedges the server's parser (AMRISim and the over-long
+    length byte) fails alone: the health probe after it drops the link and the rest runs on
+    a new one; a server that accepts no new link makes the rest errors that say why."""
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    server = _OneClientServer(robot, wedge=True, reaccept=reaccept, hangup_on_close=False)
+    bench = Bench(server.open_link, clock=clock, url="tcp://sim", allow_motion=True)
+    bench.discover()
+    results = bench.run(CHECKS)
+    assert bench.wedged_by == ["robust.overlong"]
+    later = {c.id for c in CHECKS if c.phase > PHASE_MALFORMED}
+    if reaccept is True:
+        assert _bad(results) == {"robust.overlong"} and bench.links_opened == 2
+    else:
+        assert _bad(results) == {"robust.overlong"} | later
+        for r in results:
+            if r.id in later:
+                assert "stopped answering" in r.detail and "robust.overlong" in r.detail, r
+                assert ("answers no handshake" if reaccept else "refused") in r.detail, r
     truth = robot.truth()
     assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
 
