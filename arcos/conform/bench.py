@@ -511,7 +511,7 @@ class Bench:
         self._drop_client()
         with contextlib.suppress(Exception):
             link.transport.close()
-        why = ("the server hung up on CLOSE" if link.after_close else link.lost if link.reset
+        why = (link.lost if link.reset else "the server hung up on CLOSE" if link.after_close
                else f"the link was lost ({link.lost})")
         self._reopen = (why, link.after_close)
         end = self.clock.now() + self.reopen_s
@@ -590,12 +590,18 @@ class Bench:
         except (LinkLost, TransportError):
             return   # a hangup: the next check opens the link again
         self.wedged_by.append(after)
+        self.reset_link(f"the server stopped answering commands (no CONFIG within "
+                        f"{HEALTH_S:g} s) after {after}")
+
+    def reset_link(self, why: str, *, on_close: bool = False) -> None:
+        """Give up the held link on purpose (the server stopped answering on it): the session
+        is dropped and the URL opened again on next use; when that fails, the rest of the
+        checks say ``why`` (skips when ``on_close``: the CLOSE behaviour is judged once, by
+        ``session.close-stops-sips``; errors otherwise)."""
         self._drop_client()
         link = self._link
         if link is not None and link.lost is None:
-            link.lost = (f"the server stopped answering commands (no CONFIG within "
-                         f"{HEALTH_S:g} s) after {after}")
-            link.reset = True
+            link.lost, link.reset, link.after_close = why, True, on_close
 
     def end_session(self) -> None:
         """Close the run's session (the client's stop path: stop, rest, ENABLE 0, CLOSE(1));

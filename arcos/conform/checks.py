@@ -879,8 +879,17 @@ def close_stops(b: Bench) -> Outcome:
     last = [rx.t - tc for rx in seen.after if rx.is_sip]
     with b.raw() as link:
         rx, _ = link.sync(0)
+        if link.eof:
+            return Outcome.passed("SIPs stopped and the robot closed the link on the SYNC0 "
+                                  "after CLOSE(1)", hung_up=True)
         if rx is None or rx.type != 0:
-            return Outcome.failed("SYNC0 was not echoed after CLOSE (not back in sync wait)")
+            # nothing more will answer on this link: later checks get a new one or skip
+            b.reset_link("the server went silent on CLOSE(1) without closing the link "
+                         "(session.close-stops-sips)", on_close=True)
+            return Outcome.failed("SIPs stopped after CLOSE(1), but SYNC0 was not echoed on "
+                                  "the same link within 1 s and the link stayed open "
+                                  "(neither back in the sync wait nor hung up)",
+                                  hung_up=False)
     return Outcome.passed((f"last SIP {_ms(max(last)):g} ms after CLOSE(1)" if last else
                            "no SIP after CLOSE(1)") + "; SYNC0 echoed on the same link",
                           last_sip_ms=_ms(max(last)) if last else None, hung_up=False)

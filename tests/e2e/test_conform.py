@@ -66,13 +66,15 @@ def _is_close(data: bytes) -> bool:
 class _OneClientServer:
     """The transport side of MobileSim/AMRISim on TCP (spec §9.1, §9.3), over the lockstep
     robot: the port takes one client (a second open is refused) and the server hangs up on
-    the first CLOSE after a handshake (it closes the socket; the session ends). With
+    the first CLOSE after a handshake (it closes the socket; the session ends; with
+    ``hangup_on_close="silent"`` it goes silent and leaves the socket open, as AMRISim built on
+    AriaCoda, whose ``ArSocket::close()`` keeps the descriptor). With
     ``wedge``, an ``FA FB FF`` header wedges its packet parser for good (as AMRISim's), and
     with ``reaccept`` the port takes new clients (``"silent"``: takes the connection but
     never answers on it, as AMRISim's abandoned port)."""
 
     def __init__(self, robot: LockstepRobot, *, wedge: bool = False,
-                 reaccept: bool | str = False, hangup_on_close: bool = True) -> None:
+                 reaccept: bool | str = False, hangup_on_close: bool | str = True) -> None:
         self.robot = robot
         self.opens = 0
         self.wedge, self.reaccept, self.hangup_on_close = wedge, reaccept, hangup_on_close
@@ -106,23 +108,28 @@ class _OneClientServer:
         def __init__(self, inner: LockstepTransport, server: _OneClientServer) -> None:
             self.inner, self.url, self.is_serial, self.baud = inner, "tcp://sim", False, 9600
             self.server = server
-            self.hung_up = self.wedged = False
+            self.hung_up = self.wedged = self.silent = False
 
         def write(self, data: bytes) -> None:
             if self.hung_up:
                 raise LinkLost("tcp://sim: write failed, peer gone")
             if self.server.wedge and b"\xfa\xfb\xff" in data:
                 self.wedged = True
-            if self.wedged:
-                return                 # swallowed by the wedged parser
+            if self.wedged or self.silent:
+                return                 # swallowed by the wedged parser / the dead session
             self.inner.write(data)
-            if _is_close(data) and self.server.hangup_on_close:
+            if _is_close(data) and self.server.hangup_on_close == "silent":
+                self.silent = True
+            elif _is_close(data) and self.server.hangup_on_close:
                 self.hung_up = True
                 self.inner.close()
 
         def read(self, timeout_s: float) -> bytes:
             if self.hung_up:
                 raise LinkLost("tcp://sim: hangup (readable but no data)")
+            if self.silent:
+                self.inner.read(timeout_s)   # time passes; nothing more is ever delivered
+                return b""
             return self.inner.read(timeout_s)
 
         def set_baud(self, baud: int) -> None:
@@ -231,9 +238,9 @@ def test_a_server_wedged_by_a_check_is_reconnected_or_the_rest_errs(reaccept):
     assert abs(truth["v_m_s"]) < 0.005 and not robot.firmware.motors_enabled
 
 
-def test_amrisim_like_simulator_fails_exactly_its_two_deviations():
-    """MobileSim's two quirks behind a one-client, hang-up-on-CLOSE port: the table expected
-    of AMRISim (§9.3): motors-gated and watchdog-stops fail, the second-session checks skip."""
+def test_mobilesim_like_simulator_fails_exactly_its_two_deviations():
+    """MobileSim's two quirks (§9.3) behind a one-client, hang-up-on-CLOSE port: the
+    motors-gated and watchdog-stops fail, the second-session checks skip, nothing else."""
     clock = VirtualClock()
     robot = LockstepRobot(clock, config=FirmwareConfig(
         quirks=frozenset({"moves-without-enable", "watchdog-warns-only"})))
@@ -242,6 +249,34 @@ def test_amrisim_like_simulator_fails_exactly_its_two_deviations():
     bench.discover()
     results = bench.run(CHECKS)
     assert _bad(results) == {"session.motors-gated", "safety.watchdog-stops"}
+
+
+def test_amrisim_like_server_gives_the_amrisim_table():
+    """What AMRISim 26e07b9 showed (README, docs/conform.md), rebuilt from its behaviours: the
+    watchdog only warns, SETV does not cap VEL, an FA FB FF header wedges the parser, CLOSE
+    silences the session without closing the socket, and the port never serves a second
+    client. Exactly those three checks fail, and the ones after the wedge cannot run."""
+    clock = VirtualClock()
+    robot = LockstepRobot(clock, config=FirmwareConfig(
+        quirks=frozenset({"watchdog-warns-only", "ignores-setv"})))
+    server = _OneClientServer(robot, wedge=True, reaccept="silent", hangup_on_close="silent")
+    bench = Bench(server.open_link, clock=clock, url="tcp://sim", allow_motion=True)
+    bench.discover()
+    results = {r.id: r for r in bench.run(CHECKS)}
+    fails = {i for i, r in results.items() if r.result is Result.FAIL}
+    errors = {i for i, r in results.items() if r.result is Result.ERROR}
+    assert fails == {"safety.watchdog-stops", "cmd.setv", "robust.overlong"}
+    assert errors == {c.id for c in CHECKS if c.phase > PHASE_MALFORMED}
+    # and without the wedge: CLOSE is judged, the second sessions are skipped
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    server = _OneClientServer(robot, reaccept="silent", hangup_on_close="silent")
+    bench = Bench(server.open_link, clock=clock, url="tcp://sim")
+    bench.discover()
+    results = {r.id: r for r in bench.run([c for c in CHECKS if c.phase > PHASE_MALFORMED])}
+    assert results.pop("session.close-stops-sips").result is Result.FAIL
+    for r in results.values():
+        assert r.result is Result.SKIP and "silent on CLOSE" in r.detail, r
 
 
 @pytest.mark.parametrize("quirk", sorted(QUIRKS))

@@ -101,10 +101,19 @@ def test_client_drives_amrisim(amrisim):
     assert "watchdog" not in text.lower()  # keep-alive kept AMRISim's watchdog quiet
 
 
+#: what AMRISim 26e07b9 does that ARCOS does not (README and docs/conform.md explain each):
+#: its watchdog only warns (EmulatePioneer.cc, processSession), SETV sets the default speed of
+#: MOVE/HEAD instead of capping VEL (StageInterface::setDefaultVel), and an FA FB FF header
+#: wedges its packet parser for good (ClientPacketReceiver::readData)
+AMRISIM_FAILS = {"safety.watchdog-stops", "cmd.setv", "robust.overlong"}
+
+
 def test_conform_against_amrisim(amrisim, tmp_path):
-    """``powerbot conform`` judges AMRISim; the table goes to ``$POWERBOT_CONFORM_OUT`` (for
-    the README) when set. AMRISim moves without ENABLE and only warns on a watchdog timeout
-    (spec §9.3): those two musts fail, so the exit status is 1."""
+    """``powerbot conform`` judges AMRISim over the one TCP connection it serves; the JSON,
+    ``report.md`` and the packets go to ``$POWERBOT_CONFORM_OUT`` (for the README) when set.
+    Unlike MobileSim (spec §9.3) AMRISim gates motion on ENABLE (StageInterface::transVel), so
+    ``session.motors-gated`` passes; its three deviations fail, and the checks after the
+    over-long header cannot run (AMRISim leaves the port), so the exit status is 1."""
     import json
     import sys
 
@@ -113,10 +122,40 @@ def test_conform_against_amrisim(amrisim, tmp_path):
     p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "conform", url,
                         "--allow-motion", "--json", "--report", str(rep)],
                        capture_output=True, text=True, timeout=300, check=False)
+    assert p.stdout, p.stderr
     doc = json.loads(p.stdout)
-    assert doc["server"]["name"] == "AMRISim"
+    assert doc["server"]["name"] == "AMRISim" and doc["server"]["serial"] == "SIM"
     results = {c["id"]: c["result"] for c in doc["checks"]}
-    assert results["session.motors-gated"] == "fail"
-    assert results["safety.watchdog-stops"] == "fail"
+    assert len(results) == len(doc["checks"]) and doc["link"]["opened"] == 1
+    assert {i for i, r in results.items() if r == "fail"} >= AMRISIM_FAILS
+    for cid in ("handshake.sync-echo", "handshake.identity", "handshake.open-int",
+                "handshake.config", "sip.period", "sip.layout", "session.motors-gated",
+                "robust.garbage", "robust.bad-checksum-vel"):
+        assert results[cid] == "pass", (cid, doc["checks"])
+    assert doc["link"]["wedged_by"] == ["robust.overlong"]
     assert p.returncode == 1
-    assert (rep / "report.md").exists()
+    assert (rep / "report.md").exists() and (rep / "packets.jsonl").exists()
+
+
+def test_conform_closes_the_amrisim_session_and_skips_second_sessions(amrisim):
+    """Without the over-long header: after CLOSE(1) AMRISim stops the SIPs but neither
+    echoes SYNC0 nor closes the socket (AriaCoda's ArSocket::close() leaves the descriptor
+    open: ``myDoClose`` defaults to false), so ``session.close-stops-sips`` fails, and as its
+    port never serves a second client every check that needs a second session is a skip."""
+    import json
+    import sys
+
+    url, _log = amrisim
+    second = ("handshake.sync-retry,handshake.open-bare,handshake.stale-session,"
+              "session.motors-off-after-open,session.second-after-close,"
+              "session.second-after-vanish")
+    p = subprocess.run([sys.executable, "-m", "powerbot.app.cli", "conform", url, "--json",
+                        "--only", "session.close-stops-sips," + second],
+                       capture_output=True, text=True, timeout=120, check=False)
+    doc = json.loads(p.stdout)
+    res = {c["id"]: c for c in doc["checks"]}
+    assert res["session.close-stops-sips"]["result"] == "fail"
+    assert res["session.close-stops-sips"]["figures"]["hung_up"] is False
+    for cid in second.split(","):
+        assert res[cid]["result"] == "skip" and "silent on CLOSE" in res[cid]["detail"], cid
+    assert p.returncode == 1
