@@ -126,7 +126,9 @@ def test_conform_against_amrisim(amrisim, tmp_path):
     doc = json.loads(p.stdout)
     assert doc["server"]["name"] == "AMRISim" and doc["server"]["serial"] == "SIM"
     results = {c["id"]: c["result"] for c in doc["checks"]}
-    assert len(results) == len(doc["checks"]) and doc["link"]["opened"] == 1
+    # one link for the run, and one more after the wedge: AMRISim takes that connection on its
+    # abandoned port but never serves it
+    assert len(results) == len(doc["checks"]) and doc["link"]["opened"] == 2
     assert {i for i, r in results.items() if r == "fail"} >= AMRISIM_FAILS
     for cid in ("handshake.sync-echo", "handshake.identity", "handshake.open-int",
                 "handshake.config", "sip.period", "sip.layout", "session.motors-gated",
