@@ -8,6 +8,8 @@ Figures (``name: value unit``):
 * ``conform_lockstep_virtual_s`` — the simulated time the same run covers (what it would take
   against a real-time robot, sessions and handshakes included).
 * ``conform_checks`` — how many checks ran.
+* ``conform_links_opened`` — how often the bench opened the link (1: the whole run held one
+  link, sessions separated by CLOSE and a new SYNC on it).
 
 The real-time figure (``powerbot conform`` over a pty against ``powerbot sim``) is quoted in
 the README with its command; it is dominated by the checks' own waits.
@@ -36,9 +38,11 @@ def main() -> None:
     bench.discover()
     results = bench.run(CHECKS)
     wall = time.perf_counter() - t0
+    bench.close()
     print(f"conform_lockstep_wall_s: {wall:.2f} s")
     print(f"conform_lockstep_virtual_s: {clock.now():.1f} s")
     print(f"conform_checks: {len(results)}")
+    print(f"conform_links_opened: {bench.links_opened}")
 
 
 if __name__ == "__main__":

@@ -15,12 +15,15 @@ sessions, and MobileSim/AMRISim serve one TCP client and then leave their port (
 so a link per check could judge neither. Sessions are separated by CLOSE and a new
 SYNC0-SYNC2 on the same link. The session the first handshake opened is kept across checks
 (stopped, motors disabled and at rest between them) for as long as no check needs the sync
-wait, so a server that hangs up on CLOSE (AMRISim) is still judged on everything one session
-can show: :meth:`Bench.run` runs the checks in three phases, those sharing the run's session
-first (:data:`~arcos.conform.core.PHASE_SESSION`), then the one that ends it with CLOSE
-(``PHASE_CLOSE``), then those that need new handshakes (``PHASE_RESYNC``). When the server
-hangs up on CLOSE the bench opens the URL once more; if it accepts nothing the remaining
-checks are ``skip`` with that reason. A client that "vanishes" is emulated on the held link
+wait, so a server that serves one session per connection (AMRISim) is still judged on
+everything one session can show. :meth:`Bench.run` runs the checks in the phases of
+:data:`~arcos.conform.core.PHASES`: those sharing the run's session, the malformed-input ones
+(each followed by a health probe, :meth:`Bench._health`: a server they wedged gets a new
+link), the one that ends the session with CLOSE, and those that need new handshakes. When
+the server hangs up (or goes silent on CLOSE) the bench opens the URL again for up to
+``reopen_s``, and a reopened link must answer a handshake; if nothing does, the remaining
+checks are ``skip`` (after CLOSE) or ``error`` (otherwise) with the reason
+(:class:`LinkGone`). A client that "vanishes" is emulated on the held link
 by going silent past the watchdog (:meth:`RawLink.vanish`).
 
 Safety (every exit path, exceptions and Ctrl-C included):
@@ -511,8 +514,8 @@ class Bench:
         self._drop_client()
         with contextlib.suppress(Exception):
             link.transport.close()
-        why = (link.lost if link.reset else "the server hung up on CLOSE" if link.after_close
-               else f"the link was lost ({link.lost})")
+        why = ((link.lost or "reset") if link.reset else "the server hung up on CLOSE"
+               if link.after_close else f"the link was lost ({link.lost})")
         self._reopen = (why, link.after_close)
         end = self.clock.now() + self.reopen_s
         while True:
