@@ -17,7 +17,7 @@ import pytest
 
 from powerbot.app.fieldlog import read_log, validate_log
 from powerbot.arcos import commands as cmds
-from powerbot.arcos.codec import Decoder
+from powerbot.arcos.codec import Decoder, encode_packet
 from powerbot.arcos.conform import CHECKS, CheckResult, Level, Result
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import REOPEN_S, Bench
@@ -279,6 +279,39 @@ def test_amrisim_like_server_gives_the_amrisim_table():
         assert r.result is Result.SKIP and "silent on CLOSE" in r.detail, r
 
 
+class _SpoiledEcho:
+    """A lockstep link whose SYNC1 echo carries one extra byte (type 1 still, so ARIA's
+    handshake goes on): only the verbatim-echo check can see it."""
+
+    def __init__(self, inner: LockstepTransport) -> None:
+        self.inner, self.url, self.is_serial, self.baud = inner, "lockstep", False, 9600
+
+    def write(self, data: bytes) -> None:
+        self.inner.write(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        return self.inner.read(timeout_s).replace(cmds.sync1(), encode_packet(b"\x01\x07"))
+
+    def set_baud(self, baud: int) -> None:
+        pass
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_the_first_handshake_is_judged_byte_for_byte():
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    bench = Bench(lambda: _SpoiledEcho(robot.transport()), clock=clock, url="lockstep")
+    bench.discover()
+    ids = ("handshake.sync-echo", "handshake.identity", "handshake.open-int")
+    res = {r.id: r for r in bench.run([c for c in CHECKS if c.id in ids])}
+    assert res["handshake.sync-echo"].result is Result.FAIL
+    assert "SYNC1 answered with fa fb 04 01 07" in res["handshake.sync-echo"].detail
+    assert res["handshake.identity"].result is Result.PASS
+    assert res["handshake.open-int"].result is Result.PASS
+
+
 @pytest.mark.parametrize("quirk", sorted(QUIRKS))
 def test_each_quirk_breaks_exactly_its_checks(quirk):
     bench, _ = _lockstep(frozenset([quirk]))
@@ -503,8 +536,8 @@ def sim_tcp():
 
 
 ONE_LINK_CHECKS = ("handshake.sync-echo,handshake.config,robust.garbage,"
-                   "session.close-stops-sips,handshake.stale-session,"
-                   "session.second-after-close,session.second-after-vanish")
+                   "session.close-stops-sips,session.second-after-close,"
+                   "session.second-after-vanish")
 
 
 @pytest.mark.slow
@@ -516,8 +549,7 @@ def test_cli_holds_one_link_for_the_whole_run(sim_tcp, hangup):
     doc = json.loads(p.stdout)
     res = {c["id"]: c for c in doc["checks"]}
     assert port.accepted == 1 and doc["link"]["opened"] == 1
-    second = {"handshake.stale-session", "session.second-after-close",
-              "session.second-after-vanish"}
+    second = {"session.second-after-close", "session.second-after-vanish"}
     for cid in ("handshake.sync-echo", "handshake.config", "robust.garbage",
                 "session.close-stops-sips"):
         assert res[cid]["result"] == "pass", res[cid]
