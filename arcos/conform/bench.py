@@ -146,6 +146,8 @@ class _HeldLink:
         self.transport = transport
         self.url = transport.url
         self.is_serial = transport.is_serial
+        #: the line speed it was opened at: a session's HOSTBAUD is undone after its CLOSE
+        self.start_baud = transport.baud if transport.is_serial else None
         self.lost: str | None = None
         self.close_sent = False
         self.after_close = False
@@ -548,6 +550,18 @@ class Bench:
                 client.close()   # stop, ENABLE 0, CLOSE(1); never raises for a dead link
             finally:
                 self.stopping = False
+                self._restore_baud()
+
+    def _restore_baud(self) -> None:
+        """Back to the starting line speed after a session (ARIA's disconnect, §4.3): CLOSE
+        returns the robot to its FLASH default host baud, and the next handshake on the
+        held line starts where the first one did."""
+        link = self._link
+        if link is None or link.lost is not None or link.start_baud is None:
+            return
+        if link.baud != link.start_baud:
+            with contextlib.suppress(TransportError):
+                link.set_baud(link.start_baud)
 
     def _live_client(self) -> ArcosClient | None:
         """The run's session if it is still streaming (a SIP within 3 cycles), else None
@@ -717,6 +731,7 @@ class Bench:
             client.connect(self.connect_timeout_s)
         except ConnectError as exc:
             client.close()
+            self._restore_baud()
             if self._unverified:   # reopened after a hangup: it takes a connection only
                 why, on_close = self._reopen
                 self._give_up(f"{why} and {self.url} takes a new connection but answers no "
@@ -724,6 +739,7 @@ class Bench:
             raise
         except BaseException:
             client.close()
+            self._restore_baud()
             raise
         self._unverified = False
         self._client = client

@@ -312,6 +312,53 @@ def test_the_first_handshake_is_judged_byte_for_byte():
     assert res["handshake.open-int"].result is Result.PASS
 
 
+class _SerialLine:
+    """The lockstep link as a serial line: bytes cross only while both ends run at the same
+    speed (the robot's follows its HOSTBAUD requests, and CLOSE takes it back to 9600)."""
+
+    def __init__(self, robot: LockstepRobot) -> None:
+        self.inner, self.robot = robot.transport(), robot
+        self.url, self.is_serial, self.baud, self.robot_baud = "lockstep-serial", True, 9600, 9600
+        self.bauds: list[int] = []
+
+    def _follow(self) -> None:
+        b = self.robot.firmware.take_baud_request()
+        if b is not None:
+            self.robot_baud = b
+
+    def write(self, data: bytes) -> None:
+        self._follow()
+        if self.baud == self.robot_baud:
+            self.inner.write(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        data = self.inner.read(timeout_s)
+        self._follow()
+        return data if self.baud == self.robot_baud else b""
+
+    def set_baud(self, baud: int) -> None:
+        self.baud = baud
+        self.bauds.append(baud)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_on_a_serial_line_each_session_starts_at_the_starting_baud():
+    """HOSTBAUD switches the first session to 38400; after its CLOSE the robot is back at
+    9600, so the bench puts the held line back there too (ARIA's disconnect, §4.3)."""
+    clock = VirtualClock()
+    robot = LockstepRobot(clock)
+    line = _SerialLine(robot)
+    bench = Bench(lambda: line, clock=clock, url="lockstep-serial")
+    bench.discover()
+    ids = ("handshake.hostbaud", "session.second-after-close", "handshake.sync-retry")
+    res = {r.id: r for r in bench.run([c for c in CHECKS if c.id in ids])}
+    assert all(r.result is Result.PASS for r in res.values()), res
+    assert res["handshake.hostbaud"].figures["baud"] == 38400
+    assert line.bauds[:2] == [38400, 9600] and line.bauds[-1] == 9600 and line.baud == 9600
+
+
 @pytest.mark.parametrize("quirk", sorted(QUIRKS))
 def test_each_quirk_breaks_exactly_its_checks(quirk):
     bench, _ = _lockstep(frozenset([quirk]))
