@@ -1,4 +1,6 @@
-"""Our ``ArcosClient`` connects to AMRISim (MobileSim's successor), drives it and closes.
+"""Our ``ArcosClient`` connects to AMRISim (MobileSim's successor), drives it and closes; and
+``powerbot conform`` judges AMRISim over the one TCP connection it serves (the README's and
+docs/conform.md's AMRISim table comes from ``test_conform_against_amrisim``).
 
 Peer test: it needs a local AMRISim build, named by ``POWERBOT_AMRISIM`` (the directory
 holding the ``AMRISim`` binary and its ``PioneerRobotModels.world.inc``). AMRISim wants an X
