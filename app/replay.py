@@ -23,27 +23,25 @@ import argparse
 import bisect
 import json
 import math
-import os
 import pathlib
-import select
 import signal
-import socket
 import sys
-import time
-import tty
 from dataclasses import dataclass, field
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING
 
 from powerbot.app.config import VELOCITY_SOURCES
 from powerbot.app.errors import AppError
 from powerbot.app.fieldlog import FieldLogError, LogContents, read_log
+from powerbot.arcos.constants import Command, PacketType
+
+if TYPE_CHECKING:
+    from powerbot.arcos.units import RobotState
+    from powerbot.sim.serve import PtyEndpoint, TcpEndpoint
 
 HELP = "replay a field log: serve it as a recorded robot, or re-run a velocity estimator on it"
 
-_SYNC_TYPES = (0, 1, 2)
-_CONFIG_TYPE = 0x20
-_CMD_SYNC0, _CMD_SYNC1, _CMD_SYNC2 = 0, 1, 2
-_CMD_OPEN, _CMD_CLOSE, _CMD_CONFIG = 1, 2, 18
+_SYNC_TYPES = (PacketType.SYNC0, PacketType.SYNC1, PacketType.SYNC2)
 
 
 class ReplayError(AppError):
@@ -106,7 +104,7 @@ def recording_from_log(contents: LogContents) -> Recording:
         ptype = raw[3] if len(raw) > 3 else -1
         if ptype in _SYNC_TYPES and not stream:
             sync.setdefault(ptype, raw)
-        elif ptype == _CONFIG_TYPE:
+        elif ptype == PacketType.CONFIG:
             if config is None:
                 config = raw
         elif ptype in _SYNC_TYPES:
@@ -151,23 +149,23 @@ class RecordedRobot:
             cmd = pkt.type
             self.commands[cmd] = self.commands.get(cmd, 0) + 1
             if not self.open:
-                if cmd == _CMD_SYNC0:
+                if cmd == Command.SYNC0:
                     self._sync = 1
                     out += self.rec.sync_replies[0]
-                elif cmd == _CMD_SYNC1 and (self._sync < 3 and not pkt.payload):
+                elif cmd == Command.SYNC1 and (self._sync < 3 and not pkt.payload):
                     self._sync = max(self._sync, 2)
                     out += self.rec.sync_replies[1]
-                elif cmd == _CMD_SYNC2 and not pkt.payload:
+                elif cmd == Command.SYNC2 and not pkt.payload:
                     self._sync = 3
                     out += self.rec.sync_replies[2]
-                elif cmd == _CMD_OPEN:
+                elif cmd == Command.OPEN:
                     self._open(now)
-                elif cmd == _CMD_CONFIG and self.rec.config is not None:
+                elif cmd == Command.CONFIG and self.rec.config is not None:
                     out += self.rec.config
                 continue
-            if cmd == _CMD_CLOSE:
-                self._close()
-            elif cmd == _CMD_CONFIG and self.rec.config is not None:
+            if cmd == Command.CLOSE:
+                self.close_session()
+            elif cmd == Command.CONFIG and self.rec.config is not None:
                 out += self.rec.config
         return bytes(out)
 
@@ -177,7 +175,8 @@ class RecordedRobot:
         self._start = now
         self._i = 0
 
-    def _close(self) -> None:
+    def close_session(self) -> None:
+        """CLOSE, or the client gone: back to the sync wait (a new client starts afresh)."""
         self._sync = 0
         if self.open:
             self.open = False
@@ -203,85 +202,85 @@ class RecordedRobot:
 
 # ------------------------------------------------------------------ serving
 
-def _serve_pty(robot: RecordedRobot, link: str | None, sessions: int) -> int:
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
-    if link is not None:
-        lp = pathlib.Path(link)
-        if lp.is_symlink() or lp.exists():
-            lp.unlink()
-        lp.symlink_to(path)
-    print(json.dumps({"pty": path, "link": link}), flush=True)
+class _Served:
+    """:class:`RecordedRobot` as the simulator's :class:`sim.serve.Server` serves a robot
+    (``sim.serve.ServedRobot``): the same pty and TCP endpoints as ``powerbot sim``."""
+
+    def __init__(self, robot: RecordedRobot) -> None:
+        self.robot = robot
+        self._out: list[bytes] = []
+
+    def receive(self, data: bytes, now: float) -> None:
+        reply = self.robot.receive(data, now)
+        if reply:
+            self._out.append(reply)
+
+    def poll_packets(self, now: float) -> list[bytes]:
+        out, self._out = self._out, []
+        due = self.robot.due(now)
+        return [*out, due] if due else out
+
+    def next_due(self) -> float:
+        return -math.inf if self._out else self.robot.next_due()
+
+    def quiescent(self) -> bool:
+        return not self._out and not self.robot.open
+
+    def skip_idle(self, now: float) -> None:
+        pass
+
+    def connection_lost(self) -> None:
+        """The TCP client went: its session ends, the next one starts from the sync wait."""
+        self.robot.close_session()
+        self.robot.decoder.reset()
+
+    def take_baud_request(self) -> None:
+        return None
+
+
+def _done(robot: RecordedRobot, sessions: int) -> bool:
+    return bool(sessions) and (robot.sessions >= sessions
+                               or (robot.finished and robot.sessions + 1 >= sessions))
+
+
+def _serve(robot: RecordedRobot, endpoint: PtyEndpoint | TcpEndpoint, sessions: int) -> int:
+    from powerbot.sim.serve import ScaledClock, Server
+
+    server = Server(_Served(robot), endpoint, clock=ScaledClock(), max_wait_s=0.2)
     try:
-        return _pump(robot, sessions, read_fd=master, write_fd=master)
+        while not _done(robot, sessions):
+            server.step()
+        return 0
     finally:
-        os.close(master)
-        os.close(slave)
-        if link is not None and pathlib.Path(link).is_symlink():
-            pathlib.Path(link).unlink()
+        server.close()
 
 
-def _pump(robot: RecordedRobot, sessions: int, *, read_fd: int,
-          write_fd: int) -> int:
-    """Move bytes between one fd and the robot until the session limit or an interrupt."""
-    while True:
-        now = time.monotonic()
-        timeout = max(0.0, min(robot.next_due() - now, 0.2))
-        r, _, _ = select.select([read_fd], [], [], timeout)
-        now = time.monotonic()
-        if r:
-            try:
-                data = os.read(read_fd, 4096)
-            except OSError:  # pty: no client has it open (EIO)
-                time.sleep(0.05)
-                continue
-            if not data:
-                return 0  # socket closed by the peer
-            reply = robot.receive(data, now)
-            if reply:
-                os.write(write_fd, reply)
-        out = robot.due(now)
-        if out:
-            try:
-                os.write(write_fd, out)
-            except OSError:
-                return 0
-        if sessions and (robot.sessions >= sessions or
-                         (robot.finished and robot.sessions + 1 >= sessions)):
-            return 0
+def _serve_pty(robot: RecordedRobot, link: str | None, sessions: int) -> int:
+    from powerbot.sim.serve import PtyEndpoint
+
+    ep = PtyEndpoint(link)
+    print(json.dumps({"pty": ep.path, "link": ep.link}), flush=True)
+    return _serve(robot, ep, sessions)
 
 
 def _serve_tcp(robot: RecordedRobot, hostport: str, sessions: int) -> int:
+    from powerbot.sim.serve import TcpEndpoint
+
     host, _, port_s = hostport.rpartition(":")
     try:
         port = int(port_s)
     except ValueError:
         print(f"powerbot replay: --tcp: expected HOST:PORT, found {hostport!r}", file=sys.stderr)
         return 2
-    srv = socket.create_server((host or "127.0.0.1", port))
-    try:
-        actual = srv.getsockname()
-        print(json.dumps({"tcp": f"{actual[0]}:{actual[1]}", "host": actual[0],
-                          "port": actual[1]}), flush=True)
-        served = 0
-        while not sessions or served < sessions:
-            conn, _ = srv.accept()
-            with conn:
-                before = robot.sessions
-                _pump(robot, 0 if not sessions else before + 1,
-                      read_fd=conn.fileno(), write_fd=conn.fileno())
-                robot._close()
-                robot.decoder.reset()
-            served += 1
-        return 0
-    finally:
-        srv.close()
+    ep = TcpEndpoint(host or "127.0.0.1", port)
+    print(json.dumps({"tcp": f"{ep.host}:{ep.port}", "host": ep.host, "port": ep.port}),
+          flush=True)
+    return _serve(robot, ep, sessions)
 
 
 # ------------------------------------------------------------------ --estimate
 
-def states_from_log(contents: LogContents) -> list[Any]:
+def states_from_log(contents: LogContents) -> list[RobotState]:
     """The logged SIPs as SI ``RobotState`` s (``t_s`` = log time), with the robot
     parameters chosen by the logged identity's subclass."""
     from powerbot.arcos.codec import Decoder
@@ -306,6 +305,10 @@ def states_from_log(contents: LogContents) -> list[Any]:
 
 
 
+#: ``estimate``'s result (JSON: numbers, names, and per-wheel ``{right, left}`` RMS tables)
+Estimate = dict[str, object]
+
+
 def _interp(ts: list[float], vs: list[float], t: float) -> float:
     i = bisect.bisect_left(ts, t)
     if i <= 0:
@@ -323,7 +326,7 @@ def _rms(xs: list[float]) -> float | None:
 
 
 def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
-             settle_s: float = 2.0) -> dict[str, Any]:
+             settle_s: float = 2.0) -> Estimate:
     """Re-run velocity source ``kind`` over the logged SIPs and compare.
 
     Errors are RMS over samples with log time ``>= settle_s`` (the estimator's own
@@ -395,9 +398,9 @@ def estimate(contents: LogContents, kind: str, truth_path: pathlib.Path | None,
     }
 
 
-def _print_estimate(res: dict[str, Any]) -> None:
-    def f(d: dict[str, Any] | None) -> str:
-        if d is None:
+def _print_estimate(res: Estimate) -> None:
+    def f(d: object) -> str:
+        if not isinstance(d, dict):
             return "n/a"
         return "  ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} n/a"
                          for k, v in d.items())
@@ -433,7 +436,7 @@ def run(args: argparse.Namespace) -> int:
     except (ReplayError, ValueError) as exc:
         print(f"powerbot replay: {log_path}: {exc}", file=sys.stderr)
         return 2
-    def _term(_signum: int, _frame: Any) -> None:
+    def _term(_signum: int, _frame: FrameType | None) -> None:
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, _term)

@@ -55,18 +55,18 @@ import threading
 import time
 import tty
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import structlog
 
 from powerbot.arcos.constants import Command
 from powerbot.sim.errors import SimError
 
-from .faults import FaultInjector
+from .faults import FaultInjector, FaultTarget
 from .firmware import Firmware
 
-__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "Server", "TcpEndpoint", "parse_hostport",
-           "stopping_only"]
+__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "ServedRobot", "Server", "TcpEndpoint",
+           "parse_hostport", "stopping_only"]
 
 log = structlog.get_logger(__name__)
 
@@ -474,23 +474,39 @@ class TcpEndpoint:
         self.listener.close()
 
 
+class ServedRobot(Protocol):
+    """What :class:`Server` serves: :class:`Firmware`, or ``app.replay``'s recorded robot."""
+
+    def receive(self, data: bytes, now: float) -> None: ...
+    def poll_packets(self, now: float) -> list[bytes]: ...
+    def next_due(self) -> float: ...
+    def quiescent(self) -> bool: ...
+    def skip_idle(self, now: float) -> None: ...
+    def connection_lost(self) -> None: ...
+    def take_baud_request(self) -> int | None: ...
+
+
 class Server:
     """Runs :class:`Firmware` in real time (or ``speed`` x) over one endpoint.
 
     Args:
-        firmware: the robot.
+        firmware: the robot (any :class:`ServedRobot`; the faults' state changes apply to a
+            :class:`Firmware` only).
         endpoint: :class:`PtyEndpoint` or :class:`TcpEndpoint`.
         clock: object with ``now()`` in firmware seconds (default :class:`ScaledClock`).
         faults: optional :class:`FaultInjector`.
         max_wait_s: longest single wait while the robot is not quiescent (wall seconds).
     """
 
-    def __init__(self, firmware: Firmware, endpoint: PtyEndpoint | TcpEndpoint, *,
+    def __init__(self, firmware: ServedRobot, endpoint: PtyEndpoint | TcpEndpoint, *,
                  clock: Any | None = None, faults: FaultInjector | None = None,
                  max_wait_s: float = 0.25) -> None:
         self.firmware = firmware
+        self._fault_target: FaultTarget | None = \
+            firmware if isinstance(firmware, Firmware) else None
         self.endpoint = endpoint
-        self.clock = clock or ScaledClock(start=firmware.now)
+        self.clock = clock or ScaledClock(
+            start=firmware.now if isinstance(firmware, Firmware) else 0.0)
         self.faults = faults or FaultInjector(t0=self.clock.now())
         self.max_wait_s = max_wait_s
         self.stop_event = threading.Event()
@@ -571,7 +587,7 @@ class Server:
                     data = self.faults.incoming(data, now)
                     if data:
                         fw.receive(data, now)
-        self.faults.update(now, fw)
+        self.faults.update(now, self._fault_target)
         if self.faults.take_hangup():
             fw.connection_lost()
             ep.hangup()
