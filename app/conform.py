@@ -25,13 +25,14 @@ from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from typing import TextIO
 
-from powerbot.app.daemon import command_name, packet_type_name
 from powerbot.app.fieldlog import FieldLog, FieldLogError
 from powerbot.arcos.clock import MonotonicClock
 from powerbot.arcos.conform import CHECKS, CheckResult, Result, Summary, summarize
 from powerbot.arcos.conform import checks as _checks  # noqa: F401 (registers the checks)
 from powerbot.arcos.conform.bench import Bench, WireRecord
 from powerbot.arcos.conform.core import Check, ConformError, select
+from powerbot.arcos.constants import frame_command_names as command_name
+from powerbot.arcos.constants import packet_type_name
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
 from powerbot.arcos.transport import Transport, open_transport, validate_url
 

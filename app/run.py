@@ -38,7 +38,9 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from types import FrameType
+from typing import TYPE_CHECKING, TextIO, TypedDict
 
 import structlog
 
@@ -50,18 +52,30 @@ from powerbot.app.config import (
     RunConfig,
     load_config,
 )
-from powerbot.app.daemon import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Daemon, PacketHooks
+from powerbot.app.daemon import Daemon, PacketHooks
+from powerbot.app.exits import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Outcome
 from powerbot.app.fieldlog import FieldLog, FieldLogError
 from powerbot.app.version import package_version
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.clock import Clock
+from powerbot.arcos.codec import Packet
 
 if TYPE_CHECKING:
-    from powerbot.arcos.client import ArcosClient
     from powerbot.arcos.limits import Limits
     from powerbot.control.loop import Controller
+    from powerbot.control.references import Reference
+    from powerbot.control.velocity import VelocitySource
+    from powerbot.model.robot import PhysicalParams
+    from powerbot.sim.lockstep import LockstepRobot, VirtualClock
+    from powerbot.sim.truthlog import TruthLog
+    from powerbot.sim.world import World
 
 HELP = "run the control daemon: track a reference on a robot (or the embedded simulator)"
 
 log = structlog.get_logger(__name__)
+
+#: what ``signal.signal`` returns and takes back
+_Handler = Callable[[int, FrameType | None], object] | int | signal.Handlers | None
 
 #: ground-truth sampling period of the embedded simulator's truth log (s)
 TRUTH_PERIOD_S = 0.02
@@ -140,7 +154,7 @@ def _preset_names() -> list[str]:
         return list(references.PRESET_NAMES)
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+def _overrides(args: argparse.Namespace) -> dict[str, object]:
     return {
         "link.url": args.url,
         "run.trajectory": args.trajectory,
@@ -162,7 +176,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ building blocks
 
-def build_reference(name: str) -> Any:
+def build_reference(name: str) -> Reference:
     """A preset by name, or a YAML file; raises ConfigError naming ``run.trajectory``."""
     from powerbot.control import references
 
@@ -182,7 +196,7 @@ def build_reference(name: str) -> Any:
         raise ConfigError(name, "run.trajectory", "a valid reference preset", str(exc)) from exc
 
 
-def physical_params(cfg: Config) -> Any:
+def physical_params(cfg: Config) -> PhysicalParams:
     """The controller's internal model: the PowerBot defaults, perturbed if configured."""
     from powerbot.model.robot import PhysicalParams
 
@@ -238,19 +252,20 @@ def controller_factory(cfg: Config) -> Callable[[ArcosClient | None], Controller
     return make
 
 
-def velocity_source_factory(cfg: Config) -> Callable[[Any], Any]:
+def velocity_source_factory(cfg: Config) -> Callable[[ArcosClient | None], VelocitySource]:
     from powerbot.control.velocity import make_velocity_source
     from powerbot.model.robot import PhysicalParams
 
     p = PhysicalParams()  # the robot's geometry (the velocity source measures, no error)
     kind = cfg.run.velocity_source
 
-    def make(client: Any) -> Any:
+    def make(client: ArcosClient | None) -> VelocitySource:
         from powerbot.arcos.constants import DEFAULT_SIP_CYCLE_S
         from powerbot.control.loop import sip_cycle_from_config
 
         # estimators take the SIPs on the robot's SIP grid (control.velocity.SipTimestamps)
-        cycle = sip_cycle_from_config(getattr(client, "config", None)) or DEFAULT_SIP_CYCLE_S
+        cycle = sip_cycle_from_config(client.config if client is not None else None) \
+            or DEFAULT_SIP_CYCLE_S
         return make_velocity_source(kind, wheel_radius_m=p.wheel_radius_m,
                                     half_track_m=p.half_track_m,
                                     sip_cycle_s=cycle if kind != "sip" else None)
@@ -275,7 +290,7 @@ class StopFlag:
         self.reason = ""
         self.count = 0
         self.resumes = 0
-        self._old: dict[int, Any] = {}
+        self._old: dict[int, _Handler] = {}
 
     def __call__(self) -> bool:
         return self.requested
@@ -287,10 +302,10 @@ class StopFlag:
             return True
         return False
 
-    def _resume(self, _signum: int, _frame: Any) -> None:
+    def _resume(self, _signum: int, _frame: FrameType | None) -> None:
         self.resumes += 1
 
-    def _handle(self, signum: int, _frame: Any) -> None:
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
         self.count += 1
         name = signal.Signals(signum).name
         if self.count == 1:
@@ -314,7 +329,7 @@ class Progress:
     """One rewritten status line on a TTY stderr; console log messages clear and redraw it
     (``control.logsetup.StatusLine``)."""
 
-    def __init__(self, stream: Any = None) -> None:
+    def __init__(self, stream: TextIO | None = None) -> None:
         from powerbot.app.logsetup import StatusLine
 
         self.line = StatusLine(stream)
@@ -330,15 +345,23 @@ class Progress:
 
 # ------------------------------------------------------------------ connectors
 
-def _client_kwargs(cfg: Config, clock: Any, hooks: PacketHooks) -> dict[str, Any]:
-    return dict(clock=clock, link_timeout_s=cfg.link.link_timeout_s,
-                keepalive_s=cfg.link.keepalive_s, on_rx=hooks.on_rx, on_tx=hooks.on_tx)
+class _ClientOptions(TypedDict):
+    clock: Clock
+    link_timeout_s: float
+    keepalive_s: float
+    on_rx: Callable[[Packet, float], None]
+    on_tx: Callable[[bytes, float, str], None]
 
 
-def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], Any]:
-    from powerbot.arcos.client import ArcosClient
+def _client_kwargs(cfg: Config, clock: Clock, hooks: PacketHooks) -> _ClientOptions:
+    return _ClientOptions(clock=clock, link_timeout_s=cfg.link.link_timeout_s,
+                          keepalive_s=cfg.link.keepalive_s, on_rx=hooks.on_rx,
+                          on_tx=hooks.on_tx)
 
-    def connect(hooks: PacketHooks) -> Any:
+
+def url_connector(cfg: Config, url: str, clock: Clock) -> Callable[[PacketHooks], ArcosClient]:
+
+    def connect(hooks: PacketHooks) -> ArcosClient:
         client = ArcosClient.open(url, baud=cfg.link.baud, **_client_kwargs(cfg, clock, hooks))
         try:
             client.connect(timeout_s=cfg.link.connect_timeout_s)
@@ -350,7 +373,7 @@ def url_connector(cfg: Config, url: str, clock: Any) -> Callable[[PacketHooks], 
     return connect
 
 
-def sim_world(walls: list[str]) -> Any:
+def sim_world(walls: list[str]) -> World | None:
     """The embedded PowerBot's world with ``walls`` (``X0,Y0,X1,Y1`` each), as
     ``powerbot sim --wall`` builds it; None without walls. Raises ValueError."""
     if not walls:
@@ -364,15 +387,33 @@ def sim_world(walls: list[str]) -> Any:
                  ).with_walls([parse_wall(w) for w in walls])
 
 
-def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
+class LockstepConnector:
+    """``connect(hooks) -> client`` to the in-process simulated robot; the robot itself
+    (``robot``) is there for the callers that drive it directly (tests, benchmarks)."""
+
+    def __init__(self, cfg: Config, clock: VirtualClock, robot: LockstepRobot) -> None:
+        self.cfg, self.clock, self.robot = cfg, clock, robot
+
+    def __call__(self, hooks: PacketHooks) -> ArcosClient:
+        client = ArcosClient(self.robot.transport(),
+                             **_client_kwargs(self.cfg, self.clock, hooks))
+        try:
+            client.connect(timeout_s=self.cfg.link.connect_timeout_s)
+        except BaseException:
+            with contextlib.suppress(Exception):  # closing a half-open link is best effort
+                client.close()
+            raise
+        return client
+
+
+def lockstep_connector(cfg: Config, faults: list[str], truth: TruthLog | None,
                        sim_map: str | None = None, variants: list[str] | None = None,
                        walls: list[str] | None = None
-                       ) -> tuple[Any, Callable[[PacketHooks], Any]]:
+                       ) -> tuple[VirtualClock, LockstepConnector]:
     """The in-process simulator on a virtual clock; ``truth`` is a ``sim.truthlog.TruthLog``
     fed by the firmware's tick hook, as in ``powerbot sim --truth-log``. ``sim_map`` is an
     ARIA map for its world (``sim.mapfile``; raises ``MapError``). It carries the param
     file's laser, as ``powerbot sim`` does."""
-    from powerbot.arcos.client import ArcosClient
     from powerbot.sim.firmware import FirmwareConfig, load_firmware_params
     from powerbot.sim.laser import LaserConfig, SimLaser
     from powerbot.sim.lockstep import LockstepRobot, VirtualClock
@@ -402,29 +443,19 @@ def lockstep_connector(cfg: Config, faults: list[str], truth: Any | None,
     if truth is not None:
         robot.firmware.on_tick = truth.on_tick
 
-    def connect(hooks: PacketHooks) -> Any:
-        client = ArcosClient(robot.transport(), **_client_kwargs(cfg, clock, hooks))
-        try:
-            client.connect(timeout_s=cfg.link.connect_timeout_s)
-        except BaseException:
-            with contextlib.suppress(Exception):  # closing a half-open link is best effort
-                client.close()
-            raise
-        return client
-    # the simulated robot rides on the connector for the callers that drive it directly
-    connect.robot = robot  # type: ignore[attr-defined]
-    return clock, connect
+    return clock, LockstepConnector(cfg, clock, robot)
 
 
 #: the scan ``--laser`` asks for (recorded in the session record for ``powerbot report``)
 LASER_REQUEST = {"start_deg": -90.0, "end_deg": 90.0, "increment_deg": 1.0, "x_m": 0.251}
 
 
-def with_sim_laser(connect: Callable[[PacketHooks], Any]) -> Callable[[PacketHooks], Any]:
+def with_sim_laser(connect: Callable[[PacketHooks], ArcosClient]
+                   ) -> Callable[[PacketHooks], ArcosClient]:
     """``connect`` followed by the simulated-laser request (spec §9.5), on every connection."""
     from powerbot.arcos.commands import sim_laser_request
 
-    def wrapped(hooks: PacketHooks) -> Any:
+    def wrapped(hooks: PacketHooks) -> ArcosClient:
         client = connect(hooks)
         for data in sim_laser_request(LASER_REQUEST["start_deg"], LASER_REQUEST["end_deg"],
                                       LASER_REQUEST["increment_deg"]):
@@ -513,80 +544,178 @@ class ChildSim:
 
 # ------------------------------------------------------------------ run
 
-def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot run`, in order
-    # 1. everything that can be wrong in the configuration, before anything is opened
-    sim_start = (0.0, 0.0, 0.0)
+def _check_faults(specs: list[str]) -> None:
+    from powerbot.sim.faults import parse_fault
+
+    for spec in specs:
+        parse_fault(spec)
+
+
+def _check_variants(specs: list[str]) -> None:
+    from powerbot.sim.variants import parse_variants
+
+    parse_variants(specs)
+
+
+def _embedded_only(cfg: Config, flag: str, values: list[str], applies: str, expected: str,
+                   check: Callable[[list[str]], object]) -> None:
+    """A flag of the embedded simulator only (``--sim-fault``, ``--robot-variant``,
+    ``--sim-wall``): refused with a URL, and its values checked now (``check`` raises
+    ``ValueError``), before anything is opened. Raises ConfigError naming the flag."""
+    if not values:
+        return
+    if cfg.link.url is not None:
+        raise ConfigError("<command line>", flag, f"no URL ({applies} the embedded "
+                          "simulator)", cfg.link.url)
     try:
-        cfg = load_config(args.config, _overrides(args))
-        if cfg.link.url is not None:  # the URL's form first: nothing is created before it
-            from powerbot.arcos.errors import TransportError
-            from powerbot.arcos.transport import validate_url
+        check(values)
+    except ValueError as exc:
+        raise ConfigError("<command line>", flag, expected, str(exc)) from exc
 
-            try:
-                validate_url(cfg.link.url)
-            except TransportError as exc:
-                raise ConfigError(args.config or "<command line>", "link.url",
-                                  f"{exc.expected or 'a device path or tcp://host:port'} "
-                                  f"({exc.message})", cfg.link.url) from exc
-        reference = build_reference(cfg.run.trajectory)
-        make_controller = controller_factory(cfg)
-        make_source = velocity_source_factory(cfg)
-        if args.sim_map is not None:
-            if cfg.link.url is not None:
-                raise ConfigError("<command line>", "--sim-map",
-                                  "no URL (the map is the embedded simulator's world)",
-                                  cfg.link.url)
-            from powerbot.sim.mapfile import MapError, load_map
 
-            try:
-                sim_start = load_map(args.sim_map).start_pose()
-            except MapError as exc:
-                raise ConfigError("<command line>", "--sim-map", "an ARIA map file",
-                                  str(exc)) from exc
-        if args.sim_fault:
-            if cfg.link.url is not None:
-                raise ConfigError("<command line>", "--sim-fault",
-                                  "no URL (faults apply to the embedded simulator)",
-                                  cfg.link.url)
-            from powerbot.sim.faults import parse_fault
+@dataclass(frozen=True, slots=True)
+class _Setup:
+    """Everything ``powerbot run`` builds from config and flags before opening anything."""
 
-            for spec in args.sim_fault:
+    cfg: Config
+    reference: Reference
+    make_controller: Callable[[ArcosClient | None], Controller]
+    make_source: Callable[[ArcosClient | None], VelocitySource]
+    sim_start: tuple[float, float, float]
+
+
+def _setup(args: argparse.Namespace) -> _Setup:
+    """Step 1: everything that can be wrong in the configuration, before anything is opened.
+    Raises ConfigError (or ValueError: a controller or estimator refusing its parameters)."""
+    sim_start = (0.0, 0.0, 0.0)
+    cfg = load_config(args.config, _overrides(args))
+    if cfg.link.url is not None:  # the URL's form first: nothing is created before it
+        from powerbot.arcos.errors import TransportError
+        from powerbot.arcos.transport import validate_url
+
+        try:
+            validate_url(cfg.link.url)
+        except TransportError as exc:
+            raise ConfigError(args.config or "<command line>", "link.url",
+                              f"{exc.expected or 'a device path or tcp://host:port'} "
+                              f"({exc.message})", cfg.link.url) from exc
+    reference = build_reference(cfg.run.trajectory)
+    make_controller = controller_factory(cfg)
+    make_source = velocity_source_factory(cfg)
+    if args.sim_map is not None:
+        if cfg.link.url is not None:
+            raise ConfigError("<command line>", "--sim-map",
+                              "no URL (the map is the embedded simulator's world)",
+                              cfg.link.url)
+        from powerbot.sim.mapfile import MapError, load_map
+
+        try:
+            sim_start = load_map(args.sim_map).start_pose()
+        except MapError as exc:
+            raise ConfigError("<command line>", "--sim-map", "an ARIA map file",
+                              str(exc)) from exc
+    _embedded_only(cfg, "--sim-fault", args.sim_fault, "faults apply to", "a fault spec",
+                   _check_faults)
+    _embedded_only(cfg, "--robot-variant", args.robot_variant, "variants apply to",
+                   "a robot variant", _check_variants)
+    _embedded_only(cfg, "--sim-wall", args.sim_wall, "walls apply to",
+                   "X0,Y0,X1,Y1 in metres", sim_world)
+    return _Setup(cfg, reference, make_controller, make_source, sim_start)
+
+
+def _summary_line(outcome: Outcome, cfg: Config, stop: StopFlag) -> str:
+    s = outcome.summary
+    rmse = s.get("rmse_track")
+    rmse_txt = f"{rmse:.4f} m" if isinstance(rmse, float) else "n/a (run shorter than " \
+        f"settle_s = {s.get('settle_s')} s)"
+    if s.get("ticks"):
+        line = (f"powerbot run: {outcome.message} ({outcome.exit}); ticks {s.get('ticks')}, "
+                f"rmse_track after {s.get('settle_s')} s {rmse_txt}, "
+                f"reconnects {s.get('reconnects')}; log {cfg.log.path}")
+    else:  # nothing ran (e.g. the first connection failed): just say why
+        line = f"powerbot run: {outcome.message} ({outcome.exit}); log {cfg.log.path}"
+    if stop.requested and outcome.exit == "signal":
+        line += f" [{stop.reason}]"
+    return line
+
+
+class _SimDidNotStart(Exception):
+    """The embedded child simulator did not start (its message says why)."""
+
+
+class _Robot:
+    """Step 3: the robot the run reaches, and what to close after it (child, truth log)."""
+
+    def __init__(self) -> None:
+        self.child: ChildSim | None = None
+        self.truth: TruthLog | None = None
+        self.extra: dict[str, object] = {}
+
+    def open(self, args: argparse.Namespace, cfg: Config, truth_path: pathlib.Path | None,
+             sim_start: tuple[float, float, float]
+             ) -> tuple[Clock, Callable[[PacketHooks], ArcosClient]]:
+        """The clock and the connector (lockstep, a child ``powerbot sim`` or the URL);
+        raises :class:`_SimDidNotStart` when the child simulator does not start."""
+        extra = self.extra
+        connect: Callable[[PacketHooks], ArcosClient]
+        clock: Clock
+        if cfg.link.url is None and cfg.sim.lockstep:
+            if truth_path is not None:
+                from powerbot.sim.truthlog import TruthLog
+
+                self.truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
+            clock, connect = lockstep_connector(cfg, list(args.sim_fault), self.truth,
+                                                args.sim_map, list(args.robot_variant),
+                                                walls=list(args.sim_wall))
+            extra["url"] = "lockstep"
+            extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
+        else:
+            from powerbot.arcos.clock import MonotonicClock
+
+            clock = MonotonicClock()
+            url = cfg.link.url
+            if url is None:
                 try:
-                    parse_fault(spec)
-                except ValueError as exc:
-                    raise ConfigError("<command line>", "--sim-fault", "a fault spec",
-                                      str(exc)) from exc
+                    self.child = ChildSim(cfg, list(args.sim_fault), truth_path,
+                                          (["--map", args.sim_map] if args.sim_map else [])
+                                          + [f"--wall={w}" for w in args.sim_wall],
+                                          list(args.robot_variant))
+                except (OSError, ConnectionError) as exc:
+                    raise _SimDidNotStart(str(exc)) from exc
+                url = self.child.url
+                extra["truth_t0_clock"] = self.child.t_ready  # sim time 0 ~ its ready line
+            extra["url"] = url
+            connect = url_connector(cfg, url, clock)
+        extra["truth_log"] = str(truth_path) if truth_path is not None else None
+        if args.sim_map is not None:
+            extra["sim_map"] = args.sim_map
+            # the odometry frame (origin at the map's home) in the map frame, for the viewers
+            extra["odometry_origin"] = [round(v, 6) for v in sim_start]
+        if args.laser:
+            connect = with_sim_laser(connect)
+            extra["laser"] = dict(LASER_REQUEST)
         if args.robot_variant:
-            if cfg.link.url is not None:
-                raise ConfigError("<command line>", "--robot-variant",
-                                  "no URL (variants apply to the embedded simulator)",
-                                  cfg.link.url)
-            from powerbot.sim.variants import parse_variants
+            extra["robot_variants"] = list(args.robot_variant)
+        return clock, connect
 
-            try:
-                parse_variants(args.robot_variant)
-            except ValueError as exc:
-                raise ConfigError("<command line>", "--robot-variant", "a robot variant",
-                                  str(exc)) from exc
-        if args.sim_wall:
-            if cfg.link.url is not None:
-                raise ConfigError("<command line>", "--sim-wall",
-                                  "no URL (walls apply to the embedded simulator)",
-                                  cfg.link.url)
-            try:
-                sim_world(args.sim_wall)
-            except ValueError as exc:
-                raise ConfigError("<command line>", "--sim-wall", "X0,Y0,X1,Y1 in metres",
-                                  str(exc)) from exc
-    except ConfigError as exc:
+    def close(self) -> None:
+        if self.truth is not None:
+            self.truth.close()
+        if self.child is not None:
+            self.child.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    """``powerbot run``: the steps in order (module docstring); the exit code."""
+    try:
+        setup = _setup(args)
+    except (ConfigError, ValueError) as exc:  # ValueError: a controller/estimator refusing
         print(f"powerbot run: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    except ValueError as exc:  # a controller/estimator refusing its parameters
-        print(f"powerbot run: config error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+    cfg = setup.cfg
     # 2. the field log and the truth log beside it (neither is ever silently overwritten)
-    embedded = cfg.link.url is None
-    truth_path = truth_log_path(cfg.log.path) if embedded and cfg.sim.truth_log else None
+    truth_path = truth_log_path(cfg.log.path) if cfg.link.url is None and cfg.sim.truth_log \
+        else None
     if truth_path is not None and truth_path.exists() and not cfg.log.force:
         print(f"powerbot run: {truth_path}: expected a new truth log, found an existing one; "
               "pass --force to replace it or choose another --log", file=sys.stderr)
@@ -600,55 +729,20 @@ def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot
     stop = StopFlag()
     stop.install()
     progress = Progress() if cfg.log.progress and sys.stderr.isatty() else None
-    child: ChildSim | None = None
-    truth: Any = None
-    extra: dict[str, Any] = {}
+    robot = _Robot()
     try:
-        if embedded and cfg.sim.lockstep:
-            if truth_path is not None:
-                from powerbot.sim.truthlog import TruthLog
-
-                truth = TruthLog.open(str(truth_path), TRUTH_PERIOD_S)
-            clock, connect = lockstep_connector(cfg, list(args.sim_fault), truth,
-                                                args.sim_map, list(args.robot_variant),
-                                                walls=list(args.sim_wall))
-            extra["url"] = "lockstep"
-            extra["truth_t0_clock"] = 0.0  # truth t_s is the virtual clock itself
-        else:
-            from powerbot.arcos.clock import MonotonicClock
-
-            clock = MonotonicClock()
-            url = cfg.link.url
-            if embedded:
-                try:
-                    child = ChildSim(cfg, list(args.sim_fault), truth_path,
-                                     (["--map", args.sim_map] if args.sim_map else [])
-                                     + [f"--wall={w}" for w in args.sim_wall],
-                                     list(args.robot_variant))
-                except (OSError, ConnectionError) as exc:
-                    flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
-                    print(f"powerbot run: {exc}", file=sys.stderr)
-                    return EXIT_CONNECT
-                url = child.url
-                extra["truth_t0_clock"] = child.t_ready  # sim time 0 ~ its ready line
-            assert url is not None
-            extra["url"] = url
-            connect = url_connector(cfg, url, clock)
-        extra["truth_log"] = str(truth_path) if truth_path is not None else None
-        if args.sim_map is not None:
-            extra["sim_map"] = args.sim_map
-            # the odometry frame (origin at the map's home) in the map frame, for the viewers
-            extra["odometry_origin"] = [round(v, 6) for v in sim_start]
-        if args.laser:
-            connect = with_sim_laser(connect)
-            extra["laser"] = dict(LASER_REQUEST)
-        if args.robot_variant:
-            extra["robot_variants"] = list(args.robot_variant)
-        daemon = Daemon(cfg, clock=clock, connect=connect, reference=reference,
-                        make_controller=make_controller, make_velocity_source=make_source,
-                        fieldlog=flog, should_stop=stop, progress=progress,
-                        session_extra=extra, version=package_version(),
-                        resume_requested=stop.take_resume)
+        try:
+            clock, connect = robot.open(args, cfg, truth_path, setup.sim_start)
+        except _SimDidNotStart as exc:
+            flog.fault("connect_failed", f"embedded simulator did not start: {exc}")
+            print(f"powerbot run: {exc}", file=sys.stderr)
+            return EXIT_CONNECT
+        # 4. the supervised run
+        daemon = Daemon(cfg, clock=clock, connect=connect, reference=setup.reference,
+                        make_controller=setup.make_controller,
+                        make_velocity_source=setup.make_source, fieldlog=flog,
+                        should_stop=stop, progress=progress, session_extra=robot.extra,
+                        version=package_version(), resume_requested=stop.take_resume)
         try:
             outcome = daemon.run()
         except KeyboardInterrupt:
@@ -659,27 +753,12 @@ def run(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of `powerbot
             return EXIT_INTERRUPTED
         if progress is not None:
             progress.done()
-        s = outcome.summary
-        rmse = s.get("rmse_track")
-        rmse_txt = f"{rmse:.4f} m" if isinstance(rmse, float) else "n/a (run shorter than " \
-            f"settle_s = {s.get('settle_s')} s)"
-        if s.get("ticks"):
-            line = (f"powerbot run: {outcome.message} ({outcome.exit}); ticks {s.get('ticks')}, "
-                    f"rmse_track after {s.get('settle_s')} s {rmse_txt}, "
-                    f"reconnects {s.get('reconnects')}; log {cfg.log.path}")
-        else:  # nothing ran (e.g. the first connection failed): just say why
-            line = f"powerbot run: {outcome.message} ({outcome.exit}); log {cfg.log.path}"
-        if stop.requested and outcome.exit == "signal":
-            line += f" [{stop.reason}]"
-        print(line, file=sys.stderr)
+        print(_summary_line(outcome, cfg, stop), file=sys.stderr)
         return outcome.code
     finally:
         stop.restore()
         flog.close()
-        if truth is not None:
-            truth.close()
-        if child is not None:
-            child.close()
+        robot.close()
 
 
 __all__ = ["EXIT_CONNECT", "HELP", "configure", "run"]

@@ -60,6 +60,7 @@ from .errors import ArcosError, ConnectError, LinkLost, TransportError
 from .limits import Limits, compute_limits
 from .packets import ConfigPacket, Identity
 from .params import RobotParams
+from .rest import brake_to_rest
 from .transport import Transport, open_transport
 from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
 
@@ -106,7 +107,9 @@ class ArcosClient:
         link_timeout_s: no SIP for this long → :class:`LinkLost` from :meth:`poll`.
         keepalive_s: longest client silence once connected (firmware watchdog is 2 s).
         on_rx: ``on_rx(packet, t)`` for every valid received packet.
-        on_tx: ``on_tx(data, t)`` for every write.
+        on_tx: ``on_tx(data, t, what)`` for every write; ``what`` is the name its sender
+            gave it (``Send.what``: ``SYNC0``, ``PULSE``, ``velocity``, ``ENABLE 1`` ...;
+            ``arcos.constants.send_label`` turns it into the command names).
         on_sip: ``on_sip(state)`` for every SIP, as a :class:`RobotState`.
         switch_baud: allow the HOSTBAUD switch on serial links (§4.2 step 6).
         url: a name for messages (default: the transport's ``url`` or its repr).
@@ -125,7 +128,7 @@ class ArcosClient:
         link_timeout_s: float = 2.0,
         keepalive_s: float = 0.5,
         on_rx: Callable[[Packet, float], None] | None = None,
-        on_tx: Callable[[bytes, float], None] | None = None,
+        on_tx: Callable[[bytes, float, str], None] | None = None,
         on_sip: Callable[[RobotState], None] | None = None,
         switch_baud: bool = True,
         url: str | None = None,
@@ -365,17 +368,20 @@ class ArcosClient:
         """Set the firmware's current maxima (SETV, SETRV), capped at the absolute tops."""
         lim = self._lim()
         out = b""
+        names: list[str] = []
         if v_max_m_s is not None:
             v = self._clamp("SETV", abs(v_max_m_s), lim.v_top_m_s)
             self._user_limits["v_max_m_s"] = v
             out += cmds.setv(v)
+            names.append("SETV")
         if w_max_rad_s is not None:
             w = self._clamp("SETRV", abs(w_max_rad_s), lim.w_top_rad_s)
             self._user_limits["w_max_rad_s"] = w
             out += cmds.setrv(w)
+            names.append("SETRV")
         self._recompute_limits()
         if out:
-            self._send(out, "velocity limits")
+            self._send(out, "+".join(names))
 
     def set_accel_limits(self, accel_m_s2: float | None = None,
                          decel_m_s2: float | None = None,
@@ -384,25 +390,30 @@ class ArcosClient:
         """Set accelerations (SETA +a / SETA −d, SETRA +a / SETRA −d), capped at the tops."""
         lim = self._lim()
         out = b""
+        names: list[str] = []
         if accel_m_s2 is not None:
             a = self._clamp("SETA", abs(accel_m_s2), lim.accel_top_m_s2)
             self._user_limits["accel_m_s2"] = a
             out += cmds.seta(a)
+            names.append("SETA")
         if decel_m_s2 is not None:
             d = self._clamp("SETA", abs(decel_m_s2), lim.accel_top_m_s2)
             self._user_limits["decel_m_s2"] = d
             out += cmds.seta(-d)
+            names.append("SETA")
         if rot_accel_rad_s2 is not None:
             ra = self._clamp("SETRA", abs(rot_accel_rad_s2), lim.rot_accel_top_rad_s2)
             self._user_limits["rot_accel_rad_s2"] = ra
             out += cmds.setra(ra)
+            names.append("SETRA")
         if rot_decel_rad_s2 is not None:
             rd = self._clamp("SETRA", abs(rot_decel_rad_s2), lim.rot_accel_top_rad_s2)
             self._user_limits["rot_decel_rad_s2"] = rd
             out += cmds.setra(-rd)
+            names.append("SETRA")
         self._recompute_limits()
         if out:
-            self._send(out, "accel limits")
+            self._send(out, "+".join(names))
 
     def send_raw(self, data: bytes, what: str = "raw") -> None:
         """Send already-framed command bytes (no clamping; for tools and tests)."""
@@ -446,27 +457,14 @@ class ArcosClient:
                 log.info("arcos transport close failed", error=repr(exc))
         log.info("arcos closed", url=self.url, stats=self.stats.to_dict())
 
-    #: below these the robot counts as standing still (SIP velocity resolution is 1 mm/s)
-    _REST_V_M_S = 0.005
-    _REST_W_RAD_S = 0.01
-
     def _brake_to_rest(self) -> None:
         """Before ENABLE 0: command a stop and wait (up to ``stop_timeout_s``) for the SIPs
-        to show the robot at rest, so it brakes under control instead of coasting."""
-        st = self._state
-        if not self.is_connected or st is None:
-            return
-        if abs(st.v_m_s) < self._REST_V_M_S and abs(st.w_rad_s) < self._REST_W_RAD_S:
-            return
-        self.stop()
-        t_end = self._clock.now() + self.stop_timeout_s
-        while self._clock.now() < t_end:
-            for st in self.poll(min(0.1, max(0.0, t_end - self._clock.now()))):
-                if abs(st.v_m_s) < self._REST_V_M_S and abs(st.w_rad_s) < self._REST_W_RAD_S:
-                    return
-        log.warning("arcos robot still moving after stop; disabling motors anyway",
-                    timeout_s=self.stop_timeout_s, v_m_s=self._state.v_m_s if self._state
-                    else None)
+        to show the robot at rest, so it brakes under control instead of coasting
+        (``arcos.rest``; nothing is sent to a robot already at rest)."""
+        if not brake_to_rest(self, self._clock, self.stop_timeout_s, fresh=False):
+            log.warning("arcos robot still moving after stop; disabling motors anyway",
+                        timeout_s=self.stop_timeout_s,
+                        v_m_s=self._state.v_m_s if self._state else None)
 
     def __enter__(self) -> Self:
         self._install_sigterm()
@@ -538,7 +536,7 @@ class ArcosClient:
                         continue
                     raise
                 if self.on_tx is not None:
-                    self.on_tx(e.data, self._clock.now())
+                    self.on_tx(e.data, self._clock.now(), e.what)
             elif isinstance(e, SetBaud):
                 self.transport.set_baud(e.baud)
             elif isinstance(e, PacketReceived):

@@ -33,7 +33,11 @@ __all__ = [
     "ArgType",
     "Command",
     "PacketType",
+    "command_label",
     "command_names",
+    "frame_command_names",
+    "packet_type_name",
+    "send_label",
 ]
 
 #: the SIP cycle when CONFIG does not say (ARCOS default SipCycle, 100 ms; §4.1, §8)
@@ -251,6 +255,57 @@ class Command(enum.IntEnum):
 def command_names(number: int) -> tuple[str, ...]:
     """Every name of a command number (canonical first), e.g. ``0 → ('SYNC0', 'PULSE')``."""
     return tuple(name for name, member in Command.__members__.items() if member == number)
+
+
+def command_label(number: int) -> str:
+    """Every name of a command number joined by ``/`` (``SYNC0/PULSE``), else ``0x..``."""
+    return _COMMAND_LABELS.get(number, f"0x{number:02x}")
+
+
+def packet_type_name(ptype: int) -> str:
+    """``PacketType`` name of a server packet type byte, else ``0x..``."""
+    return _PACKET_NAMES.get(ptype, f"0x{ptype:02x}")
+
+
+#: the names the connection and the client give their writes (``Send.what``) that are not
+#: command names; a name with arguments (``ENABLE 1``) is the command's (``ENABLE``)
+_SEND_WORDS = {"velocity": "VEL+RVEL", "stop": "VEL+RVEL", "STOP": "VEL+RVEL"}
+
+
+def send_label(what: str) -> str:
+    """The wire label of one write from the name its sender gave it (``Send.what``), as the
+    field log's ``tx`` records write it: every name of each command number joined by ``/``,
+    ``+`` between the packets of one write (``velocity`` → ``VEL+RVEL``, ``PULSE`` →
+    ``SYNC0/PULSE``, ``ENABLE 1`` → ``ENABLE``). A name that is no command is kept as it is
+    (``WMS2``, the serial wake-up string, or a tool's ``raw``). Equal to
+    :func:`frame_command_names` of the bytes for every write the client and the connection
+    make (tests/arcos/test_send_label.py), without parsing them."""
+    label = _SEND_WORDS.get(what)
+    if label is not None:
+        return label
+    parts = []
+    for part in what.split("+"):
+        member = Command.__members__.get(part.split(" ", 1)[0])
+        if member is None:
+            return what
+        parts.append(_COMMAND_LABELS[int(member)])
+    return "+".join(parts)
+
+
+def frame_command_names(raw: bytes) -> str:
+    """:func:`send_label`'s labels read from the bytes of a recorded write
+    (``FA FB count cmd ...``), for a write whose sender's name was not kept (the conform
+    bench's wire records); ``short`` when it holds no whole header."""
+    names = []
+    i = 0
+    while i + 3 < len(raw) and raw[i] == 0xFA and raw[i + 1] == 0xFB:
+        names.append(command_label(raw[i + 3]))
+        i += 3 + raw[i + 2]
+    return "+".join(names) if names else "short"
+
+
+_PACKET_NAMES = {int(p): p.name for p in PacketType}
+_COMMAND_LABELS = {int(c): "/".join(command_names(int(c))) for c in Command}
 
 
 # HOSTBAUD / AUXnBAUD codes (§4.5): baud → code and code → baud.

@@ -54,7 +54,7 @@ class _Hooks:
         if pkt.type in SIP_TYPES:
             self.sip_rx.append(t)
 
-    def on_tx(self, data: bytes, t: float) -> None:
+    def on_tx(self, data: bytes, t: float, what: str) -> None:
         self.tx.append(t)
 
 

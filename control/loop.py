@@ -181,6 +181,11 @@ class ControlLoop:
         supervisor: a ``control.supervisor.SafetySupervisor``: checked with each tick's state
             before the controller runs and with its tracking error after; a trip ends the run
             at once (reason ``safety``, robot stopped, the trip kept as ``self.trip``).
+        stale_stop_s: the stale-pose policy: while the SIP a tick uses is older than this,
+            command (0, 0) (the safety gate ramps it down at the decel limit) instead of
+            steering on a frozen pose; when SIPs return, reset the controller from the fresh
+            state before using it again. None: never.
+        on_stale: ``on_stale(holding, age_s)`` when such a hold begins (True) and ends.
     """
 
     def __init__(self, clock: Clock, client: RobotLink, controller: Controller,
@@ -193,8 +198,15 @@ class ControlLoop:
                  convergence_s: float = 10.0, first_state_timeout_s: float = 2.0,
                  wheel_radius_m: float | None = None, stop_on_fault: bool = True,
                  rate_limit: bool = True,
-                 supervisor: SafetySupervisor | None = None) -> None:
+                 supervisor: SafetySupervisor | None = None,
+                 stale_stop_s: float | None = None,
+                 on_stale: Callable[[bool, float], None] | None = None) -> None:
         self.clock = clock
+        self.stale_stop_s = stale_stop_s
+        self.on_stale = on_stale
+        #: a stale-pose hold is on (``stale_stop_s``); ``stale_holds`` counts them
+        self.stale_holding = False
+        self.stale_holds = 0
         self.supervisor = supervisor
         self.trip: Trip | None = None
         self.client = client
@@ -440,12 +452,14 @@ class ControlLoop:
         # (3) the control
         ref = self.reference.sample(t)
         if first:
+            self.stale_holding = False
             self.controller.reset(t, pose, rates)
-        v_out, w_out = self.controller.update(t, dt, pose, rates, ref)
+        held = self._stale_hold(age, t, pose, rates)
+        v_out, w_out = (0.0, 0.0) if held else self.controller.update(t, dt, pose, rates, ref)
         # (4) clamp and send; the record keeps the request from before any clamp (the
         # controller's own, with the limits it was given, and the gate's)
         gated = self.gate.apply(float(v_out), float(w_out), dt)
-        if isinstance(self.controller, ReportsClamps):
+        if not held and isinstance(self.controller, ReportsClamps):
             v_req, w_req = self.controller.last_request
             ctl = self.controller.last_clamps
             clamps = ctl + tuple(k for k in gated.clamps if k not in ctl)
@@ -467,7 +481,7 @@ class ControlLoop:
             wr_meas=state.right_m_s / r, wl_meas=state.left_m_s / r,
             wr_est=rates[0], wl_est=rates[1], dt=dt, late=late, state_age=age,
             latency=latency, compute_s=compute, extrapolated=extrapolated, fresh=fresh,
-            clamps=clamps,
+            clamps=clamps, clock_s=start,
         )
         self.ticks += 1
         self._late.add(late)
@@ -481,6 +495,25 @@ class ControlLoop:
         if self.on_record is not None:
             self.on_record(rec)
         return gated.fault
+
+    def _stale_hold(self, age: float, t: float, pose: Pose, rates: tuple[float, float]
+                    ) -> bool:
+        """The stale-pose policy (``stale_stop_s``): True to command (0, 0) this tick."""
+        if self.stale_stop_s is None:
+            return False
+        if age > self.stale_stop_s:
+            if not self.stale_holding:
+                self.stale_holding = True
+                self.stale_holds += 1
+                if self.on_stale is not None:
+                    self.on_stale(True, age)
+            return True
+        if self.stale_holding:
+            self.stale_holding = False
+            if self.on_stale is not None:
+                self.on_stale(False, age)
+            self.controller.reset(t, pose, rates)
+        return False
 
     def _controlled_point(self, pose: Pose) -> tuple[float, float]:
         px, py = self.controller.controlled_point(pose)

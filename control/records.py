@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["LoopSummary", "TickRecord", "TimingStats", "percentile"]
+__all__ = ["LoopSummary", "TickRecord", "TickValue", "TimingStats", "percentile"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +43,9 @@ class TickRecord:
         extrapolated: the pose was moved forward from the SIP's receive time to ``t``.
         fresh: a SIP newer than the previous tick's arrived for this tick.
         clamps: kinds of clamp applied between ``*_req`` and ``*_cmd`` (empty: none).
+        clock_s: start of the tick on the loop's clock (``t0 + t``), s: where a caller puts
+            the tick on its own time axis (the daemon's log time). Not part of
+            :meth:`to_dict` (the log's ``t`` is the daemon's).
     """
 
     tick: int
@@ -72,21 +75,34 @@ class TickRecord:
     extrapolated: bool = False
     fresh: bool = True
     clamps: tuple[str, ...] = ()
+    clock_s: float = math.nan
 
     @property
     def clamped(self) -> bool:
         """Whether the safety gate changed this command."""
         return bool(self.clamps)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict in field order (``clamps`` as a list); every field is a
-        scalar, so no deep copy (``dataclasses.asdict``) is needed."""
-        d = dict(zip(_TICK_FIELDS, _tick_values(self), strict=True))
+    def to_dict(self) -> dict[str, TickValue]:
+        """Plain dict in field order (``clamps`` as a list, ``clock_s`` left out); every field
+        is a scalar, so no deep copy (``dataclasses.asdict``) is needed."""
+        d: dict[str, TickValue] = dict(zip(_TICK_FIELDS, _tick_values(self), strict=True))
+        d["clamps"] = list(self.clamps)
+        return d
+
+    def json_fields(self) -> dict[str, TickValue]:
+        """:meth:`to_dict` ready for JSON in one pass: a non-finite float is ``None`` (the
+        log's ``null``), so the encoder never meets a NaN and never runs twice."""
+        d: dict[str, TickValue] = {
+            k: (v if type(v) is not float or v - v == 0.0 else None)
+            for k, v in zip(_TICK_FIELDS, _tick_values(self), strict=True)}
         d["clamps"] = list(self.clamps)
         return d
 
 
-_TICK_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(TickRecord))
+#: a tick field's value: a number, a flag, the clamp kinds, or ``None`` (JSON ``null``)
+TickValue = float | int | bool | list[str] | None
+
+_TICK_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(TickRecord) if f.name != "clock_s")
 _tick_values = operator.attrgetter(*_TICK_FIELDS)
 
 

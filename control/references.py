@@ -41,15 +41,19 @@ __all__ = [
     "PRESET_NAMES",
     "CircleReference",
     "FigureEightReference",
+    "Frame",
+    "FramedReference",
     "InitialPose",
     "LineReference",
     "RefSample",
     "Reference",
     "ReferenceConfigError",
     "WaypointReference",
+    "initial_axle_pose",
     "load_reference",
     "preset_names",
     "preset_reference",
+    "reanchor",
     "reference_by_name",
     "reference_from_mapping",
     "seed000_circle",
@@ -730,3 +734,102 @@ def load_reference(path: str | Path) -> Reference:
     if ref.name == ref.kind:
         ref.name = p.stem
     return ref
+
+
+# ---------------------------------------------------------------------- framing (odometry)
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """Planar rigid transform from the reference's world frame into odometry:
+    ``odom = R(dth) · world + (dx, dy)``."""
+
+    dx: float = 0.0
+    dy: float = 0.0
+    dth: float = 0.0
+
+    @classmethod
+    def anchoring(cls, world_pose: Pose, odom_pose: Pose) -> Frame:
+        """The transform that maps ``world_pose`` onto ``odom_pose``."""
+        dth = odom_pose[2] - world_pose[2]
+        c, s = math.cos(dth), math.sin(dth)
+        wx, wy = world_pose[0], world_pose[1]
+        return cls(odom_pose[0] - (c * wx - s * wy), odom_pose[1] - (s * wx + c * wy), dth)
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        c, s = math.cos(self.dth), math.sin(self.dth)
+        return c * x - s * y + self.dx, s * x + c * y + self.dy
+
+    def vector(self, x: float, y: float) -> tuple[float, float]:
+        c, s = math.cos(self.dth), math.sin(self.dth)
+        return c * x - s * y, s * x + c * y
+
+    def to_dict(self) -> dict[str, float]:
+        return {"dx": self.dx, "dy": self.dy, "dth": self.dth}
+
+
+class FramedReference:
+    """A reference moved into the odometry frame and started at ``t_offset`` of its own time.
+
+    ``sample(t)`` returns the wrapped reference at ``t + t_offset`` with positions, velocities,
+    accelerations and heading transformed by ``frame``; ``duration_s`` is what remains.
+    """
+
+    def __init__(self, reference: Reference, frame: Frame, t_offset: float = 0.0) -> None:
+        self.reference = reference
+        self.frame = frame
+        self.t_offset = float(t_offset)
+        self.duration_s = max(0.0, reference.duration_s - self.t_offset)
+        self.name = reference.name
+
+    def sample(self, t: float) -> RefSample:
+        s = self.reference.sample(t + self.t_offset)
+        f = self.frame
+        if f.dx == 0.0 and f.dy == 0.0 and f.dth == 0.0:
+            return s
+        x, y = f.point(s.x_m, s.y_m)
+        vx, vy = f.vector(s.vx_m_s, s.vy_m_s)
+        ax, ay = f.vector(s.ax_m_s2, s.ay_m_s2)
+        return RefSample(s.t, x, y, vx, vy, ax, ay, _wrap(s.th_rad + f.dth), s.v_m_s, s.w_rad_s,
+                         s.finished)
+
+
+def initial_axle_pose(reference: Reference, com_offset_m: float | None = None) -> Pose | None:
+    """The reference's initial axle pose (world frame), or None when it carries none."""
+    ip = reference.initial_pose
+    if ip is None:
+        return None
+    return ip.axle() if com_offset_m is None else ip.axle(com_offset_m)
+
+
+def reanchor(frame: Frame, last_pose: Pose | None, pose: Pose, dist_conv_mm: float | None
+             ) -> tuple[Frame, bool]:
+    """The world→odometry frame on a new connection, and whether the odometry was reset.
+
+    The robot's odometry normally carries on across a reconnect (ARCOS keeps it until SETO or
+    a reset), so ``frame`` is kept, shifted by whole 15-bit wraps (``32768 · dist_conv_mm``)
+    when the new connection's first pose ``pose`` landed in another wrap period than the
+    last known one (``arcos.units.OdometryUnwrapper`` starts afresh). If the odometry was
+    reset (the new pose is the origin, the old one was not), the reference is re-anchored on
+    the last known pose, as ARIA does (arcos-protocol.md §4.4).
+    """
+    if last_pose is None:
+        return frame, False
+    last = last_pose
+    if dist_conv_mm is not None and dist_conv_mm > 0:
+        wrap = 32768 * dist_conv_mm * 1e-3
+        kx = round((last[0] - pose[0]) / wrap)
+        ky = round((last[1] - pose[1]) / wrap)
+        if kx or ky:
+            frame = Frame(frame.dx - kx * wrap, frame.dy - ky * wrap, frame.dth)
+            last = (last[0] - kx * wrap, last[1] - ky * wrap, last[2])
+    at_origin = math.hypot(pose[0], pose[1]) < 0.01 and abs(pose[2]) < 0.01
+    if not (at_origin and math.hypot(last[0], last[1]) > 0.3):
+        return frame, False
+    # odometry was reset by the robot: keep the world pose where the robot was
+    c, s = math.cos(-frame.dth), math.sin(-frame.dth)
+    wx, wy = last[0] - frame.dx, last[1] - frame.dy
+    world_last = (c * wx - s * wy, s * wx + c * wy, last[2] - frame.dth)
+    return Frame.anchoring(world_last, pose), True

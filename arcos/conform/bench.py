@@ -56,6 +56,7 @@ from ..errors import ArcosError, ConnectError, LinkLost, TransportError
 from ..limits import Limits
 from ..packets import ConfigPacket, Identity, ServerPacket, Sip, decode_packet
 from ..params import RobotParams
+from ..rest import REST_V_M_S, REST_W_RAD_S
 from ..transport import Transport
 from ..units import RobotState
 from .core import PHASE_MALFORMED, Check, CheckResult, ConformError, Outcome, Result
@@ -64,7 +65,7 @@ __all__ = ["Bench", "Clock", "CloseSeen", "LinkGone", "MotionLimits", "RawLink",
            "WireRecord"]
 
 SYNC_REPLY_TIMEOUT_S = 1.0   # ARIA waits this long for each SYNC reply (spec §4.2 step 2)
-REST_M_S = 0.005             # below this both wheels count as standing still
+REST_M_S = REST_V_M_S        # below this both wheels count as standing still (arcos.rest)
 STOP_WAIT_S = 5.0            # longest wait for the robot to come to rest before ENABLE 0
 REOPEN_S = 5.0               # after a hangup, how long the URL is tried again (every 0.25 s;
                              # AMRISim retries its port 2 s and 4 s after a client leaves)
@@ -401,12 +402,12 @@ class Session:
         if self.received and self.received[-1].is_sip:
             self.received[-1].state = state
 
-    def _on_tx(self, data: bytes, t: float) -> None:
+    def _on_tx(self, data: bytes, t: float, what: str) -> None:
         self.bench.records.append(WireRecord("tx", t, bytes(data)))
 
 
 def _moving(st: RobotState) -> bool:
-    return max(abs(st.left_m_s), abs(st.right_m_s)) >= REST_M_S or abs(st.w_rad_s) >= 0.01
+    return max(abs(st.left_m_s), abs(st.right_m_s)) >= REST_M_S or abs(st.w_rad_s) >= REST_W_RAD_S
 
 
 class Bench:

@@ -120,7 +120,7 @@ def test_config_is_frozen():
 def test_systemd_unit_runs_the_daemon_with_a_file_log():
     import configparser
 
-    from powerbot.app.daemon import EXIT_CONFIG
+    from powerbot.app.exits import EXIT_CONFIG
 
     unit = default_config_path().parent / "systemd" / "powerbot.service"
     cp = configparser.ConfigParser(strict=False, interpolation=None)

@@ -47,6 +47,7 @@ def test_tick_record_dict_is_asdict_in_field_order_and_round_trips(tmp_path):
     d = rec.to_dict()
     ref = dataclasses.asdict(rec)
     ref["clamps"] = list(rec.clamps)
+    del ref["clock_s"]  # the loop's clock time: the daemon's log time, not a log field
     assert list(d) == list(ref) and d["clamps"] == ["v_max", "accel"]
     assert all((d[k] == ref[k]) or (d[k] != d[k] and ref[k] != ref[k]) for k in ref)
     path = tmp_path / "t.jsonl"
@@ -60,3 +61,25 @@ def test_tick_record_dict_is_asdict_in_field_order_and_round_trips(tmp_path):
     tick = contents.of("tick")[0]
     assert list(tick)[:3] == ["ts", "event", "tick"] and tick["e_track"] is None
     assert log.lines == len(_lines(path)) == 4
+
+
+def test_a_tick_with_nan_is_encoded_once(tmp_path, monkeypatch):
+    """``TickRecord.json_fields`` turns non-finite floats into None while building the dict,
+    so the field log encodes a tick once: the careful re-encoding path is never taken."""
+    import powerbot.app.fieldlog as fieldlog
+
+    rec = TickRecord(7, 0.7, 1.0, 2.0, 0.5, 1.1, 2.1, 1.2, 2.2, 0.4, math.nan, 0.3, 0.1, 0.35,
+                     0.12, math.inf, 0.9, 1.01, 0.91, 0.1, 0.002, 0.002, 0.003, 0.0004,
+                     clock_s=12.5)
+    d = rec.json_fields()
+    assert d["e_track"] is None and d["wr_meas"] is None and d["x"] == 1.0
+    assert "clock_s" not in d and list(d) == list(rec.to_dict())
+
+    def never(obj):
+        raise AssertionError("encoded twice")
+    monkeypatch.setattr(fieldlog, "_clean", never)
+    path = tmp_path / "n.jsonl"
+    with FieldLog(path) as log:
+        log.tick(d)
+    tick = read_log(path).of("tick")[0]
+    assert tick["e_track"] is None and tick["wr_meas"] is None and tick["tick"] == 7

@@ -84,7 +84,7 @@ def test_stream_yields_every_sip_for_the_duration():
 def test_hooks_see_every_packet_and_every_write():
     rx, tx = [], []
     c, peer, tr, clock = _client(on_rx=lambda p, t: rx.append((p.type, t)),
-                                 on_tx=lambda d, t: tx.append(d))
+                                 on_tx=lambda d, t, what: tx.append(d))
     c.poll(0.5)
     assert tx == [d for _, d in tr.writes]
     assert [t for t, _ in rx][:3] == [0, 1, 2]  # SYNC replies, then CONFIG and SIPs
@@ -411,7 +411,7 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
     peer = ScriptedPeer()
     tr = PeerTransport(peer, clock)
 
-    def on_tx(data, t):
+    def on_tx(data, t, what):
         if data == cmds.enable(False):
             os.kill(os.getpid(), signal.SIGTERM)
 
@@ -427,7 +427,8 @@ def test_a_second_sigterm_during_close_does_not_cut_the_stop_sequence_short():
 def test_close_while_moving_brakes_to_rest_before_disabling_motors():
     """ENABLE 0 on a moving robot lets it coast; close() first stops and waits for rest."""
     sent: list[tuple[float, bytes]] = []
-    s = lockstep_session(enable=True, client_kw={"on_tx": lambda data, t: sent.append((t, data))})
+    s = lockstep_session(enable=True,
+                         client_kw={"on_tx": lambda data, t, what: sent.append((t, data))})
     robot, c = s.robot, s.client
     c.set_velocity(0.8, 0.0)
     for _ in c.stream(4.0):

@@ -191,7 +191,7 @@ def _wire_setup(faults=()):
     source = make_velocity_source("sip", wheel_radius_m=PARAMS.wheel_radius_m,
                                   half_track_m=PARAMS.half_track_m)
     sent: list[bytes] = []
-    client.on_tx = lambda data, t: sent.append(data)
+    client.on_tx = lambda data, t, what: sent.append(data)
     loop = ControlLoop(clock, client, controller, FramedRef(ref, frame), source)
     return clock, robot, client, loop, sent
 

@@ -108,7 +108,7 @@ def _handshake_over_serial_lockstep(start_s: float):
     hostbaud = cmds.hostbaud(38400)
     c: ArcosClient
 
-    def on_tx(data: bytes, t: float) -> None:
+    def on_tx(data: bytes, t: float, what: str) -> None:
         if data == hostbaud:
             t_hostbaud.append(t)
 

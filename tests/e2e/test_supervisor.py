@@ -20,7 +20,8 @@ from typing import Any
 import pytest
 
 from powerbot.app.config import load_config
-from powerbot.app.daemon import EXIT_OK, EXIT_SAFETY, Daemon
+from powerbot.app.daemon import Daemon
+from powerbot.app.exits import EXIT_OK, EXIT_SAFETY
 from powerbot.app.fieldlog import FieldLog, read_log, validate_log
 from powerbot.app.run import (
     build_reference,

@@ -1,0 +1,170 @@
+"""What one ``powerbot run`` writes: its field-log records on the log's time axis, the console
+copies of its warnings, the progress line, and the counters of its ``summary``.
+
+Log time ``t`` is the daemon's clock minus the run's start (:meth:`RunLog.start`); a tick is
+placed by the clock time it carries (``TickRecord.clock_s``). Packets are named by what their
+sender called them (``rx``: the ``PacketType``; ``tx``: ``Send.what`` through
+``arcos.constants.send_label``), and hex-encoded only when the log records packets.
+
+Imports: ``app.fieldlog``, ``arcos``, ``control.records``, stdlib, structlog.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+
+import structlog
+
+from powerbot.app.fieldlog import FieldLog, TrackStats
+from powerbot.arcos.client import ArcosClient
+from powerbot.arcos.clock import Clock
+from powerbot.arcos.codec import Packet
+from powerbot.arcos.constants import packet_type_name, send_label
+from powerbot.control.records import TickRecord
+
+__all__ = ["RunLog"]
+
+log = structlog.get_logger("powerbot.app.daemon")
+
+
+def _finite(x: float, ndigits: int) -> float | None:
+    return round(x, ndigits) if math.isfinite(x) else None
+
+
+class RunLog:
+    """The records of one run.
+
+    Args:
+        clock: the daemon's clock (log time is measured on it).
+        fieldlog: where records go (``None``: warnings and faults to the console only).
+        settle_s: the summary's convergence window starts at this reference time.
+        progress: called with a one-line status now and then (``None``: silent).
+        status: the progress line at a log time (the daemon's: link, reconnects ...).
+    """
+
+    def __init__(self, clock: Clock, fieldlog: FieldLog | None, settle_s: float,
+                 progress: Callable[[str], None] | None = None,
+                 status: Callable[[float], str] | None = None) -> None:
+        self.clock = clock
+        self.fieldlog = fieldlog
+        self.progress = progress
+        self._status = status
+        self.t_start = 0.0
+        self.stats = TrackStats(settle_s)
+        #: decoder rejections over the run, by reason; ``_rej_seen``: the current client's
+        self.rx_rejected: dict[str, int] = {}
+        self._rej_seen: dict[str, int] = {}
+        #: the last tick of the current loop run (None: none yet), its clamps, pose, error
+        self.last_tick: int | None = None
+        self._last_clamps: tuple[str, ...] = ()
+        self.last_pose: tuple[float, float, float] | None = None
+        self.last_e: float | None = None
+        self.t_ref = 0.0          # reference time reached (s)
+        self._progress_next = 0.0
+
+    def start(self) -> None:
+        self.t_start = self.clock.now()
+
+    @property
+    def failed(self) -> bool:
+        """The field log can no longer be written."""
+        return self.fieldlog is not None and self.fieldlog.error is not None
+
+    def t(self, t: float | None = None) -> float:
+        """Log time of clock time ``t`` (now when None), s, rounded to the microsecond."""
+        return round((self.clock.now() if t is None else t) - self.t_start, 6)
+
+    # ------------------------------------------------------------------ packets
+    def on_rx(self, pkt: Packet, t: float) -> None:
+        if self.fieldlog is not None and self.fieldlog.packets:  # names and hex only if wanted
+            self.fieldlog.rx(self.t(t), pkt.raw, packet_type_name(pkt.type))
+
+    def on_tx(self, data: bytes, t: float, what: str) -> None:
+        if self.fieldlog is not None and self.fieldlog.packets:
+            self.fieldlog.tx(self.t(t), data, send_label(what))
+
+    # ------------------------------------------------------------------ events
+    def warn(self, kind: str, message: str, **kw: object) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.warning(kind, message, t=self.t(), **kw)
+        else:
+            log.warning(message, kind=kind, **kw)
+
+    def fault(self, kind: str, message: str, **kw: object) -> None:
+        if self.fieldlog is not None:
+            self.fieldlog.fault(kind, message, t=self.t(), **kw)
+        else:
+            log.error(message, kind=kind, **kw)
+
+    def say(self, text: str) -> None:
+        if self.progress is not None:
+            self.progress(text)
+
+    # ------------------------------------------------------------------ rejections
+    def account_rejections(self, client: ArcosClient) -> None:
+        """Add what ``client``'s decoder rejected since the last look to the run's count."""
+        rej = client.stats.rx_rejected
+        for k, n in rej.items():
+            seen = self._rej_seen.get(k, 0)
+            if n > seen:
+                self.rx_rejected[k] = self.rx_rejected.get(k, 0) + n - seen
+        self._rej_seen = dict(rej)
+
+    def new_client(self, client: ArcosClient) -> None:
+        """A new connection: its decoder counts from zero (handshake rejections count)."""
+        self._rej_seen = {}
+        self.account_rejections(client)
+
+    def _check_rejections(self, client: ArcosClient) -> None:
+        rej = client.stats.rx_rejected
+        new = {k: n - self._rej_seen.get(k, 0) for k, n in rej.items()
+               if n > self._rej_seen.get(k, 0)}
+        if new:
+            self.account_rejections(client)
+            self.warn("bad_packet", "decoder rejected input: " +
+                      ", ".join(f"{k} +{n}" for k, n in new.items()), rejected=new)
+
+    # ------------------------------------------------------------------ ticks
+    def tick(self, rec: TickRecord, t_ref: float, client: ArcosClient | None,
+             extra: Mapping[str, float | None] | None = None) -> None:
+        """One tick at reference time ``t_ref``: the ``tick`` record (``extra`` after its
+        fields), an ``overrun`` warning after skipped slots, a ``clamp`` warning when the
+        clamps change, the decoder's new rejections every 10 ticks, the progress line."""
+        t = round(rec.clock_s - self.t_start, 6)
+        self.t_ref = t_ref
+        self.stats.add(t_ref, rec.e_track)
+        self.last_pose = (rec.x, rec.y, rec.th)
+        self.last_e = rec.e_track
+        flog = self.fieldlog
+        if flog is not None:
+            d = rec.json_fields()
+            d["t"] = t
+            d["t_ref"] = round(t_ref, 6)
+            if extra:
+                d.update(extra)
+            flog.tick(d)
+            if self.last_tick is not None and rec.tick > self.last_tick + 1:
+                flog.warning("overrun", f"skipped {rec.tick - self.last_tick - 1} "
+                             "tick(s) after an overrun", t=t, tick=rec.tick)
+            if rec.clamps != self._last_clamps:
+                if rec.clamps:
+                    flog.warning("clamp", "command clamped: " + ", ".join(rec.clamps),
+                                 t=t, clamps=list(rec.clamps), v_req=rec.v_req,
+                                 w_req=rec.w_req, v_cmd=rec.v_cmd, w_cmd=rec.w_cmd)
+                self._last_clamps = rec.clamps
+            if client is not None and rec.tick % 10 == 0:
+                self._check_rejections(client)
+        self.last_tick = rec.tick
+        if self.progress is not None and self._status is not None and \
+                t >= self._progress_next:
+            self._progress_next = t + 0.5
+            self.say(self._status(t))
+
+    @staticmethod
+    def compensator_fields(identified_delay_s: float, horizon_s: float, sip_age_s: float
+                           ) -> dict[str, float | None]:
+        """The latency compensator's ``delay_s``, ``horizon_s`` and ``sip_age_s`` of a tick
+        record."""
+        return {"delay_s": _finite(identified_delay_s, 4), "horizon_s": _finite(horizon_s, 4),
+                "sip_age_s": _finite(sip_age_s, 4)}
