@@ -80,7 +80,7 @@ class ConfigError(AppError, ValueError):
 
 
 def _rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
-         choices: tuple[str, ...] | None = None) -> dict[str, Any]:
+         choices: tuple[str, ...] | None = None) -> dict[str, object]:
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
 
 
@@ -236,20 +236,20 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:  # Any: dataclasses.asdict's nested values
         """Plain nested dict (what the ``session`` record stores)."""
         return dataclasses.asdict(self)
 
 
 # ---------------------------------------------------------------------------- validation
 
-def _type_name(tp: Any) -> str:
+def _type_name(tp: object) -> str:
     if tp is type(None):
         return "null"
-    return getattr(tp, "__name__", str(tp))
+    return tp.__name__ if isinstance(tp, type) else str(tp)
 
 
-def _convert(value: Any, tp: Any, src: str, key: str) -> Any:
+def _convert(value: object, tp: object, src: str, key: str) -> object:
     """Check ``value`` against annotation ``tp``; ints are accepted where floats are."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -277,22 +277,25 @@ def _convert(value: Any, tp: Any, src: str, key: str) -> Any:
     raise ConfigError(src, key, expected, value)
 
 
-def _check_range(value: Any, meta: Mapping[str, Any], src: str, key: str) -> None:
+def _check_range(value: object, meta: Mapping[str, object], src: str, key: str) -> None:
     if value is None or not meta:
         return
     choices = meta.get("choices")
-    if choices is not None and value not in choices:
+    if isinstance(choices, tuple) and value not in choices:
         raise ConfigError(src, key, "one of " + ", ".join(choices), value)
     lo, hi, lo_open = meta.get("lo"), meta.get("hi"), meta.get("lo_open")
     if lo is None and hi is None:
         return
+    assert isinstance(value, (int, float))  # _convert checked it: ranges are on numbers
+    assert lo is None or isinstance(lo, (int, float))
+    assert hi is None or isinstance(hi, (int, float))
     ok = (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value <= hi)
     if not ok:
         lb = "(" if lo_open else "["
         raise ConfigError(src, key, f"a value in {lb}{lo}, {hi}]", value)
 
 
-def _from_mapping(cls: type, data: Any, src: str, prefix: str) -> Any:
+def _from_mapping(cls: type, data: object, src: str, prefix: str) -> object:
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
@@ -304,7 +307,7 @@ def _from_mapping(cls: type, data: Any, src: str, prefix: str) -> Any:
             key = f"{prefix}.{k}" if prefix else str(k)
             raise ConfigError(src, key, "one of the keys " + ", ".join(fields),
                               f"unknown key {k!r}")
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, object] = {}
     for name, f in fields.items():
         if name not in data:
             continue
@@ -339,19 +342,20 @@ def _cross_checks(cfg: Config, src: str) -> None:
                           cfg.link.keepalive_s)
 
 
-def config_from_mapping(data: Any, src: str = "<mapping>") -> Config:
+def config_from_mapping(data: object, src: str = "<mapping>") -> Config:
     """Validate a nested mapping into a :class:`Config`.
 
     Raises:
         ConfigError: unknown key, wrong type or out-of-range value (names ``src`` and the key).
     """
-    cfg: Config = _from_mapping(Config, data, src, "")
+    cfg = _from_mapping(Config, data, src, "")
+    assert isinstance(cfg, Config)
     _cross_checks(cfg, src)
     return cfg
 
 
 def load_config(path: str | pathlib.Path | None = None,
-                overrides: Mapping[str, Any] | None = None) -> Config:
+                overrides: Mapping[str, object] | None = None) -> Config:
     """Load ``path`` (default: :func:`default_config_path`), then apply CLI overrides.
 
     Args:
@@ -372,7 +376,7 @@ def load_config(path: str | pathlib.Path | None = None,
 
 # ---------------------------------------------------------------------------- strict YAML
 
-def load_yaml_file(p: pathlib.Path, src: str) -> Any:
+def load_yaml_file(p: pathlib.Path, src: str) -> object:
     """The file's YAML, read strictly (``control.strictyaml``: regular file, size cap, no
     aliases, bounded nesting, no duplicate keys); problems as :class:`ConfigError`."""
     try:
@@ -381,7 +385,7 @@ def load_yaml_file(p: pathlib.Path, src: str) -> Any:
         raise ConfigError(exc.path, exc.key, exc.expected, exc.found) from None
 
 
-def apply_overrides(cfg: Config, overrides: Mapping[str, Any],
+def apply_overrides(cfg: Config, overrides: Mapping[str, object],
                     src: str = "<command line>") -> Config:
     """Return ``cfg`` with dotted-key overrides applied and re-validated."""
     data = cfg.to_dict()

@@ -2,75 +2,51 @@
 
 Owns the run's life cycle (issue 6): connect and enable the motors, anchor the reference to
 the robot's odometry, run :class:`control.loop.ControlLoop` until the reference ends, the
-duration passes or a stop is requested, then stop the robot, disable the motors and close the
-link, and write the summary. On a lost link (``LinkLost``: no SIP for ``link.link_timeout_s``,
-a pty hangup, a TCP reset) it stops commanding, logs the loss, reconnects with bounded
-exponential backoff, and resumes only on a *new* client after a fresh handshake and motor
-enable, with the controller reset from fresh state, so no stale command is ever in flight.
-After ``reconnect.max_failures`` consecutive failed attempts it gives up (exit code 4).
+duration passes or a stop is requested, then stop the robot, disable the motors, close the
+link and write the summary. On a lost link (``LinkLost``: no SIP for ``link.link_timeout_s``,
+a pty hangup, a TCP reset) it stops commanding, reconnects with bounded exponential backoff,
+and resumes only on a *new* client after a fresh handshake and motor enable, with the
+controller reset from fresh state. After ``reconnect.max_failures`` consecutive failed
+attempts it gives up (exit code 4).
 
-What it does not own: the records it writes (``app.runlog``), the setup checks
-(``app.runchecks``), exit codes (``app.exits``), the reference's odometry frame
-(``control.references.Frame``), the stale-pose policy (the loop's ``stale_stop_s``) and
-braking to rest (``arcos.rest``).
-
-Everything that touches the outside world is injected: the clock, a ``connect`` callable
-returning a connected client, the controller and velocity-source factories, the field log.
-``app.run`` builds them from the config (a URL, a child ``powerbot sim`` on a pty, or the
-in-process lockstep simulator).
+Not here: the records (``app.runlog``), the setup checks (``app.runchecks``), the stop paths
+and the safety hold (``app.link``, on ``arcos.rest``), exit codes (``app.exits``), the
+reference's odometry frame (``control.references.Frame``), the stale-pose policy (the loop's
+``stale_stop_s``). Everything that touches the outside world is injected (clock, connector,
+factories, field log); ``app.run`` builds them from the config.
 
 Time: ``t`` in records is clock seconds since the daemon started; the reference's own time
-pauses while the link is down (the robot was stopped, the reference waits for it), and ticks
-carry it as ``t_ref``.
+pauses while the link is down (the robot was stopped, the reference waits), ticks carry it as
+``t_ref``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, overload
+from typing import Literal, overload
 
 import structlog
 
-from powerbot.app import runchecks
+from powerbot.app import exits, runchecks
 from powerbot.app.config import Config
 from powerbot.app.errors import AppError
-from powerbot.app.exits import (
-    EXIT_CONNECT,
-    EXIT_ERROR,
-    EXIT_INTERRUPTED,
-    EXIT_LINK_FAILED,
-    EXIT_LOG,
-    EXIT_OK,
-    EXIT_SAFETY,
-    Outcome,
-)
+from powerbot.app.exits import EXIT_OK, Outcome
 from powerbot.app.fieldlog import FieldLog
-from powerbot.app.runlog import RunLog
+from powerbot.app.link import SafetyStop, close, hold, open_robot, sleep_unless
+from powerbot.app.runlog import RunLog, dataclass_fields
 from powerbot.arcos.client import ArcosClient
 from powerbot.arcos.clock import Clock
 from powerbot.arcos.codec import Packet
 from powerbot.arcos.errors import ConnectError, LinkLost, TransportError
-from powerbot.arcos.rest import at_rest, brake_to_rest
 from powerbot.control.latency import DelayIdentifier, LatencyCompensator
 from powerbot.control.loop import Controller, ControlLoop, LoopError
 from powerbot.control.records import TickRecord
-from powerbot.control.references import (
-    Frame,
-    FramedReference,
-    Reference,
-    initial_axle_pose,
-    reanchor,
-)
+from powerbot.control.references import Frame, FramedReference, Reference, anchor
 from powerbot.control.safety import Limits, limits_for
-from powerbot.control.supervisor import SafetySupervisor, Trip, state_bits
+from powerbot.control.supervisor import SafetySupervisor, Trip
 from powerbot.control.velocity import SipTimestamps, VelocitySource
-
-if TYPE_CHECKING:
-    from _typeshed import DataclassInstance
 
 log = structlog.get_logger(__name__)
 
@@ -83,16 +59,8 @@ class DaemonError(AppError, RuntimeError):
     """The daemon could not run (e.g. the first connection failed)."""
 
 
-class _SafetyStop(AppError):
-    """A held run met a condition that always stops (e-stop, motors off)."""
-
-    def __init__(self, trip: Trip) -> None:
-        super().__init__(trip.message)
-        self.trip = trip
-
-
 #: ``Daemon._run_loop``'s "the link was lost" answer (an Outcome no run ends with)
-_LINK_LOST = Outcome(EXIT_LINK_FAILED, "link_lost", "link lost")
+_LINK_LOST = Outcome(exits.EXIT_LINK_FAILED, "link_lost", "link lost")
 _SIGNAL = ("signal", "stopped by signal")
 
 
@@ -104,25 +72,16 @@ class PacketHooks:
     on_tx: Callable[[bytes, float, str], None]
 
 
-def _fields(obj: DataclassInstance | None) -> dict[str, object] | None:
-    """A dataclass's fields, one level deep (``None`` stays ``None``)."""
-    if obj is None:
-        return None
-    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-
-
 class Daemon:
     """One ``powerbot run``.
 
     Args:
         config: the validated configuration.
-        clock: the loop clock (``now``, ``sleep_until``, ``sleep``).
+        clock: the loop clock.
         connect: ``connect(hooks) -> client``: open, handshake and return a client whose
-            ``on_rx``/``on_tx`` call ``hooks``; raise a ``LINK_ERRORS`` member on failure.
-            The daemon enables the motors itself.
+            ``on_rx``/``on_tx`` are ``hooks``'; raise a ``LINK_ERRORS`` member on failure.
         reference: the reference (world frame; ``initial_pose`` anchors it to odometry).
-        make_controller: ``make_controller(client) -> controller`` (called per connection).
-        make_velocity_source: ``make_velocity_source(client) -> source`` (per connection).
+        make_controller, make_velocity_source: ``make(client)``, called per connection.
         fieldlog: where records go (``None``: nowhere).
         should_stop: polled by the loop; true after the first SIGINT/SIGTERM.
         progress: called with a one-line status now and then (``None``: silent).
@@ -130,7 +89,7 @@ class Daemon:
         version: package version for the ``session`` record.
         com_offset_m: d, for the reference's initial pose of the mass centre.
         loop_options: extra keyword arguments for ``ControlLoop``.
-        resume_requested: true once per operator resume (SIGUSR1), for ``safety.policy:
+        resume_requested: true once per operator resume (SIGUSR1) under ``safety.policy:
             hold``; reading it consumes the request.
     """
 
@@ -158,20 +117,16 @@ class Daemon:
         self.version = version
         self.com_offset_m = com_offset_m
         self.loop_options = dict(loop_options or {})
-        self.runlog = RunLog(clock, fieldlog, config.run.settle_s, progress, self._progress_line)
+        d, lim = reference.duration_s, config.run.duration_s
+        total = lim if not math.isfinite(d) else (min(d, lim) if lim is not None else d)
+        self.runlog = RunLog(clock, fieldlog, config.run.settle_s, progress, total)
         self.client: ArcosClient | None = None
-        self.reconnects = 0
-        self.overruns = 0
-        self.clamps = 0
-        self.time_without_link_s = 0.0
         self._held: Trip | None = None
         self._lost_at = 0.0
         self._ref_offset = 0.0
         self._new_loop = True
         self._speed_warned = False
-        self._link_up = False
         self._frame: Frame | None = None
-        self._wall0, self._cpu0 = time.time(), time.process_time()
         lat = config.controller.latency
         #: the identified delay outlives a reconnection (the robot is the same)
         self._identifier = DelayIdentifier(max_delay_s=lat.max_delay_s)
@@ -184,179 +139,97 @@ class Daemon:
 
     # ---------------------------------------------------------------- connecting
     def _open(self) -> ArcosClient:
-        """Connect (handshake), enable the motors, wait for the first state."""
-        client = self._connect(PacketHooks(self.runlog.on_rx, self.runlog.on_tx))
-        try:
-            client.enable_motors(True)
-            deadline = self.clock.now() + self.cfg.link.link_timeout_s
-            while client.state is None:
-                if self.should_stop():
-                    break
-                if self.clock.now() >= deadline:
-                    raise LinkLost(f"no SIP within {self.cfg.link.link_timeout_s} s after "
-                                   "motor enable", expected="a SIP", found="nothing")
-                client.poll(min(0.05, max(0.0, deadline - self.clock.now())))
-        except BaseException:
-            self._close_client(client)
-            raise
-        return client
+        """``app.link.open_robot``: handshake, motors enabled, a first state."""
+        hooks = PacketHooks(self.runlog.on_rx, self.runlog.on_tx)
+        return open_robot(lambda: self._connect(hooks), self.clock,
+                          self.cfg.link.link_timeout_s, self.should_stop, self.runlog.warn,
+                          self.cfg.run.stop_timeout_s)
 
     def _close_client(self, client: ArcosClient | None, *, settle: bool = False) -> None:
-        """Close a client (stop, ENABLE 0, CLOSE). With ``settle``, first stop the robot and
-        wait (up to ``run.stop_timeout_s``) until its SIPs show it standing still: motors
-        disabled while moving would let it coast instead of braking."""
-        if client is None:
-            return
-        self.runlog.account_rejections(client)
-        if settle:
-            try:
-                self._bring_to_rest(client)
-            except Exception as exc:  # noqa: BLE001 - the link may be gone; close anyway
-                log.info("stop_wait_failed", error=repr(exc))
-        try:
-            client.close()
-        except Exception as exc:  # noqa: BLE001 - link may be gone already; closing is best effort
-            log.info("close_failed", error=repr(exc))
-
-    def _bring_to_rest(self, client: ArcosClient) -> None:
-        """``arcos.rest.brake_to_rest`` within ``run.stop_timeout_s``; a further interrupt
-        does not cut it short (a second SIGINT must still stop the robot)."""
-        timeout = self.cfg.run.stop_timeout_s
-
-        def interrupted() -> None:
-            self.runlog.warn("signal", "interrupted while braking: still braking (at most "
-                          f"run.stop_timeout_s = {timeout} s)")
-        if not brake_to_rest(client, self.clock, timeout, on_interrupt=interrupted):
-            st = client.state
-            self.runlog.warn("stop_timeout", f"robot still moving {timeout} s after the stop "
-                          "command; disabling the motors anyway",
-                          v=st.v_m_s if st else None, w=st.w_rad_s if st else None)
+        """``app.link.close`` (braked to rest first with ``settle``), rejections counted."""
+        if client is not None:
+            self.runlog.account_rejections(client)
+            close(client, self.clock, self.cfg.run.stop_timeout_s, self.runlog.warn,
+                  settle=settle)
 
     def _session_record(self, client: ArcosClient) -> None:
-        if self.fieldlog is None:
-            return
-        extra = dict(self.session_extra)
-        t0 = extra.pop("truth_t0_clock", None)
-        if isinstance(t0, (int, float)):  # log time at which the truth log's t_s is 0
-            extra["truth_t0_s"] = round(t0 - self.runlog.t_start, 6)
         lat = self.cfg.controller.latency
-        extra["latency"] = {"compensation": lat.compensation,
-                            "delay_s_at_start": round(self._identifier.delay_s, 4),
-                            "max_delay_s": lat.max_delay_s, "lead_periods": lat.lead_periods}
-        self.fieldlog.session(version=self.version, config=self.cfg.to_dict(),
-                              identity=_fields(client.identity),
-                              robot_config=_fields(client.config),
-                              params=_fields(client.params),
-                              frame=self._frame.to_dict() if self._frame else None, **extra)
+        self.runlog.session(client, version=self.version, config=self.cfg.to_dict(),
+                            frame=self._frame.to_dict() if self._frame else None,
+                            extra=self.session_extra, latency={
+                                "compensation": lat.compensation,
+                                "delay_s_at_start": round(self._identifier.delay_s, 4),
+                                "max_delay_s": lat.max_delay_s,
+                                "lead_periods": lat.lead_periods})
 
     def _anchor(self, client: ArcosClient, first: bool) -> Frame:
-        """World→odometry transform: on the first connection the reference's initial pose
-        onto the robot's; on a reconnect the old one, across odometry wraps and resets
-        (``control.references.reanchor``)."""
-        st = client.state
+        """``control.references.anchor``: the reference's initial pose onto the robot's on
+        the first connection, the old frame across odometry wraps and resets after."""
+        st, params, last = client.state, client.params, self.runlog.last_pose
         assert st is not None  # _open waited for it
         pose = (st.x_m, st.y_m, st.th_rad)
-        if first or self._frame is None:
-            world = initial_axle_pose(self.reference, self.com_offset_m)
-            return Frame() if world is None else Frame.anchoring(world, pose)
-        last = self.runlog.last_pose
-        params = client.params
-        frame, reset = reanchor(self._frame, last, pose,
-                                params.dist_conv_mm if params is not None else None)
+        frame, reset = anchor(self.reference, pose, com_offset_m=self.com_offset_m,
+                              frame=None if first else self._frame, last_pose=last,
+                              dist_conv_mm=params.dist_conv_mm if params else None)
         if reset:
-            assert last is not None
-            self.runlog.warn("odometry_reset", "robot odometry was reset across the reconnect; "
-                          "re-anchored the reference on the last known pose",
-                          before=list(last), after=list(pose))
+            self.runlog.warn("odometry_reset", "robot odometry was reset across the "
+                             "reconnect; re-anchored the reference on the last known pose",
+                             before=list(last or ()), after=list(pose))
         return frame
 
     # ---------------------------------------------------------------- ticks
     def _on_record(self, rec: TickRecord) -> None:
         if self._new_loop:
             self._new_loop = False
-            w = runchecks.line_saturated(self.client) if self.client is not None else None
-            if w is not None:
-                self.runlog.warn(w[0], w[1], **w[2])
+            if self.client is not None:
+                self.runlog.warning(runchecks.line_saturated(self.client))
         comp = self._compensator
         extra = (RunLog.compensator_fields(comp.identified_delay_s, comp.horizon_s,
                                            comp.sip_age_s) if comp is not None else None)
         self.runlog.tick(rec, rec.t + self._ref_offset, self.client, extra)
 
     def _on_stale(self, holding: bool, age: float) -> None:
-        if holding:
-            self.runlog.warn("stale_state", f"newest SIP is {age:.2f} s old (link.stale_stop_s = "
-                          f"{self.cfg.link.stale_stop_s}): commanding zero until SIPs return",
-                          age_s=round(age, 6))
-        else:
-            self.runlog.warn("fresh_state", "SIPs are back: controller reset from fresh state")
-
-    def _progress_line(self, t: float) -> str:
-        d, lim = self.reference.duration_s, self.cfg.run.duration_s
-        total = lim if not math.isfinite(d) else (min(d, lim) if lim is not None else d)
-        tot = f"/{total:.1f}" if total is not None else ""
-        e = f"{self.runlog.last_e:.3f} m" if self.runlog.last_e is not None else "—"
-        return (f"t {self.runlog.t_ref:6.1f}{tot} s  e_track {e}  link "
-                f"{'up' if self._link_up else 'DOWN'}  reconnects {self.reconnects}")
+        self.runlog.stale(holding, age, self.cfg.link.stale_stop_s)
 
     # ---------------------------------------------------------------- run
     def run(self) -> Outcome:
         """Run to the end; never raises except ``KeyboardInterrupt`` (a second SIGINT),
         after which the robot has been stopped and the summary written."""
         self.runlog.start()
-        self._wall0, self._cpu0 = time.time(), time.process_time()
         outcome: Outcome | None = None
         try:
             outcome = self._run()
         except KeyboardInterrupt:
             self.runlog.fault("signal", "interrupted again: robot stopped, motors disabled, "
                            "exiting")
-            outcome = Outcome(EXIT_INTERRUPTED, "signal", "interrupted")
+            outcome = Outcome(exits.EXIT_INTERRUPTED, "signal", "interrupted")
             raise
         except Exception as exc:  # noqa: BLE001 - a bug or a controller error: stop the robot, say so
             self.runlog.fault("error", f"run failed: {exc!r}")
-            outcome = Outcome(EXIT_ERROR, "error", f"run failed: {exc}")
+            outcome = Outcome(exits.EXIT_ERROR, "error", f"run failed: {exc}")
         finally:
             self._close_client(self.client, settle=True)
             self.client = None
             if self.runlog.failed and outcome is not None and outcome.code == EXIT_OK:
                 assert self.fieldlog is not None
-                outcome = Outcome(EXIT_LOG, "log_failed",
+                outcome = Outcome(exits.EXIT_LOG, "log_failed",
                                   f"field log {self.fieldlog.path} could not be written "
                                   f"({self.fieldlog.error}): robot stopped, motors disabled, "
                                   "link closed")
-            self._finish(outcome or Outcome(EXIT_INTERRUPTED, "signal", "interrupted"))
+            self._finish(outcome or Outcome(exits.EXIT_INTERRUPTED, "signal", "interrupted"))
         return outcome
 
     def _finish(self, outcome: Outcome) -> None:
-        st, g, ident = self.runlog.stats, self.gains, self._identifier
-        outcome.summary = {
-            "exit": outcome.exit, "ticks": st.ticks, "overruns": self.overruns,
-            "clamps": self.clamps, "reconnects": self.reconnects,
-            "time_without_link_s": round(self.time_without_link_s, 6),
-            "rmse_track": st.rmse_track, "max_track": st.max_track, "settle_s": st.settle_s,
-            "window_ticks": st.window_ticks, "rx_rejected": dict(self.runlog.rx_rejected),
-            "duration_s": round(self.clock.now() - self.runlog.t_start, 6),
-            "t_ref_end": round(self.runlog.t_ref, 6),
-            "wall_s": round(time.time() - self._wall0, 6),
-            "cpu_s": round(time.process_time() - self._cpu0, 6),
-            "message": outcome.message,
-            "gains": {"mode": self.cfg.controller.gains,
-                      "used": _fields(g.used) if g else None,
-                      "check": g.check.to_dict() if g else None},
-            "latency": {"compensation": self.cfg.controller.latency.compensation,
-                        "identified_delay_s": round(ident.delay_s, 4),
-                        "identified": ident.identified, "sips": ident.samples},
-        }
-        if self.fieldlog is not None:
-            self.fieldlog.summary(**outcome.summary)
+        g, ident = self.gains, self._identifier
+        self.runlog.summary(outcome, gains={
+            "mode": self.cfg.controller.gains, "used": dataclass_fields(g.used) if g else None,
+            "check": g.check.to_dict() if g else None}, latency={
+            "compensation": self.cfg.controller.latency.compensation,
+            "identified_delay_s": round(ident.delay_s, 4), "identified": ident.identified,
+            "sips": ident.samples})
 
     def _sleep_interruptible(self, dt: float) -> None:
-        end = self.clock.now() + dt
-        while not self.should_stop():
-            remaining = end - self.clock.now()
-            if remaining <= 0:
-                return
-            self.clock.sleep(min(remaining, 0.05))
+        sleep_unless(self.clock, dt, self.should_stop)
 
     def _run(self) -> Outcome:
         """Connect, run, reconnect after a lost link: every exit path of a run (safety)."""
@@ -377,7 +250,7 @@ class Daemon:
                 self._sleep_interruptible(backoff)
                 backoff = min(backoff * 2.0, rc.backoff_max_s)
                 continue
-            self._link_up = True
+            self.runlog.link_up = True
             self.runlog.new_client(client)
             if self.should_stop():
                 break
@@ -386,7 +259,7 @@ class Daemon:
             outcome = self._serve(client)
             if outcome is not None:
                 return outcome
-            self._link_up = False
+            self.runlog.link_up = False
             self._close_client(client)
             self.client = None
             self._sleep_interruptible(backoff)
@@ -400,17 +273,17 @@ class Daemon:
         rc = self.cfg.reconnect
         if first:
             self.runlog.fault("connect_failed", f"could not connect: {exc}")
-            return Outcome(EXIT_CONNECT, "connect_failed", f"could not connect: {exc}")
+            return Outcome(exits.EXIT_CONNECT, "connect_failed", f"could not connect: {exc}")
         self.runlog.fault("reconnect_failed", f"reconnect attempt {failures}/{rc.max_failures} "
                        f"failed: {exc}", attempt=failures)
         if failures < rc.max_failures:
             return None
         if lost_at is not None:
-            self.time_without_link_s += self.clock.now() - lost_at
+            self.runlog.time_without_link_s += self.clock.now() - lost_at
         msg = (f"link lost and {failures} reconnect attempt(s) failed "
                f"(reconnect.max_failures = {rc.max_failures}); last error: {exc}")
         self.runlog.fault("link_failed", msg)
-        return Outcome(EXIT_LINK_FAILED, "link_failed", msg)
+        return Outcome(exits.EXIT_LINK_FAILED, "link_failed", msg)
 
     def _connected(self, client: ArcosClient, first: bool, lost_at: float | None) -> None:
         """A new connection is up: anchor the reference; the session record on the first,
@@ -418,17 +291,15 @@ class Daemon:
         self._frame = self._anchor(client, first)
         if first:
             self._session_record(client)
-            w = runchecks.model_mismatch(client.identity)
-            if w is not None:
-                self.runlog.warn(w[0], w[1], **w[2])
+            self.runlog.warning(runchecks.model_mismatch(client.identity))
             return
         assert lost_at is not None
         down = self.clock.now() - lost_at
-        self.time_without_link_s += down
-        self.reconnects += 1
+        self.runlog.time_without_link_s += down
+        self.runlog.reconnects += 1
         self.runlog.warn("reconnected", f"link back after {down:.2f} s: fresh handshake, motors "
                       "enabled, controller reset", down_s=round(down, 6),
-                      reconnects=self.reconnects, identity=_fields(client.identity))
+                      reconnects=self.runlog.reconnects, identity=dataclass_fields(client.identity))
 
     def _serve(self, client: ArcosClient) -> Outcome | None:
         """Run the loop on this connection (again after a held safety trip); None when the
@@ -437,11 +308,11 @@ class Daemon:
             if self._held is not None:
                 try:
                     resumed = self._hold(client, self._held)
-                except _SafetyStop as stop:
+                except SafetyStop as stop:
                     return self._safety_outcome(stop.trip, hold=False)
                 except LINK_ERRORS as exc:
                     self._lost_at = self.clock.now()
-                    self._link_up = False
+                    self.runlog.link_up = False
                     self.runlog.fault("link_lost", f"link lost while held: {exc}; "
                                    "reconnecting (the hold goes on)", error=repr(exc))
                     return None
@@ -481,12 +352,11 @@ class Daemon:
         delay = lat.delay_s if lat.compensation == "fixed" else 0.0
         self.gains = runchecks.gains_check(inner, ref, loop.limits, period_s=loop.period_s,
                                            delay_s=delay, mode=cfg.controller.gains)
-        for w in (self.gains.warning if self.gains else None,
-                  None if self._speed_warned else runchecks.reference_too_fast(ref,
-                                                                               loop.limits)):
-            if w is not None:
-                self._speed_warned |= w[0] == "reference_too_fast"
-                self.runlog.warn(w[0], w[1], **w[2])
+        self.runlog.warning(self.gains.warning if self.gains else None)
+        if not self._speed_warned:  # once per run
+            w = runchecks.reference_too_fast(ref, loop.limits)
+            self._speed_warned = w is not None
+            self.runlog.warning(w)
         return loop
 
     def _run_loop(self, client: ArcosClient) -> Outcome | None:
@@ -507,7 +377,7 @@ class Daemon:
         except LINK_ERRORS as exc:
             self._account_loop(loop)
             self._lost_at = self.clock.now()
-            self._link_up = False
+            self.runlog.link_up = False
             self._advance_reference()
             self.runlog.fault("link_lost", f"link lost: {exc}; stopped commanding, reconnecting",
                            error=repr(exc))
@@ -531,8 +401,8 @@ class Daemon:
         if reason == "fault":
             self.runlog.fault("command_fault", "the controller produced a non-finite command; "
                            "robot stopped")
-            return Outcome(EXIT_ERROR, "error", "non-finite command")
-        return Outcome(EXIT_ERROR, "error", f"loop ended: {reason}")
+            return Outcome(exits.EXIT_ERROR, "error", "non-finite command")
+        return Outcome(exits.EXIT_ERROR, "error", f"loop ended: {reason}")
 
     @overload
     def _safety_outcome(self, trip: Trip, *, hold: Literal[False]) -> Outcome: ...
@@ -548,7 +418,7 @@ class Daemon:
         if hold:
             self._held = trip
             return None
-        return Outcome(EXIT_SAFETY, "safety", f"safety stop ({trip.kind}): {trip.message}")
+        return Outcome(exits.EXIT_SAFETY, "safety", f"safety stop ({trip.kind}): {trip.message}")
 
     def _advance_reference(self) -> None:
         """The reference waits while the robot is stopped (link down, safety hold)."""
@@ -564,61 +434,11 @@ class Daemon:
         log.debug("latency_identified", delay_s=round(delay_s, 4), t=self.runlog.t())
 
     def _hold(self, client: ArcosClient, trip: Trip) -> bool:
-        """Brake the robot to rest, then disable its motors (at rest only: a robot held
-        against a wall may be pushed clear by hand, and a wheel controller wound up against
-        a stall cannot lurch when the stall clears). Wait until the trip's condition is
-        clear *and* the operator asks to resume, then ENABLE 1 again; True to resume, False
-        when a stop was requested. The link's errors propagate (the daemon reconnects and
-        holds again on the new connection)."""
-        cfg = self.cfg
-        self.runlog.warn("safety_hold", f"holding after {trip.kind}: robot braked, motors off "
-                      "at rest; resume with SIGUSR1 once the contact is clear", trip=trip.kind)
-        self._bring_to_rest(client)
-        self.resume_requested()  # a resume sent before the hold began does not count
-        motors_off = False
-        while not self.should_stop():
-            st = client.state
-            if not motors_off:
-                client.stop()
-                if st is not None and at_rest(st):
-                    client.enable_motors(False)
-                    motors_off = True
-            client.poll(0.1)
-            st = client.state
-            if st is None:
-                continue
-            if st.estop:  # the robot's e-stop while held: the run ends, nothing re-enables
-                raise _SafetyStop(Trip("estop", "the robot's e-stop was pressed while held: "
-                                       "run stopped; the motors are not re-enabled",
-                                       False, state_bits(st)))
-            if not self.resume_requested():
-                continue
-            clear = not ((cfg.safety.bumpers and (st.bumpers_front or st.bumpers_rear))
-                         or (cfg.safety.stalls and (st.stall_left or st.stall_right)))
-            if clear and motors_off:
-                client.enable_motors(True)
-                self._wait_motors_on(client)
-                self.runlog.warn("safety_resume", f"operator resumed after {trip.kind}: motors "
-                              "enabled, controller reset from fresh state", trip=trip.kind)
-                return True
-            self.runlog.warn("resume_refused", f"resume refused: {trip.kind} still present"
-                          if not clear else "resume refused: robot not at rest yet",
-                          trip=trip.kind, **state_bits(st))
-        return False
-
-    def _wait_motors_on(self, client: ArcosClient) -> None:
-        """Poll until a SIP shows the motors enabled (at most ``link.link_timeout_s``)."""
-        deadline = self.clock.now() + self.cfg.link.link_timeout_s
-        while self.clock.now() < deadline:
-            client.poll(0.05)
-            st = client.state
-            if st is not None and st.motors_enabled:
-                return
+        """``app.link.hold``: braked, motors off at rest, resumed on the operator's word."""
+        return hold(client, trip, safety=self.cfg.safety, clock=self.clock,
+                    stop_timeout_s=self.cfg.run.stop_timeout_s,
+                    motors_timeout_s=self.cfg.link.link_timeout_s, warn=self.runlog.warn,
+                    should_stop=self.should_stop, resume_requested=self.resume_requested)
 
     def _account_loop(self, loop: ControlLoop) -> None:
-        s = loop.summary
-        if s is not None:
-            self.overruns += s.overruns
-            self.clamps += s.clamps_total
-        if self.client is not None:
-            self.clamps += sum(self.client.stats.clamps.values())
+        self.runlog.account_loop(loop.summary, self.client)

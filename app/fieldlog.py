@@ -27,7 +27,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import structlog
 
@@ -43,9 +43,16 @@ class FieldLogError(AppError):
     """A field log cannot be written (exists, unwritable) or read (bad line, bad header)."""
 
 
+#: one record as read back (``json.loads`` of a line): an object whose values are JSON values
+Record: TypeAlias = dict[str, Any]  # Any: json.loads' values; readers narrow with isinstance
+
+#: a JSON value as written (``_clean`` makes any field one)
+JsonValue: TypeAlias = "bool | int | float | str | list[JsonValue] | dict[str, JsonValue] | None"
+
+
 # --------------------------------------------------------------------------------- writing
 
-def _clean(obj: Any) -> Any:
+def _clean(obj: object) -> JsonValue:
     """JSON-safe copy: non-finite floats become null, tuples lists, bytes hex."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
@@ -55,8 +62,9 @@ def _clean(obj: Any) -> Any:
         return [_clean(v) for v in obj]
     if isinstance(obj, (bytes, bytearray)):
         return bytes(obj).hex()
-    if hasattr(obj, "item") and callable(obj.item):  # numpy scalar
-        return _clean(obj.item())
+    item = getattr(obj, "item", None)  # a numpy scalar (numpy is not imported here)
+    if callable(item):
+        return _clean(item())
     if isinstance(obj, (str, int, bool)) or obj is None:
         return obj
     return str(obj)
@@ -73,7 +81,7 @@ def _plain_text(text: str) -> bool:
     return text.isascii() and text.isprintable() and '"' not in text and "\\" not in text
 
 
-def _dumps(event_dict: Mapping[str, Any]) -> str:
+def _dumps(event_dict: Mapping[str, object]) -> str:
     try:
         return _ENCODE(event_dict)
     except (TypeError, ValueError):  # NaN/inf, numpy scalars, bytes...: the careful path
@@ -201,15 +209,15 @@ class FieldLog:
                        "schema_version": LOG_SCHEMA_VERSION, "part": part})
 
     # records ------------------------------------------------------------------------
-    def write(self, event: str, **fields: Any) -> None:
+    def write(self, event: str, **fields: object) -> None:
         """Write one record (``event`` plus fields); a no-op after :meth:`close` or a write
         error. A write error never raises (the robot's stop path must not depend on the
         log): it is kept as :attr:`error` and said once on stderr."""
         if not self.closed and self.error is None:
             self._record(event, fields)
 
-    def _record(self, event: str, fields: Mapping[str, Any]) -> None:
-        rec = {"ts": round(self._wall(), 6), "event": event}
+    def _record(self, event: str, fields: Mapping[str, object]) -> None:
+        rec: dict[str, object] = {"ts": round(self._wall(), 6), "event": event}
         rec.update(fields)
         self._emit(_dumps(rec))
 
@@ -235,9 +243,9 @@ class FieldLog:
                   f"({exc.strerror or exc}); no more records; stopping the robot",
                   file=sys.stderr, flush=True)
 
-    def session(self, *, version: str, config: Mapping[str, Any],
-                identity: Mapping[str, Any] | None, robot_config: Mapping[str, Any] | None,
-                **extra: Any) -> None:
+    def session(self, *, version: str, config: Mapping[str, object],
+                identity: Mapping[str, object] | None,
+                robot_config: Mapping[str, object] | None, **extra: object) -> None:
         self.write("session", version=version, config=_clean(dict(config)),
                    identity=_clean(identity), robot_config=_clean(robot_config), **extra)
 
@@ -249,19 +257,23 @@ class FieldLog:
         if self.packets:
             self._packet("tx", t, raw, type_name)
 
-    def tick(self, record: Mapping[str, Any]) -> None:
+    def tick(self, record: Mapping[str, object]) -> None:
+        """One ``tick`` record; give it JSON-ready values (``TickRecord.json_fields``: no NaN)
+        and it is encoded once."""
         if not self.closed:
             self._record("tick", record)
 
-    def warning(self, kind: str, message: str, t: float | None = None, **fields: Any) -> None:
+    def warning(self, kind: str, message: str, t: float | None = None, **fields: object
+                ) -> None:
         self.write("warning", kind=kind, message=message, t=t, **fields)
         _console.warning(message, kind=kind, t=t, **fields)
 
-    def fault(self, kind: str, message: str, t: float | None = None, **fields: Any) -> None:
+    def fault(self, kind: str, message: str, t: float | None = None, **fields: object
+              ) -> None:
         self.write("fault", kind=kind, message=message, t=t, **fields)
         _console.error(message, kind=kind, t=t, **fields)
 
-    def summary(self, **fields: Any) -> None:
+    def summary(self, **fields: object) -> None:
         self.write("summary", **fields)
 
     @property
@@ -298,25 +310,25 @@ class LogContents:
         parts: the files read.
     """
 
-    records: list[dict[str, Any]]
+    records: list[Record]
     torn: str | None = None
     parts: list[pathlib.Path] = field(default_factory=list)
 
-    def of(self, event: str) -> list[dict[str, Any]]:
+    def of(self, event: str) -> list[Record]:
         return [r for r in self.records if r.get("event") == event]
 
     @property
-    def session(self) -> dict[str, Any] | None:
+    def session(self) -> Record | None:
         s = self.of("session")
         return s[0] if s else None
 
     @property
-    def summary(self) -> dict[str, Any] | None:
+    def summary(self) -> Record | None:
         last = self.records[-1] if self.records else None
         return last if last is not None and last.get("event") == "summary" else None
 
 
-def _parse_part(path: pathlib.Path, is_last: bool) -> tuple[list[dict[str, Any]], str | None]:
+def _parse_part(path: pathlib.Path, is_last: bool) -> tuple[list[Record], str | None]:
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
@@ -324,7 +336,7 @@ def _parse_part(path: pathlib.Path, is_last: bool) -> tuple[list[dict[str, Any]]
     lines = text.split("\n")
     if lines[-1] == "":
         lines.pop()
-    records: list[dict[str, Any]] = []
+    records: list[Record] = []
     torn: str | None = None
     for i, line in enumerate(lines, start=1):
         try:
@@ -357,7 +369,7 @@ def read_log(path: str | os.PathLike[str]) -> LogContents:
     while part_path(base, n).exists():
         parts.append(part_path(base, n))
         n += 1
-    records: list[dict[str, Any]] = []
+    records: list[Record] = []
     torn: str | None = None
     for i, p in enumerate(parts):
         recs, t = _parse_part(p, is_last=i == len(parts) - 1)
@@ -405,7 +417,7 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
 }
 
 
-def validate_record(rec: Mapping[str, Any]) -> list[str]:
+def validate_record(rec: Mapping[str, object]) -> list[str]:
     """Problems with one record against :data:`SCHEMA` (empty list = valid)."""
     problems: list[str] = []
     ts = rec.get("ts")
@@ -424,13 +436,14 @@ def validate_record(rec: Mapping[str, Any]) -> list[str]:
         if (isinstance(v, bool) and bool not in types_) or not isinstance(v, types_):
             problems.append(f"{event}.{key}: expected {'/'.join(t.__name__ for t in types_)}, "
                             f"found {v!r}")
-    if event in ("rx", "tx") and isinstance(rec.get("hex"), str):
+    hexed, rejected = rec.get("hex"), rec.get("rx_rejected")
+    if event in ("rx", "tx") and isinstance(hexed, str):
         try:
-            bytes.fromhex(rec["hex"])
+            bytes.fromhex(hexed)
         except ValueError:
-            problems.append(f"{event}.hex: expected hex digits, found {rec['hex'][:20]!r}")
-    if event == "summary" and isinstance(rec.get("rx_rejected"), dict):
-        for k, v in rec["rx_rejected"].items():
+            problems.append(f"{event}.hex: expected hex digits, found {hexed[:20]!r}")
+    if event == "summary" and isinstance(rejected, dict):
+        for k, v in rejected.items():
             if not isinstance(v, int) or isinstance(v, bool):
                 problems.append(f"summary.rx_rejected.{k}: expected int, found {v!r}")
     return problems

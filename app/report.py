@@ -16,9 +16,13 @@ import json
 import math
 import pathlib
 import sys
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
-from powerbot.app.fieldlog import FieldLogError, LogContents, TrackStats, read_log
+from powerbot.app.fieldlog import FieldLogError, LogContents, Record, TrackStats, read_log
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 HELP = "plot a field log (path, error, heading, velocity, wheel speeds) and summarise it"
 
@@ -41,7 +45,7 @@ def truth_path_for(log_path: str | pathlib.Path) -> pathlib.Path:
     return p.with_name(stem + ".truth.jsonl")
 
 
-def _col(ticks: list[dict[str, Any]], key: str) -> list[float]:
+def _col(ticks: list[Record], key: str) -> list[float]:
     out = []
     for r in ticks:
         v = r.get(key)
@@ -65,7 +69,7 @@ def _rms(values: list[float]) -> float | None:
     return math.sqrt(sum(v * v for v in vals) / len(vals)) if vals else None
 
 
-def summarize(contents: LogContents) -> dict[str, Any]:
+def summarize(contents: LogContents) -> dict[str, object]:
     """The report's numbers: the logged summary (or one recomputed from the ticks) plus
     estimate-against-measurement errors over the same convergence window."""
     ticks = contents.of("tick")
@@ -78,8 +82,9 @@ def summarize(contents: LogContents) -> dict[str, Any]:
     stats = TrackStats(float(settle))
     for r in ticks:
         e = r.get("e_track")
-        stats.add(float(r.get("t_ref", r["t"])), e if isinstance(e, (int, float)) else None)
-    out: dict[str, Any] = {
+        stats.add(float(r["t_ref"] if "t_ref" in r else r["t"]),
+                  e if isinstance(e, (int, float)) else None)
+    out: dict[str, object] = {
         "log": str(contents.parts[0]) if contents.parts else None,
         "complete": logged is not None,
         "torn_line_skipped": contents.torn is not None,
@@ -101,14 +106,14 @@ def summarize(contents: LogContents) -> dict[str, Any]:
                   "rx_rejected", "rmse_track", "max_track", "ticks"):
             if k in logged:
                 out[k] = logged[k]
-    window = [r for r in ticks if float(r.get("t_ref", r["t"])) >= settle]
+    window = [r for r in ticks if float(r["t_ref"] if "t_ref" in r else r["t"]) >= settle]
     for side in ("r", "l"):
         est, meas = _col(window, f"w{side}_est"), _col(window, f"w{side}_meas")
         out[f"w{side}_est_rmse_vs_meas"] = _rms([a - b for a, b in zip(est, meas, strict=True)])
     return out
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: object) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, dict):
@@ -121,7 +126,7 @@ _UNITS = {"duration_s": "s", "settle_s": "s", "rmse_track": "m", "max_track": "m
           "wl_est_rmse_vs_meas": "rad/s"}
 
 
-def write_summary(summary: dict[str, Any], out: pathlib.Path) -> None:
+def write_summary(summary: Mapping[str, object], out: pathlib.Path) -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False,
                                                  default=str) + "\n")
     lines = ["# Run summary", "",
@@ -224,7 +229,7 @@ def plot(contents: LogContents, out: pathlib.Path, truth_path: pathlib.Path | No
     written: list[pathlib.Path] = []
     title = summarize_title(contents)
 
-    def save(fig: Any, name: str) -> None:
+    def save(fig: Figure, name: str) -> None:
         fig.suptitle(title, fontsize=9)
         fig.tight_layout()
         p = out / name

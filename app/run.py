@@ -53,6 +53,7 @@ from powerbot.app.config import (
     load_config,
 )
 from powerbot.app.daemon import Daemon, PacketHooks
+from powerbot.app.errors import AppError
 from powerbot.app.exits import EXIT_CONFIG, EXIT_CONNECT, EXIT_INTERRUPTED, Outcome
 from powerbot.app.fieldlog import FieldLog, FieldLogError
 from powerbot.app.version import package_version
@@ -639,7 +640,7 @@ def _summary_line(outcome: Outcome, cfg: Config, stop: StopFlag) -> str:
     return line
 
 
-class _SimDidNotStart(Exception):
+class _SimDidNotStart(AppError):
     """The embedded child simulator did not start (its message says why)."""
 
 

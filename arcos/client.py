@@ -88,7 +88,7 @@ class ClientStats:
     clamps: dict[str, int]
     sent: dict[str, int]
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, int | dict[str, int]]:
         return {k: getattr(self, k) for k in self.__slots__}
 
 

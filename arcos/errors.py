@@ -17,7 +17,7 @@ These errors are for bad *local* requests (encode out of range), bad files and I
 
 from __future__ import annotations
 
-from typing import Any
+import enum
 
 __all__ = [
     "ArcosError",
@@ -30,7 +30,7 @@ __all__ = [
     "TransportError",
 ]
 
-_UNSET: Any = object()
+_UNSET = object()
 
 
 class ArcosError(Exception):
@@ -40,7 +40,8 @@ class ArcosError(Exception):
     given, appended to the message as ``(expected X, found Y)``.
     """
 
-    def __init__(self, message: str, *, expected: Any = _UNSET, found: Any = _UNSET) -> None:
+    def __init__(self, message: str, *, expected: object = _UNSET, found: object = _UNSET
+                 ) -> None:
         self.expected = None if expected is _UNSET else expected
         self.found = None if found is _UNSET else found
         parts = []
@@ -60,24 +61,23 @@ class ProtocolError(ArcosError):
 class CommandError(ProtocolError):
     """A client command that cannot be encoded: argument out of range, string too long, ..."""
 
-    def __init__(self, message: str, *, command: Any = None, expected: Any = _UNSET,
-                 found: Any = _UNSET) -> None:
+    def __init__(self, message: str, *, command: int | None = None, expected: object = _UNSET,
+                 found: object = _UNSET) -> None:
         self.command = command
         prefix = f"{_command_label(command)}: " if command is not None else ""
         super().__init__(prefix + message, expected=expected, found=found)
 
 
-def _command_label(command: Any) -> str:
-    name = getattr(command, "name", None)
-    if name is not None:
-        return f"{name}({int(command)})"
+def _command_label(command: int) -> str:
+    if isinstance(command, enum.Enum):
+        return f"{command.name}({int(command)})"
     return f"command {command}"
 
 
 class ParamsError(ArcosError):
     """A robot-parameter file is missing a key or holds a value of the wrong kind."""
 
-    def __init__(self, path: Any, key: str, expected: Any, found: Any) -> None:
+    def __init__(self, path: object, key: str, expected: object, found: object) -> None:
         self.path = path
         self.key = key
         super().__init__(f"robot params {path}: key {key!r}", expected=expected, found=found)

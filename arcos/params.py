@@ -172,7 +172,8 @@ _EXPECTED = {
 }
 
 
-def _check(path: pathlib.Path, key: str, kind: str, value: Any) -> Any:
+def _check(path: pathlib.Path, key: str, kind: str, value: object
+           ) -> Any:  # Any: the value, checked to be of the table's kind (str, bool, number)
     ok: bool
     if kind == "str":
         ok = isinstance(value, str) and value != ""
@@ -296,7 +297,7 @@ def load_params_file(path: str | os.PathLike[str]) -> RobotParams:
     return RobotParams(**values)
 
 
-def _sonar_units(p: pathlib.Path, raw: Any, sonar_num: int) -> tuple[SonarUnit, ...]:
+def _sonar_units(p: pathlib.Path, raw: object, sonar_num: int) -> tuple[SonarUnit, ...]:
     if raw is None:
         raise ParamsError(p, "sonar_units", "a list of [n, x_mm, y_mm, th_deg]", "missing")
     if not isinstance(raw, list):
@@ -318,7 +319,7 @@ def _sonar_units(p: pathlib.Path, raw: Any, sonar_num: int) -> tuple[SonarUnit, 
     return tuple(units)
 
 
-def _laser(p: pathlib.Path, raw: Any) -> LaserParams | None:
+def _laser(p: pathlib.Path, raw: object) -> LaserParams | None:
     if raw is None:
         return None
     if not isinstance(raw, dict):

@@ -13,7 +13,6 @@ import math
 import operator
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
-from typing import Any
 
 __all__ = ["LoopSummary", "TickRecord", "TickValue", "TimingStats", "percentile"]
 
@@ -189,15 +188,15 @@ class LoopSummary:
     latency: TimingStats
     compute: TimingStats
     error: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, object] = field(default_factory=dict)
 
     @property
     def clamps_total(self) -> int:
         return sum(self.clamps.values())
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """Plain JSON-ready dict (timing statistics as nested dicts)."""
-        out: dict[str, Any] = {}
+        out: dict[str, object] = {}
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
             out[name] = value.to_dict() if isinstance(value, TimingStats) else value

@@ -49,6 +49,7 @@ __all__ = [
     "Reference",
     "ReferenceConfigError",
     "WaypointReference",
+    "anchor",
     "initial_axle_pose",
     "load_reference",
     "preset_names",
@@ -311,6 +312,11 @@ class FigureEightReference(Reference):
                 math.atan2(vy, vx))
 
 
+#: one piece of a waypoint path: kind (``line``/``arc``), start arc length, length, and the
+#: geometry (line: start point, direction; arc: centre, radius, start angle, turn sign)
+_Piece = tuple[str, float, float, tuple[Any, ...]]  # Any: numpy points and floats, by kind
+
+
 class WaypointReference(Reference):
     """Smooth path through waypoints: straight segments joined by circular blends, traversed
     with a speed profile that respects ``v_max`` and ``a_max``.
@@ -380,7 +386,7 @@ class WaypointReference(Reference):
             half = abs(math.tan(delta / 2))
             rad = min(self.blend_radius_m, 0.5 * lens[i - 1] / half, 0.5 * lens[i] / half)
             tang[i], radius[i], turn[i] = rad * half, rad, delta
-        pieces: list[tuple[str, float, float, tuple[Any, ...]]] = []
+        pieces: list[_Piece] = []
         s = 0.0
         for i in range(n - 1):
             start = pts[i] + dirs[i] * tang[i]
@@ -406,7 +412,7 @@ class WaypointReference(Reference):
     def length_m(self) -> float:
         return self._length
 
-    def _piece_at(self, s: float) -> tuple[str, float, float, tuple[Any, ...]]:
+    def _piece_at(self, s: float) -> _Piece:
         i = int(np.searchsorted(self._piece_s0, s, side="right")) - 1
         return self._pieces[min(max(i, 0), len(self._pieces) - 1)]
 
@@ -587,7 +593,7 @@ _KIND_KEYS: dict[str, tuple[set[str], set[str]]] = {  # (required, optional)
 
 
 class _Reader:
-    def __init__(self, data: Mapping[str, Any], source: str) -> None:
+    def __init__(self, data: Mapping[str, object], source: str) -> None:
         self.data = data
         self.source = source
 
@@ -645,7 +651,8 @@ def _initial_pose(value: object, source: str) -> InitialPose:
     return InitialPose(r.num("x_m", 0.0), r.num("y_m", 0.0), r.angle("th"), point)
 
 
-def reference_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Reference:  # noqa: C901 - one branch per schema kind
+def reference_from_mapping(data: object, source: str = "<mapping>"  # noqa: C901 - one branch per schema kind
+                           ) -> Reference:
     """Build a reference from a parsed YAML mapping (schema above)."""
     if not isinstance(data, Mapping):
         raise ReferenceConfigError(source, "<top>", "a mapping", type(data).__name__)
@@ -833,3 +840,16 @@ def reanchor(frame: Frame, last_pose: Pose | None, pose: Pose, dist_conv_mm: flo
     wx, wy = last[0] - frame.dx, last[1] - frame.dy
     world_last = (c * wx - s * wy, s * wx + c * wy, last[2] - frame.dth)
     return Frame.anchoring(world_last, pose), True
+
+
+def anchor(reference: Reference, pose: Pose, *, com_offset_m: float | None = None,
+           frame: Frame | None = None, last_pose: Pose | None = None,
+           dist_conv_mm: float | None = None) -> tuple[Frame, bool]:
+    """The world→odometry frame for a connection whose first pose is ``pose``: without a
+    ``frame`` (the first connection) the reference's initial pose onto ``pose`` (the identity
+    when it carries none); else :func:`reanchor` of ``frame`` from ``last_pose``. The second
+    value tells that the odometry was reset."""
+    if frame is None:
+        world = initial_axle_pose(reference, com_offset_m)
+        return (Frame() if world is None else Frame.anchoring(world, pose)), False
+    return reanchor(frame, last_pose, pose, dist_conv_mm)

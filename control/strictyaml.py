@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import pathlib
 import stat
-from typing import Any
 
 import yaml
 
@@ -138,7 +137,7 @@ def _duplicates(node: yaml.Node, prefix: str) -> None:
             _duplicates(v, f"{prefix}[{i}]")
 
 
-def load_yaml_text(text: str, src: str) -> Any:
+def load_yaml_text(text: str, src: str) -> object:
     """Parse one YAML document strictly (no aliases, bounded nesting, no duplicate keys).
 
     Raises:
@@ -167,6 +166,6 @@ def load_yaml_text(text: str, src: str) -> Any:
         loader.dispose()
 
 
-def load_yaml_file(p: pathlib.Path, src: str) -> Any:
+def load_yaml_file(p: pathlib.Path, src: str) -> object:
     """:func:`read_config_text` then :func:`load_yaml_text`."""
     return load_yaml_text(read_yaml_text(p, src), src)

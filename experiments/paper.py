@@ -39,6 +39,7 @@ from powerbot.control.linearizing import LinearizingController, LinearizingGains
 from powerbot.control.references import InitialPose, Reference
 from powerbot.control.safety import Limits
 from powerbot.model.robot import DynamicModel, PhysicalParams
+from powerbot.observer.base import WheelRates
 
 __all__ = ["PaperRun", "run_paper"]
 
@@ -121,14 +122,16 @@ class PaperRun:
         return float(self.t[above[-1] + 1])
 
 
-def _as_pair(est: Any) -> tuple[float, float]:
-    if hasattr(est, "w_r"):
+def _as_pair(est: WheelRates | tuple[float, float]) -> tuple[float, float]:
+    if isinstance(est, WheelRates):
         return (float(est.w_r), float(est.w_l))
     a, b = est
     return (float(a), float(b))
 
 
-def _initial_axle(reference: Reference, initial_pose: Any, plant: PhysicalParams,
+def _initial_axle(reference: Reference,
+                  initial_pose: InitialPose | tuple[float, float, float] | None,
+                  plant: PhysicalParams,
                   controller: str) -> tuple[float, float, float]:
     if initial_pose is None:
         initial_pose = reference.initial_pose
@@ -291,7 +294,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
 # ------------------------------------------------------------------ figures for the README
 
 def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
-            with_enn: bool = True) -> list[dict[str, Any]]:
+            with_enn: bool = True) -> list[dict[str, Any]]:  # Any: a table row (numbers, names)
     """Paper-mode tracking figures: RMS and max |e| for t >= ``t_from`` on the seed line, both
     seed circles and a figure eight, for both controllers, with exact parameters and with
     every parameter of ``sim.model.KINEMATIC_FIELDS + INERTIAL_FIELDS`` at +-10 % in the

@@ -16,7 +16,7 @@ import json
 import math
 import signal
 import sys
-from typing import Any
+from types import FrameType
 
 import structlog
 
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
                         laser=laser)
     try:
         if hostport is not None:
-            endpoint: Any = TcpEndpoint(*hostport)
+            endpoint: TcpEndpoint | PtyEndpoint = TcpEndpoint(*hostport)
         else:
             endpoint = PtyEndpoint(args.link)
     except ServeError as exc:
@@ -192,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     server = Server(firmware, endpoint, clock=clock, faults=faults)
 
-    def _stop(signum: int, frame: Any) -> None:
+    def _stop(signum: int, frame: FrameType | None) -> None:
         server.stop()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}

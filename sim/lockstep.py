@@ -24,7 +24,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import structlog
 
@@ -36,6 +36,11 @@ from .firmware import Firmware, FirmwareConfig, load_firmware_params
 from .laser import SimLaser
 from .truthlog import truth_snapshot
 from .world import World
+
+if TYPE_CHECKING:
+    from powerbot.model.robot import PhysicalParams
+
+    from .plant import Plant
 
 __all__ = ["LockstepRobot", "LockstepTransport", "VirtualClock", "make_plant", "variant_faults"]
 
@@ -89,10 +94,11 @@ class VirtualClock:
             self.advance_to(self._t + dt)
 
 
-def make_plant(physics: str | Any = "default", *,
+def make_plant(physics: str | PhysicalParams = "default", *,
                initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
                dist_conv_mm: float | None = None, variants: Iterable[str] = (),
-               sip_cycle_s: float = 0.1, **plant_config: Any) -> Any:
+               sip_cycle_s: float = 0.1,
+               **plant_config: Any) -> Plant:  # Any: PlantConfig's fields, of their own types
     """Build a ``sim.plant.Plant``.
 
     Args:
@@ -255,9 +261,9 @@ class LockstepRobot:
             the built plant, their link faults added to ``faults``.
     """
 
-    def __init__(self, clock: VirtualClock, plant: Any | None = None,
+    def __init__(self, clock: VirtualClock, plant: Plant | None = None,
                  firmware: Firmware | None = None, *, config: FirmwareConfig | None = None,
-                 physics: str | Any = "default",
+                 physics: str | PhysicalParams = "default",
                  initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  world: World | None = None,
                  faults: FaultInjector | Iterable[FaultSpec | str] | None = None,
@@ -357,6 +363,6 @@ class LockstepRobot:
         self.clock.sleep(duration_s)
 
     # ---------------------------------------------------------------- truth
-    def truth(self) -> dict[str, Any]:
+    def truth(self) -> dict[str, object]:
         """Ground truth at the firmware's current time: plant truth + firmware state."""
         return truth_snapshot(self.firmware)

@@ -266,8 +266,8 @@ class PtyEndpoint:
                 raise ServeError(exc.errno or errno.EIO,
                                  f"--link {self.link}: cannot create the symlink: {exc}") from exc
 
-    def describe(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"pty": self.path}
+    def describe(self) -> dict[str, str]:
+        d = {"pty": self.path}
         if self.link:
             d["link"] = self.link
         return d
@@ -379,7 +379,7 @@ class TcpEndpoint:
         self._eof = False
         self.refused = 0
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self) -> dict[str, str]:
         return {"tcp": f"{self.host}:{self.port}"}
 
     def fileno(self) -> int:

@@ -16,21 +16,25 @@ import json
 import math
 import operator
 import sys
-from collections.abc import Callable
-from typing import IO, Any
+from collections.abc import Callable, Mapping
+from typing import IO, TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .firmware import Firmware
 
 __all__ = ["SCHEMA", "TruthLog", "truth_snapshot"]
 
 SCHEMA = "powerbot.truth/1"
 
 
-def _plain(v: Any) -> Any:
+def _plain(v: object) -> object:
     if isinstance(v, float):
         return v if math.isfinite(v) else None
     if isinstance(v, (tuple, list)):
         return [_plain(x) for x in v]
-    if hasattr(v, "item") and callable(v.item):  # numpy scalar
-        return _plain(v.item())
+    item = getattr(v, "item", None)  # a numpy scalar
+    if callable(item):
+        return _plain(item())
     return v
 
 
@@ -48,9 +52,9 @@ def _getter(cls: type) -> tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]
     return g
 
 
-def truth_snapshot(firmware: Any) -> dict[str, Any]:
+def truth_snapshot(firmware: Firmware) -> dict[str, object]:
     """Plant truth + firmware state at ``firmware.now`` (flat dict, SI units)."""
-    snap: dict[str, Any] = {"t_s": firmware.now}
+    snap: dict[str, object] = {"t_s": firmware.now}
     plant = firmware.plant.plant
     truth = getattr(plant, "truth", None)
     if callable(truth):
@@ -96,7 +100,7 @@ class TruthLog:
     def open(cls, path: str, period_s: float = 0.01) -> TruthLog:
         return cls(open(path, "w", encoding="utf-8"), period_s)
 
-    def write(self, snap: dict[str, Any]) -> None:
+    def write(self, snap: Mapping[str, object]) -> None:
         if self.error is not None:
             return
         if self.lines == 0:
@@ -111,7 +115,7 @@ class TruthLog:
             return
         self.lines += 1
 
-    def on_tick(self, t_s: float, firmware: Any) -> None:
+    def on_tick(self, t_s: float, firmware: Firmware) -> None:
         if t_s + 1e-9 >= self._next:
             self._next = t_s + self.period_s
             snap = truth_snapshot(firmware)

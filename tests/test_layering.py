@@ -11,7 +11,8 @@
   never ``sim``, ``app`` or ``experiments``.
 - ``experiments`` (paper mode, the gain sweep) may import every package except ``app``.
 - ``app`` (the daemon and the subcommands) may import anything, but ``sim`` only from
-  ``app.run`` (the embedded robot) and ``app.cli`` (the subcommand registry).
+  ``app.run`` (the embedded robot), ``app.replay`` (the recorded robot, served by
+  ``sim.serve``'s endpoints) and ``app.cli`` (the subcommand registry).
 - nothing outside ``app`` imports ``app``.
 - the subcommand registry's ``importlib`` table (``app.cli.SUBCOMMANDS``) counts as imports.
 - data files are found only by ``arcos.datafiles`` (``importlib.resources``): no other module
@@ -39,14 +40,14 @@ PROJECT = ("arcos", "model", "observer", "sim", "control", "experiments", "app")
 ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
-    "arcos.clock", "arcos.angles", "arcos.limits", "arcos.datafiles",
+    "arcos.clock", "arcos.angles", "arcos.limits", "arcos.datafiles", "arcos.rest",
 }
 #: the one locator of shipped data (robot files, presets, default config)
 DATA_LOCATOR = "arcos.datafiles"
 #: the one angle convention is shared by every package, observer included
 OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
 #: ``app`` modules that may reach the simulator: the embedded robot and the registry
-APP_EMBEDS_SIM = {"app.run", "app.cli"}
+APP_EMBEDS_SIM = {"app.run", "app.replay", "app.cli"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe", "arcos.conform.bench"}
 #: conformance checks: sans-IO logic that drives bytes through the bench only
 CONFORM_PURE = {"arcos.conform", "arcos.conform.core", "arcos.conform.checks"}

@@ -66,7 +66,7 @@ def test_tick_record_dict_is_asdict_in_field_order_and_round_trips(tmp_path):
 def test_a_tick_with_nan_is_encoded_once(tmp_path, monkeypatch):
     """``TickRecord.json_fields`` turns non-finite floats into None while building the dict,
     so the field log encodes a tick once: the careful re-encoding path is never taken."""
-    import powerbot.app.fieldlog as fieldlog
+    from powerbot.app import fieldlog
 
     rec = TickRecord(7, 0.7, 1.0, 2.0, 0.5, 1.1, 2.1, 1.2, 2.2, 0.4, math.nan, 0.3, 0.1, 0.35,
                      0.12, math.inf, 0.9, 1.01, 0.91, 0.1, 0.002, 0.002, 0.003, 0.0004,

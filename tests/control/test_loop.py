@@ -491,3 +491,26 @@ def test_explicit_limits_are_sent_to_the_robot_before_the_first_command():
     ControlLoop(clock, client2, FakeController(clock), LineRef(),
                 SipVelocitySource(wheel_radius_m=R, half_track_m=B)).run(duration_s=0.2)
     assert "again" not in sent
+
+
+def test_stale_pose_policy_holds_zero_then_resets_the_controller():
+    """``stale_stop_s``: while the SIP a tick uses is older, the loop commands (0, 0) without
+    asking the controller; the first fresh SIP resets the controller, then it steers again."""
+    changes = []
+    clock, _client, ctrl, loop, recs = make(
+        client_kw={"blackout": (0.3, 0.9)}, stale_stop_s=0.15, sip_wait_s=0.0,
+        on_stale=lambda holding, age: changes.append((holding, round(age, 3))))
+    loop.run(duration_s=1.4)
+    held = [r.tick for r in recs if r.v_cmd == 0.0 and r.v_req == 0.0]
+    assert held and all(r.state_age > 0.15 for r in recs if r.tick in held)
+    assert all(r.state_age <= 0.15 for r in recs if r.tick not in held)
+    assert [h for h, _ in changes] == [True, False] and loop.stale_holds == 1
+    assert not loop.stale_holding
+    assert len(ctrl.resets) == 2                  # the first tick, and after the hold
+    assert ctrl.n == len(recs) - len(held)        # never asked while holding
+    assert recs[-1].v_cmd > 0.0
+    assert all(r.clock_s == pytest.approx(loop_t0(recs) + r.t) for r in recs)
+
+
+def loop_t0(recs):
+    return recs[0].clock_s - recs[0].t
