@@ -308,7 +308,7 @@ class ControlLoop:
         return max(t0, now)  # no fresh SIP (or slow to see it): start now
 
     # ------------------------------------------------------------------ run
-    def run(self, duration_s: float | None = None,  # noqa: C901 - every exit path of the loop
+    def run(self, duration_s: float | None = None,
             should_stop: Callable[[], bool] = _never) -> LoopSummary:
         """Run ticks until the reference ends, ``duration_s`` passes or ``should_stop()``.
 
@@ -340,61 +340,22 @@ class ControlLoop:
             if self._push_limits:
                 self._send_limits()
             t0 = self._start_time()
-            sup = self.supervisor
-            if sup is not None:
-                sup.reset(self.clock.now())
+            if self.supervisor is not None:
+                self.supervisor.reset(self.clock.now())
             k = 0
             last_used_t: float | None = None
             while True:
                 deadline = t0 + k * T
-                t_nominal = k * T
-                if duration_s is not None and t_nominal >= duration_s - 1e-9:
-                    reason = "duration"
+                end = self._grid_end(k * T, duration_s, ref_end)
+                if end is None and (should_stop() or not self._poll_until(deadline,
+                                                                          should_stop)):
+                    end = "should_stop"
+                if end is None:
+                    end, last_used_t = self._step(k, t0, deadline, last_used_t)
+                if end is not None:
+                    reason = end
                     break
-                if ref_end is not None and t_nominal > ref_end + 1e-9:
-                    reason = "reference_end"
-                    break
-                if should_stop() or not self._poll_until(deadline, should_stop):
-                    reason = "should_stop"
-                    break
-                state = self.client.state
-                # a link keeps its last state once it had one (_start_time waited for it)
-                assert state is not None
-                now = self.clock.now()
-                fresh = state is not None and (last_used_t is None or state.t_s > last_used_t)
-                if not fresh and state is not None and self.sip_wait_s > 0 and \
-                        now - state.t_s >= 0.9 * self.sip_cycle_s:
-                    state = self._wait_fresh(last_used_t, deadline + self.sip_wait_s)
-                    assert state is not None  # client.state, which was set
-                    fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
-                if not fresh:
-                    self.stale_ticks += 1
-                if sup is not None:  # ahead of the controller: the robot's own bits
-                    self.trip = sup.check(state, now)
-                    if self.trip is not None:
-                        reason = "safety"
-                        break
-                fault = self._tick(k, t0, deadline, state, fresh)
-                last_used_t = state.t_s
-                if fault and self.stop_on_fault:
-                    reason = "fault"
-                    break
-                if sup is not None and self.last_record is not None:
-                    # reachable: _tick sets last_record (mypy keeps run()'s reset narrowing)
-                    self.trip = sup.track(  # type: ignore[unreachable]
-                        state, self.clock.now(), self.last_record.e_track)
-                    if self.trip is not None:
-                        reason = "safety"
-                        break
-                end = self.clock.now()
-                nxt = k + 1
-                if end > t0 + nxt * T:
-                    nxt = math.floor((end - t0) / T) + 1
-                    self.overruns += 1
-                    self.skipped += nxt - k - 1
-                    log.warning("overrun", tick=k, ran_s=end - deadline, period_s=T,
-                                skipped=nxt - k - 1)
-                k = nxt
+                k = self._next_slot(k, t0, deadline)
         except LinkLost as exc:
             reason, error = "link_lost", repr(exc)
             raise
@@ -406,6 +367,69 @@ class ControlLoop:
             self.summary = self._summarise(reason, error)
             log.info("loop_end", reason=reason, ticks=self.ticks, overruns=self.overruns)
         return self.summary
+
+    @staticmethod
+    def _grid_end(t_nominal: float, duration_s: float | None, ref_end: float | None
+                  ) -> str | None:
+        """``duration`` or ``reference_end`` when the slot at ``t_nominal`` is past them."""
+        if duration_s is not None and t_nominal >= duration_s - 1e-9:
+            return "duration"
+        if ref_end is not None and t_nominal > ref_end + 1e-9:
+            return "reference_end"
+        return None
+
+    def _state_for(self, deadline: float, last_used_t: float | None
+                   ) -> tuple[RobotState, bool, float]:
+        """The state for the tick due at ``deadline``, whether it is fresh (newer than the
+        last tick's), and the time it was taken: a due SIP is waited for up to
+        ``sip_wait_s`` past the deadline (module docstring); a stale tick is counted."""
+        state = self.client.state
+        # a link keeps its last state once it had one (_start_time waited for it)
+        assert state is not None
+        now = self.clock.now()
+        fresh = last_used_t is None or state.t_s > last_used_t
+        if not fresh and self.sip_wait_s > 0 and now - state.t_s >= 0.9 * self.sip_cycle_s:
+            state = self._wait_fresh(last_used_t, deadline + self.sip_wait_s)
+            assert state is not None  # client.state, which was set
+            fresh = state.t_s > (last_used_t if last_used_t is not None else -math.inf)
+        if not fresh:
+            self.stale_ticks += 1
+        return state, fresh, now
+
+    def _step(self, k: int, t0: float, deadline: float, last_used_t: float | None
+              ) -> tuple[str | None, float | None]:
+        """Tick ``k``: the supervisor on the robot's own bits ahead of the controller, the
+        tick, the supervisor on its tracking error after. A reason to end the run (``safety``,
+        ``fault``) or None, and the receive time of the SIP the tick used."""
+        state, fresh, now = self._state_for(deadline, last_used_t)
+        sup = self.supervisor
+        if sup is not None:
+            self.trip = sup.check(state, now)
+            if self.trip is not None:
+                return "safety", last_used_t
+        fault = self._tick(k, t0, deadline, state, fresh)
+        if fault and self.stop_on_fault:
+            return "fault", state.t_s
+        rec = self.last_record
+        if sup is not None and rec is not None:
+            self.trip = sup.track(state, self.clock.now(), rec.e_track)
+            if self.trip is not None:
+                return "safety", state.t_s
+        return None, state.t_s
+
+    def _next_slot(self, k: int, t0: float, deadline: float) -> int:
+        """The next grid slot after tick ``k``: ``k + 1``, or after an overrun the first
+        slot still ahead (the ones passed are skipped, counted and logged)."""
+        T = self.period_s
+        end = self.clock.now()
+        nxt = k + 1
+        if end > t0 + nxt * T:
+            nxt = math.floor((end - t0) / T) + 1
+            self.overruns += 1
+            self.skipped += nxt - k - 1
+            log.warning("overrun", tick=k, ran_s=end - deadline, period_s=T,
+                        skipped=nxt - k - 1)
+        return nxt
 
     def _send_limits(self) -> None:
         lim, client = self.limits, self.client
