@@ -260,21 +260,25 @@ def _convert(value: object, tp: object, src: str, key: str) -> object:
         return _convert(value, inner[0], src, key)
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _from_mapping(tp, value, src, key)
+    ok, converted, expected = _scalar(value, tp)
+    if ok:
+        return converted
+    raise ConfigError(src, key, expected, value)
+
+
+def _scalar(value: object, tp: object) -> tuple[bool, object, str]:
+    """``value`` as a ``bool``/``int``/``float``/``str`` field ``tp`` takes it (ints are
+    floats too; a float must be finite): ``(ok, value, what was expected)``."""
     expected = _type_name(tp)
     if tp is bool:
-        if isinstance(value, bool):
-            return value
-    elif tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if math.isfinite(value):
-                return float(value)
-            expected = "a finite number"
-    elif tp is str and isinstance(value, str):
-        return value
-    raise ConfigError(src, key, expected, value)
+        return isinstance(value, bool), value, expected
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool), value, expected
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if math.isfinite(value):
+            return True, float(value), expected
+        return False, value, "a finite number"
+    return tp is str and isinstance(value, str), value, expected
 
 
 def _check_range(value: object, meta: Mapping[str, object], src: str, key: str) -> None:

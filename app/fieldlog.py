@@ -436,6 +436,12 @@ def validate_record(rec: Mapping[str, object]) -> list[str]:
         if (isinstance(v, bool) and bool not in types_) or not isinstance(v, types_):
             problems.append(f"{event}.{key}: expected {'/'.join(t.__name__ for t in types_)}, "
                             f"found {v!r}")
+    return problems + _value_problems(str(event), rec)
+
+
+def _value_problems(event: str, rec: Mapping[str, object]) -> list[str]:
+    """What the types alone do not check: hex digits, integer rejection counts."""
+    problems: list[str] = []
     hexed, rejected = rec.get("hex"), rec.get("rx_rejected")
     if event in ("rx", "tx") and isinstance(hexed, str):
         try:
