@@ -142,8 +142,7 @@ class Daemon:
         """``app.link.open_robot``: handshake, motors enabled, a first state."""
         hooks = PacketHooks(self.runlog.on_rx, self.runlog.on_tx)
         return open_robot(lambda: self._connect(hooks), self.clock,
-                          self.cfg.link.link_timeout_s, self.should_stop, self.runlog.warn,
-                          self.cfg.run.stop_timeout_s)
+                          self.cfg.link.link_timeout_s, self.should_stop, self._close_client)
 
     def _close_client(self, client: ArcosClient | None, *, settle: bool = False) -> None:
         """``app.link.close`` (braked to rest first with ``settle``), rejections counted."""

@@ -53,11 +53,11 @@ def bring_to_rest(client: ArcosClient, clock: Clock, timeout_s: float, warn: War
 
 
 def open_robot(connect: Callable[[], ArcosClient], clock: Clock, timeout_s: float,
-               should_stop: Callable[[], bool], warn: Warn, stop_timeout_s: float
+               should_stop: Callable[[], bool], close: Callable[[ArcosClient], None]
                ) -> ArcosClient:
     """Connect (``connect()`` does the handshake), enable the motors and wait up to
-    ``timeout_s`` for the first state (less when ``should_stop()``); a failure closes the
-    client and propagates (``LinkLost``: no SIP)."""
+    ``timeout_s`` for the first state (less when ``should_stop()``); on a failure the client
+    goes to ``close`` and the error propagates (``LinkLost``: no SIP)."""
     client = connect()
     try:
         client.enable_motors(True)
@@ -70,7 +70,7 @@ def open_robot(connect: Callable[[], ArcosClient], clock: Clock, timeout_s: floa
                                expected="a SIP", found="nothing")
             client.poll(min(0.05, max(0.0, deadline - clock.now())))
     except BaseException:
-        close(client, clock, stop_timeout_s, warn, settle=False)
+        close(client)
         raise
     return client
 
