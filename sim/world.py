@@ -160,20 +160,6 @@ def parse_wall(spec: str) -> Wall:
     return Wall(*vals)
 
 
-def _ray_segment(ox: float, oy: float, dx: float, dy: float, w: Wall) -> float:
-    """Distance along the unit ray (ox,oy)+t(dx,dy) to the segment, or inf if it misses."""
-    ex, ey = w.x1 - w.x0, w.y1 - w.y0
-    den = dx * ey - dy * ex
-    if abs(den) < 1e-12:
-        return math.inf
-    qx, qy = w.x0 - ox, w.y0 - oy
-    t = (qx * ey - qy * ex) / den
-    u = (qx * dy - qy * dx) / den
-    if t < 0.0 or u < 0.0 or u > 1.0:
-        return math.inf
-    return t
-
-
 def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float,
                             by: float) -> float:
     ex, ey = bx - ax, by - ay

@@ -19,7 +19,9 @@ from powerbot.sim.firmware import FirmwareConfig, load_firmware_params
 from powerbot.sim.laser import LaserConfig, SimLaser
 from powerbot.sim.lockstep import LockstepRobot, VirtualClock
 from powerbot.sim.mapfile import load_map
-from powerbot.sim.world import Bumpers, World, _ray_segment, sonar_units
+from powerbot.sim.world import Bumpers, World, sonar_units
+
+from ._raycast import ray_segment as _ray_segment
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "etc" / "maps" / "corridor-rooms.map"

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from powerbot.sim.spatial import SegmentGrid
-from powerbot.sim.world import Wall, World, _ray_segment
+from powerbot.sim.world import Wall, World
+
+from ._raycast import ray_segment as _ray_segment
 
 
 def _random_segments(rng: random.Random, n: int, span: float = 30.0) -> list[Wall]:
@@ -42,17 +44,27 @@ def test_cast_equals_brute_force(seed, single_pass_max):
             assert got[i] == pytest.approx(want, abs=1e-9)
 
 
-def test_near_is_a_superset_of_segments_within_the_radius():
+@pytest.mark.parametrize("walk_cells_max", [0, 10**9])
+def test_near_and_within_are_supersets_of_segments_within_the_radius(walk_cells_max):
+    """Both ways of gathering a neighbourhood (walking its cells, or the bounding-box filter
+    over all segments) miss no segment within the radius; ``within`` keeps every segment
+    within the (Euclidean) radius."""
+    from powerbot.sim.world import _point_segment_distance, segment_overlaps_box
+
     rng = random.Random(7)
     walls = _random_segments(rng, 300)
     grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls], cell_m=0.7)
-    from powerbot.sim.world import segment_overlaps_box
+    grid.walk_cells_max = walk_cells_max
     for _ in range(200):
-        x, y, r = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0.1, 3.0)
+        x, y, r = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0.1, 9.0)
         near = set(grid.near(x, y, r).tolist())
+        within = set(grid.within(x, y, r).tolist())
+        assert within <= near
         for k, w in enumerate(walls):
             if segment_overlaps_box(w.x0, w.y0, w.x1, w.y1, x - r, x + r, y - r, y + r):
                 assert k in near
+            if _point_segment_distance(x, y, w.x0, w.y0, w.x1, w.y1) <= r:
+                assert k in within
 
 
 def test_world_queries_match_brute_force_on_a_cluttered_world():
@@ -84,13 +96,17 @@ def test_empty_grid_and_no_walls():
     assert World().ranges_m(0, 0, 0)[0][1] == 5.0
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_fan_cast_equals_brute_force(seed):
+@pytest.mark.parametrize("seed, tiered", [(0, False), (1, False), (2, True), (3, True)])
+def test_fan_cast_equals_brute_force(seed, tiered):
     rng = random.Random(seed)
     walls = _random_segments(rng, 300, span=15.0)
     # a segment through the origin of one of the fans, and one ending exactly on a ray
     walls += [Wall(-1.0, -1.0, 1.0, 1.0), Wall(3.0, 0.0, 3.0, 2.0)]
-    grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls])
+    grid = SegmentGrid([(w.x0, w.y0, w.x1, w.y1) for w in walls], tiers_m=(1.0, 4.0))
+    if tiered:                  # the tiers, and the bounding-box neighbourhoods past 64 cells
+        grid.fan_single_pass_max = 0
+    else:
+        grid.walk_cells_max = 10**9
     fans = [(0.0, 0.0, -math.pi / 2, math.radians(1.0), 181),
             (0.0, 0.0, 0.0, math.radians(0.5), 361)]
     fans += [(rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-7, 7),
