@@ -104,34 +104,84 @@ def test_aria_wander_60_s_in_the_map_without_touching_a_wall(tmp_path):
     assert travelled > 5.0, "wander did not drive"
 
 
-def test_aria_lasers_reads_the_simulated_laser_matching_the_truth(tmp_path):
-    """A robot standing still in the corridor; ARIA's closest laser reading must be the
-    wall the simulator's own cast says (within the 1 deg step and the 10 mm noise)."""
+#: ARIA's ``lasers`` prints, every 3 s, the sizes of its buffers and the closest reading
+_LASERS_LINE = re.compile(r"Have (\d+) 'current' readings\.\s+Have (\d+) 'raw' readings\.\s+"
+                          r"Closest reading is at\s+(-?\d+) degrees and is (\d+\.\d+) meters away")
+
+
+def _truth_scan(start_deg: float, end_deg: float, increment_deg: float):
+    """Our own cast from the map's RobotHome, as ARIA places the readings: each reading's
+    point (laser position + range along its ray) seen from the robot centre, whose pose
+    ARIA's odometry starts at (MobileSim's convention): (distances m, angles deg, ranges m)."""
+    import numpy as np
+
     from powerbot.sim.firmware import load_firmware_params
     from powerbot.sim.laser import LaserConfig, SimLaser
     from powerbot.sim.mapfile import load_map
     from powerbot.sim.world import World
 
-    pose = (2.0, 6.25, 0.0)      # RobotHome: corridor 5.0..7.5 m, walls 1.25 m either side
+    m = load_map(MAP)
+    laser = SimLaser(LaserConfig.from_params(load_firmware_params("powerbot"),
+                                             start_deg=start_deg, end_deg=end_deg,
+                                             increment_deg=increment_deg))
+    x, y, th = m.start_pose()
+    (lx, ly, lth), rel, ranges = laser.cast(World(walls=tuple(m.walls())), x, y, th)
+    px, py = lx + ranges * np.cos(lth + rel) - x, ly + ranges * np.sin(lth + rel) - y
+    return (np.hypot(px, py), np.degrees(np.arctan2(py, px) - th), ranges)
+
+
+def test_aria_lasers_reads_the_simulated_laser_matching_the_truth(tmp_path):
+    """ARIA's ``lasers`` example against ``powerbot sim --map --name MobileSim`` with the robot
+    standing at the map's home in the corridor.
+
+    * The parameter file's laser (``LaserType lms2xx``, 180 deg at 1 deg): ARIA connects to the
+      simulated laser and assembles 181 raw readings, every one a current reading (all
+      within its 32 m). Its "closest reading" line is no test of the ranges for this type:
+      an LMS2xx *chooses* its field of view ("180") instead of setting start and end angles,
+      so ``getStartDegrees() == getEndDegrees() == 0`` and the example's
+      ``currentReadingPolar(0, 0)`` looks into an empty slice and prints the maximum range
+      whatever the data (as against MobileSim).
+    * The same with ``-laserType lms1XX -laserDegreesStart -90 -laserDegreesEnd 90
+      -laserIncrement half``: ARIA asks for -90..90 at 0.5 deg (commands 36/37/38/35), gets
+      361 readings, and every closest reading it prints is the truth's (the nearest wall point
+      from the robot centre, within the 3 mm range noise and the mm rounding), at the angle
+      of one of the nearest truth readings.
+    """
     proc, ready = _sim("--tcp", "127.0.0.1:0", "--map", str(MAP), "--name", "MobileSim",
                        "--laser-noise", "0.003")
     try:
         port = ready["tcp"].rsplit(":", 1)[1]
-        out = _aria(_example("lasers"), "-rh", "127.0.0.1", "-rrtp", port, "-cl",
-                    run_s=12.0)
+        lasers = _example("lasers")
+        out_2xx = _aria(lasers, "-rh", "127.0.0.1", "-rrtp", port, "-cl", run_s=7.0)
+        out_1xx = _aria(lasers, "-rh", "127.0.0.1", "-rrtp", port, "-cl", "-laserType",
+                        "lms1XX", "-laserDegreesStart", "-90", "-laserDegreesEnd", "90",
+                        "-laserIncrement", "half", run_s=7.0)
     finally:
         _stop(proc)
-    assert "Connected to simulated laser" in out, out
-    m = re.findall(r"Have (\d+) 'raw' readings\.\s+Closest reading is at\s+(-?\d+) degrees "
-                   r"and is (\d+\.\d+) meters away", out)
-    assert m, out
-    n_raw, ang, dist = int(m[-1][0]), float(m[-1][1]), float(m[-1][2])
-    assert n_raw == 181
-    laser = SimLaser(LaserConfig.from_params(load_firmware_params("powerbot")))
-    world = World(walls=tuple(load_map(MAP).walls()))
-    (lx, ly, lth), rel, ranges = laser.cast(world, *pose)
-    k = int(ranges.argmin())
-    # ARIA measures from the robot centre, the laser sits 0.251 m ahead: allow for both
-    want_min = float(ranges[k])
-    assert want_min - 0.02 <= dist <= math.hypot(want_min, 0.251) + 0.02
-    assert abs(abs(ang) - abs(math.degrees(rel[k]))) <= 15.0
+    assert ready["pose"] == list(load_home())
+
+    assert "sim_lms2xx_1: Connected to simulated laser" in out_2xx, out_2xx
+    rows = _LASERS_LINE.findall(out_2xx)
+    assert rows, out_2xx
+    assert all((int(cur), int(raw)) == (181, 181) for cur, raw, _, _ in rows), rows
+
+    assert "sim_lms1xx_1: Connected to simulated laser" in out_1xx, out_1xx
+    rows = _LASERS_LINE.findall(out_1xx)
+    assert len(rows) >= 2, out_1xx
+    dist, ang, ranges = _truth_scan(-90.0, 90.0, 0.5)
+    assert len(ranges) == 361
+    within = ranges <= 20.0                  # the LMS1xx's 20 m: farther readings are ignored
+    assert not (abs(ranges - 20.0) < 0.05).any()
+    want = float(dist[within].min())
+    tol_m = 4 * 0.003 + 0.002
+    nearest_angles = ang[within & (dist <= want + 2 * tol_m)]
+    for cur, raw, a_deg, d_m in rows:
+        assert int(raw) == 361 and int(cur) == int(within.sum())
+        assert abs(float(d_m) - want) <= tol_m, (d_m, want)
+        assert min(abs(float(a_deg) - nearest_angles)) <= 1.0, (a_deg, nearest_angles)
+
+
+def load_home() -> tuple[float, float, float]:
+    from powerbot.sim.mapfile import load_map
+
+    return load_map(MAP).start_pose()
