@@ -32,17 +32,19 @@ An increment that does not divide the span ends the scan at the last whole step.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
-from powerbot.arcos.packets import SimLaserPacket, encode_sim_laser
+from powerbot.arcos.codec import encode_packet
+from powerbot.arcos.constants import PacketType
 from powerbot.arcos.params import RobotParams
 
 from .world import World
 
-__all__ = ["MAX_READINGS_PER_PACKET", "LaserConfig", "LaserScan", "SimLaser"]
+__all__ = ["MAX_READINGS_PER_PACKET", "LaserConfig", "LaserScan", "SimLaser", "encode_scan"]
 
 #: readings per 0x60/0x61 packet (MobileSim LaserPacketGenerator, spec §9.5)
 MAX_READINGS_PER_PACKET = 32
@@ -92,13 +94,44 @@ class LaserConfig:
 @dataclass(frozen=True, slots=True)
 class LaserScan:
     """One scan as cast: the laser's true pose (m, m, rad), reading angles relative to the
-    laser heading (rad), true ranges (m, before noise) and the ranges sent (mm)."""
+    laser heading (rad), true ranges (m, before noise) and the ranges sent (mm). The arrays
+    are the cast's own, made read-only (a scan is recorded after every SIP: no copies)."""
 
     t_s: float
     pose: tuple[float, float, float]
-    angles_rad: tuple[float, ...]
-    ranges_m: tuple[float, ...]
-    sent_mm: tuple[int, ...]
+    angles_rad: npt.NDArray[np.float64]
+    ranges_m: npt.NDArray[np.float64]
+    sent_mm: npt.NDArray[np.int64]
+
+
+_HEAD_BASIC = struct.Struct("<BhhhHHB")
+_HEAD_EXT = struct.Struct("<BHHB")
+
+
+def encode_scan(mm: npt.NDArray[np.int64], extended: bool,
+                odometry_mm_deg: tuple[int, int, int] = (0, 0, 0)) -> list[bytes]:
+    """A whole scan (ranges in mm, 0..65535) as framed 0x60 / 0x61 packets of at most
+    :data:`MAX_READINGS_PER_PACKET` readings, byte for byte what
+    ``arcos.packets.encode_sim_laser`` makes of each (the tests compare them): 0x60 leads with
+    the odometry pose (i16 mm, mm, deg); 0x61 gives each reading reflectance 0 and two zero
+    bytes, and ends with laser index 0 and flags 0. One numpy conversion for the scan instead
+    of a packet object and a per-reading pack for each 32 readings."""
+    total = len(mm)
+    if extended:
+        rec = np.zeros((total, 5), dtype=np.uint8)
+        rec[:, :2] = mm.astype("<u2").view(np.uint8).reshape(total, 2)
+        data, width, tail = rec.tobytes(), 5, b"\x00\x00"
+    else:
+        data, width, tail = mm.astype("<u2").tobytes(), 2, b""
+    out = []
+    for first in range(0, total, MAX_READINGS_PER_PACKET):
+        n = min(MAX_READINGS_PER_PACKET, total - first)
+        if extended:
+            head = _HEAD_EXT.pack(PacketType.SIM_LASER_EXT, total, first, n)
+        else:
+            head = _HEAD_BASIC.pack(PacketType.SIM_LASER, *odometry_mm_deg, total, first, n)
+        out.append(encode_packet(head + data[first * width:(first + n) * width] + tail))
+    return out
 
 
 class SimLaser:
@@ -113,6 +146,13 @@ class SimLaser:
         self.increment_deg = self.config.increment_deg
         self.last_scan: LaserScan | None = None
         self.scans = 0
+        #: scans actually cast (fewer than ``scans`` while the robot rests)
+        self.casts = 0
+        self._angles: tuple[tuple[float, float, float], npt.NDArray[np.float64]] | None = None
+        #: the last cast, (world, true pose, angles) -> ranges: a robot at rest is cast once
+        self._last_cast: tuple[World, tuple[float, float, float], npt.NDArray[np.float64],
+                               tuple[tuple[float, float, float], npt.NDArray[np.float64]]
+                               ] | None = None
 
     @property
     def active(self) -> bool:
@@ -141,11 +181,16 @@ class SimLaser:
         return True
 
     def angles_rad(self) -> npt.NDArray[np.float64]:
-        """Reading angles relative to the laser heading, smaller angle first."""
-        lo, hi = sorted((self.start_deg, self.end_deg))
-        n = math.floor((hi - lo) / self.increment_deg + 1e-9) + 1
-        angles: npt.NDArray[np.float64] = np.radians(lo + self.increment_deg * np.arange(n))
-        return angles
+        """Reading angles relative to the laser heading, smaller angle first (read-only,
+        shared by the scans until the commands change them)."""
+        key = (self.start_deg, self.end_deg, self.increment_deg)
+        if self._angles is None or self._angles[0] != key:
+            lo, hi = sorted((self.start_deg, self.end_deg))
+            n = math.floor((hi - lo) / self.increment_deg + 1e-9) + 1
+            angles = np.radians(lo + self.increment_deg * np.arange(n))
+            angles.flags.writeable = False
+            self._angles = (key, angles)
+        return self._angles[1]
 
     def cast(self, world: World, x_m: float, y_m: float, th_rad: float
              ) -> tuple[tuple[float, float, float], npt.NDArray[np.float64],
@@ -167,28 +212,27 @@ class SimLaser:
         """One scan as 0x60/0x61 packets (empty list while disabled)."""
         if not self.mode:
             return []
-        pose, rel, ranges = self.cast(world, *true_pose)
+        rel = self.angles_rad()
+        last = self._last_cast
+        if last is not None and last[0] is world and last[1] == true_pose and last[2] is rel:
+            pose, ranges = last[3]
+        else:
+            pose, rel, ranges = self.cast(world, *true_pose)
+            self.casts += 1
+            ranges.flags.writeable = False
+            self._last_cast = (world, true_pose, rel, (pose, ranges))
         cfg = self.config
         noisy = ranges
         if cfg.noise_m > 0:
             noisy = np.clip(ranges + self._rng.normal(0.0, cfg.noise_m, len(ranges)), 0.0,
                             cfg.max_range_m)
-        mm = np.clip(np.rint(noisy * 1000.0), 0, 65535).astype(np.int64).tolist()
-        self.last_scan = LaserScan(t_s, pose, tuple(rel.tolist()), tuple(ranges.tolist()),
-                                   tuple(mm))
+        mm = np.clip(np.rint(noisy * 1000.0), 0, 65535).astype(np.int64)
+        mm.flags.writeable = False
+        self.last_scan = LaserScan(t_s, pose, rel, ranges, mm)
         self.scans += 1
-        total = len(mm)
-        ext = self.mode == 2
-        ox = max(-32768, min(32767, round(odometry[0] * 1000.0)))
-        oy = max(-32768, min(32767, round(odometry[1] * 1000.0)))
-        oth = max(-32768, min(32767, round(math.degrees(odometry[2]))))
-        out = []
-        for first in range(0, total, MAX_READINGS_PER_PACKET):
-            chunk = tuple(mm[first:first + MAX_READINGS_PER_PACKET])
-            if ext:
-                pkt = SimLaserPacket(True, total, first, chunk, (0,) * len(chunk),
-                                     laser_index=0, flags=0)
-            else:
-                pkt = SimLaserPacket(False, total, first, chunk, x=ox, y=oy, th=oth)
-            out.append(encode_sim_laser(pkt))
-        return out
+        if self.mode == 2:
+            return encode_scan(mm, True)
+        odo = (max(-32768, min(32767, round(odometry[0] * 1000.0))),
+               max(-32768, min(32767, round(odometry[1] * 1000.0))),
+               max(-32768, min(32767, round(math.degrees(odometry[2])))))
+        return encode_scan(mm, False, odo)

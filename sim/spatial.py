@@ -195,16 +195,14 @@ class SegmentGrid:
         so one candidate set serves all rays of a sensor.
         """
         n = len(angles)
-        out = np.full(n, max_range_m, dtype=np.float64)
-        if self.count == 0 or n == 0:
-            return out
+        whole = self.within(centre[0], centre[1], max_range_m + reach_m) if self.count else _EMPTY
+        if n == 0 or not len(whole):
+            return np.full(n, max_range_m, dtype=np.float64)
         dx, dy = np.cos(angles), np.sin(angles)
-        whole = self.near(centre[0], centre[1], max_range_m + reach_m)
         if len(whole) <= self.single_pass_max:
             # few candidates (sonar, a sparse map): one pass beats the tier bookkeeping
-            if len(whole):
-                np.minimum(out, self._ranges(ox, oy, dx, dy, whole), out=out)
-            return out
+            return np.minimum(self._ranges(ox, oy, dx, dy, whole), max_range_m)
+        out = np.full(n, max_range_m, dtype=np.float64)
         todo = np.arange(n)
         best = np.full(n, np.inf)          # nearest hit so far among the segments tested
         prev: IntArray = _EMPTY

@@ -119,11 +119,12 @@ class TruthLog:
             if scan is not None and scan.t_s != self._laser_t:
                 # each new simulated-laser scan once, with the record that follows it
                 self._laser_t = scan.t_s
+                a = scan.angles_rad
                 snap["laser"] = {"t_s": scan.t_s, "pose": [round(v, 6) for v in scan.pose],
-                                 "start_rad": round(scan.angles_rad[0], 6),
-                                 "increment_rad": round(scan.angles_rad[1] - scan.angles_rad[0],
-                                                        8) if len(scan.angles_rad) > 1 else 0.0,
-                                 "ranges_m": [round(r, 4) for r in scan.ranges_m]}
+                                 "start_rad": round(float(a[0]), 6),
+                                 "increment_rad": round(float(a[1] - a[0]), 8) if len(a) > 1
+                                 else 0.0,
+                                 "ranges_m": [round(r, 4) for r in scan.ranges_m.tolist()]}
             self.write(snap)
 
     def close(self) -> None:

@@ -210,18 +210,25 @@ def segment_overlaps_box(x0: float, y0: float, x1: float, y1: float, x_min: floa
 
 
 _SonarGeometry = tuple[tuple[int, ...], npt.NDArray[np.float64], npt.NDArray[np.float64],
-                       npt.NDArray[np.float64], float]
+                       npt.NDArray[np.float64], float, tuple[int, ...], npt.NDArray[np.intp],
+                       npt.NDArray[np.float64]]
 
 
 def _sonar_geometry(units: tuple[SonarUnit, ...]) -> _SonarGeometry:
     """Numbers, positions and headings of the live (non-placeholder) transducers, as arrays
-    for the vectorised cast, and their farthest offset from the axle."""
+    for the vectorised cast, their farthest offset from the axle, every unit's number, and
+    for every unit the live unit whose range it reports (the last live one of its number;
+    -1, the max-range slot, for a placeholder), with the three-ray cone offsets (unit
+    radians; scaled by ``half_cone_rad`` at cast time)."""
     live = [u for u in units if not u.placeholder]
     ux = np.array([u.x_m for u in live])
     uy = np.array([u.y_m for u in live])
     uh = np.array([u.heading_rad for u in live])
     reach = float(np.hypot(ux, uy).max()) if live else 0.0
-    return tuple(u.number for u in live), ux, uy, uh, reach
+    last = {u.number: k for k, u in enumerate(live)}
+    slots = np.array([-1 if u.placeholder else last[u.number] for u in units], dtype=np.intp)
+    return (tuple(u.number for u in live), ux, uy, uh, reach, tuple(u.number for u in units),
+            slots, np.array([-1.0, 0.0, 1.0]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -338,18 +345,16 @@ class World:
 
     def ranges_m(self, x_m: float, y_m: float, th_rad: float) -> list[tuple[int, float]]:
         """Every transducer's range (m) for the robot's TRUE axle pose."""
-        live, ux, uy, uh, reach = self._sonar_geom
+        live, ux, uy, uh, reach, numbers, slots, cone = self._sonar_geom
         if not self.walls or not live:
             return [(u.number, self.max_range_m) for u in self.sonar]
         c, s = math.cos(th_rad), math.sin(th_rad)
         ox = np.repeat(x_m + c * ux - s * uy, 3)
         oy = np.repeat(y_m + s * ux + c * uy, 3)
-        hc = self.half_cone_rad
-        ang = (th_rad + uh[:, None] + np.array([-hc, 0.0, hc])[None, :]).ravel()
+        ang = ((th_rad + uh)[:, None] + self.half_cone_rad * cone).ravel()
         r = self.index.cast(ox, oy, ang, self.max_range_m, (x_m, y_m), reach)
-        best = dict(zip(live, r.reshape(-1, 3).min(axis=1).tolist(), strict=True))
-        return [(u.number, best.get(u.number, self.max_range_m) if not u.placeholder
-                 else self.max_range_m) for u in self.sonar]
+        per_unit = np.append(r.reshape(-1, 3).min(axis=1), self.max_range_m)[slots]
+        return list(zip(numbers, per_unit.tolist(), strict=True))
 
     def distance_to_nearest_wall_m(self, x_m: float, y_m: float) -> float:
         """Euclidean distance from a point to the nearest wall (inf in an empty world)."""

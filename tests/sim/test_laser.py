@@ -225,3 +225,44 @@ def test_served_over_tcp_the_scan_matches_the_truth():
     cfg = LaserConfig.from_params(load_firmware_params("powerbot"))
     want = _brute_scan(world, m.start_pose(), cfg, -90.0, 0.5, 361)
     assert scan == pytest.approx([w * 1000.0 for w in want], abs=0.5 + 1e-6)
+
+
+@pytest.mark.parametrize("total", [1, 31, 32, 33, 181, 361])
+@pytest.mark.parametrize("extended", [True, False])
+def test_scan_encoder_makes_the_codecs_bytes(total, extended):
+    """``sim.laser.encode_scan`` (the whole scan in one numpy conversion) writes, packet for
+    packet, the bytes of the reference encoder ``arcos.packets.encode_sim_laser``."""
+    import numpy as np
+
+    from powerbot.sim.laser import encode_scan
+
+    rng = np.random.default_rng(total)
+    mm = rng.integers(0, 65536, total)
+    mm[0], mm[-1] = 0, 65535
+    odo = (-32768, 1234, -179)
+    got = encode_scan(mm, extended, odo)
+    want = []
+    for first in range(0, total, 32):
+        chunk = tuple(int(v) for v in mm[first:first + 32])
+        if extended:
+            pkt = SimLaserPacket(True, total, first, chunk, (0,) * len(chunk), laser_index=0,
+                                 flags=0)
+        else:
+            pkt = SimLaserPacket(False, total, first, chunk, x=odo[0], y=odo[1], th=odo[2])
+        want.append(encode_sim_laser(pkt))
+    assert got == want
+
+
+def test_a_robot_at_rest_is_cast_once_and_a_moving_one_every_scan():
+    robot, _ = _robot(SimLaser(LaserConfig(noise_m=0.01)))
+    tr = _session(robot, *_aria_laser_commands(-90, 90, 100, 2))
+    scans = _scans(_read_packets(tr, 0.55))
+    laser = robot.firmware.laser
+    assert laser is not None and laser.scans >= 5 and laser.casts == 1
+    assert scans[-1] != scans[-2]                    # the noise is drawn afresh each scan
+    tr.write(C.enable(True))
+    tr.write(C.vel(0.3))
+    _read_packets(tr, 1.0)
+    before = (laser.scans, laser.casts)
+    _read_packets(tr, 0.5)
+    assert laser.casts - before[1] == laser.scans - before[0] >= 4
