@@ -20,7 +20,13 @@ Time: the field log's ``t``; truth ``t_s`` is moved onto it with the session's `
 until interrupted (or ``--idle-exit S`` without new data); ``--replay`` reads the files whole
 and plays them back at ``--speed`` 1 or 2 x their own time, or 0 = as fast as frames can be
 drawn. ``--out-dir DIR`` writes every frame as ``frame-NNNNN.png`` (no display needed, Agg);
-without it a window opens (any interactive matplotlib backend). No port is opened.
+without it a window opens (any interactive matplotlib backend, ``MPLBACKEND`` chooses; with
+no display that is one error line and exit 2). The window is blitted like the PNG frames:
+shown once, then each frame restores the static background and draws the moving artists
+(no full redraw per frame); a full render the toolkit does itself (resize, expose, toolbar
+zoom) takes the new background. Between frames the window's event loop runs, so it stays
+responsive; closing it ends the view, and a replay keeps its last frame until then. No port
+is opened (a web backend, ``MPLBACKEND=WebAgg``, is held to 127.0.0.1).
 
 Why matplotlib: it is already the ``report`` extra, draws the same figures headless (tests
 and screenshots are PNG) and interactively, and redraws a few hundred artists in tens of
@@ -43,10 +49,11 @@ from typing import IO, Any
 from powerbot.arcos.codec import Decoder
 from powerbot.arcos.packets import SimLaserPacket, Sip, decode_packet
 
+from .errors import SimError
 from .mapfile import MapError, load_map
 from .world import Bumpers, SonarUnit, Wall, WorldError, parse_wall, sonar_layout
 
-__all__ = ["HELP", "Follower", "Renderer", "ViewState", "configure", "run"]
+__all__ = ["HELP", "Follower", "Renderer", "ViewError", "ViewState", "configure", "run"]
 
 HELP = "live view of a run from its truth and/or field log (world, robot, rays, trail)"
 
@@ -54,6 +61,12 @@ HELP = "live view of a run from its truth and/or field log (world, robot, rays, 
 TRAIL = 5000
 #: SIP sonar readings at this range or more are "no echo" and not drawn (m)
 SONAR_MAX_M = 4.99
+#: matplotlib backends that cannot open a window
+_NON_INTERACTIVE = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
+
+
+class ViewError(SimError):
+    """The view cannot run as asked (no window can open, ...)."""
 
 
 class Follower:
@@ -291,12 +304,24 @@ class Renderer:
                  size_in: float = 7.0, dpi: float = 90.0) -> None:
         import matplotlib
 
+        # a web backend (MPLBACKEND=WebAgg) serves the figure: on the loopback only
+        matplotlib.rcParams["webagg.address"] = "127.0.0.1"
         if not interactive:
             matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError as exc:     # MPLBACKEND names a GUI toolkit that cannot load
+            raise ViewError(f"no window can open: {exc}") from None
         from matplotlib.collections import LineCollection
 
         self.plt = plt
+        self.interactive = interactive
+        if interactive:
+            backend = str(matplotlib.get_backend()).lower()
+            if backend in _NON_INTERACTIVE:
+                raise ViewError(f"no window can open: matplotlib's backend is {backend!r} "
+                                "(no display?); expected an interactive one (set DISPLAY or "
+                                "MPLBACKEND), or --out-dir DIR for PNG frames")
         self.fig, self.ax = plt.subplots(figsize=(size_in, size_in), dpi=dpi)
         ax = self.ax
         ax.set_aspect("equal", adjustable="box")
@@ -336,6 +361,9 @@ class Renderer:
         ax.set_title("powerbot view")
         self._background: object | None = None
         self.fig.canvas.mpl_connect("resize_event", self._invalidate)
+        # any full render (ours, or the GUI's after a resize, an expose, a toolbar zoom)
+        # takes the new static background and puts the moving artists back on it
+        self.fig.canvas.mpl_connect("draw_event", self._on_draw)
         self._limits: tuple[float, float, float, float] | None = None
         xs = [v for w in state.walls for v in (w.x0, w.x1)]
         ys = [v for w in state.walls for v in (w.y0, w.y1)]
@@ -343,10 +371,23 @@ class Renderer:
         if xs:
             self._set_limits((min(xs) - 0.5, max(xs) + 0.5, min(ys) - 0.5, max(ys) + 0.5))
         self.frames = 0
+        if interactive:
+            manager = self.fig.canvas.manager
+            if manager is not None:
+                manager.set_window_title("powerbot view")
+            plt.show(block=False)
+            self.fig.canvas.flush_events()
 
     def _invalidate(self, _event: object = None) -> None:
         """A resized window: render the static background again on the next frame."""
         self._background = None
+
+    def _on_draw(self, _event: object = None) -> None:
+        canvas = self.fig.canvas
+        # Agg canvases (every backend that blits) have this; FigureCanvasBase doesn't
+        self._background = canvas.copy_from_bbox(self.fig.bbox)  # type: ignore[attr-defined]
+        for a in self.dynamic:
+            self.ax.draw_artist(a)
 
     def _set_limits(self, lim: tuple[float, float, float, float]) -> None:
         if lim != self._limits:
@@ -380,9 +421,8 @@ class Renderer:
             if state.laser_rays else ""))
         canvas = self.fig.canvas
         if self._background is None:
-            canvas.draw()                     # the static part (animated artists skipped)
-            # Agg canvases (every backend that blits) have these; FigureCanvasBase doesn't
-            self._background = canvas.copy_from_bbox(self.fig.bbox)  # type: ignore[attr-defined]
+            canvas.draw()                     # the static part; _on_draw keeps it
+        # Agg canvases (every backend that blits) have this; FigureCanvasBase doesn't
         canvas.restore_region(self._background)  # type: ignore[attr-defined]
         for a in self.dynamic:
             self.ax.draw_artist(a)
@@ -416,8 +456,23 @@ class Renderer:
                                 pil_kwargs={"compress_level": 1})
 
     def show(self) -> None:
+        """Put the blitted frame on the screen (the window's pending events are handled;
+        no full redraw, which ``plt.pause`` would force every frame)."""
         self.fig.canvas.flush_events()
-        self.plt.pause(0.001)
+
+    @property
+    def closed(self) -> bool:
+        """The window was closed (never, headless)."""
+        return self.interactive and not self.plt.fignum_exists(self.fig.number)
+
+    def wait(self, seconds: float) -> None:
+        """Let ``seconds`` pass: with a window, in its event loop (it stays responsive)."""
+        if seconds <= 0:
+            return
+        if self.interactive and not self.closed:
+            self.fig.canvas.start_event_loop(seconds)
+        else:
+            time.sleep(seconds)
 
     def close(self) -> None:
         self.plt.close(self.fig)
@@ -527,9 +582,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot view: matplotlib is needed (pip install 'powerbot[report]'): {exc}",
               file=sys.stderr)
         return 2
+    except ViewError as exc:
+        print(f"powerbot view: {exc}", file=sys.stderr)
+        return 2
     stats: dict[str, float] = {"frames": 0, "records": 0, "max_lag_s": 0.0}
 
     def frame() -> bool:
+        """Draw one frame; True when the view should stop (frame limit, window closed)."""
+        if renderer.closed:
+            return True
         renderer.draw(state)
         if out_dir is not None:
             renderer.save(out_dir / f"frame-{renderer.frames:05d}.png")
@@ -541,9 +602,12 @@ def run(args: argparse.Namespace) -> int:
     period = 1.0 / args.fps
     try:
         if args.replay:
-            _replay(args, state, frame, period, stats)
+            _replay(args, state, frame, period, stats, renderer.wait)
+            # a window keeps the last frame until it is closed (or Ctrl-C)
+            while args.max_frames is None and renderer.interactive and not renderer.closed:
+                renderer.wait(0.1)
         else:
-            _live(args, state, frame, period, stats)
+            _live(args, state, frame, period, stats, renderer.wait)
     except KeyboardInterrupt:
         pass
     finally:
@@ -563,7 +627,7 @@ def _load_all(path: str | None) -> list[dict[str, Any]]:
 
 
 def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
-            period: float, stats: dict[str, float]) -> None:
+            period: float, stats: dict[str, float], wait: Callable[[float], None]) -> None:
     fieldlog = _load_all(args.field)
     truth = _load_all(args.truth)
     t0 = next((float(r["truth_t0_s"]) for r in fieldlog if r.get("event") == "session"
@@ -586,16 +650,14 @@ def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool
             next_frame = start_t + (math.floor((t - start_t) / period + 1e-9) + 1) * period
             if args.speed > 0:
                 due = wall0 + (t - start_t) / args.speed
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                wait(due - time.monotonic())
         (state.add_field if kind == "field" else state.add_truth)(r)
         stats["records"] += 1
     frame()
 
 
 def _live(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
-          period: float, stats: dict[str, float]) -> None:
+          period: float, stats: dict[str, float], wait: Callable[[float], None]) -> None:
     truth = Follower(args.truth) if args.truth else None
     fieldlog = Follower(args.field) if args.field else None
     last_new = time.monotonic()
@@ -626,9 +688,7 @@ def _live(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
                 stats["p95_lag_s"] = round(sorted(lags)[int(0.95 * (len(lags) - 1))], 4)
             if args.idle_exit is not None and time.monotonic() - last_new > args.idle_exit:
                 return
-            rest = period - (time.monotonic() - tick)
-            if rest > 0:
-                time.sleep(rest)
+            wait(period - (time.monotonic() - tick))
     finally:
         for f in (truth, fieldlog):
             if f is not None:
