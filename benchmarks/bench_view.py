@@ -10,18 +10,23 @@ Figures (``name: value unit``):
   in another process. Reported: frames drawn against the 100 a 10 fps view should draw, the
   records it read against those written, and the worst time from reading new records to the
   frame being written (the view's lag; it must stay below the 100 ms period).
+* ``view_window_*`` -- the same live run with a window instead of PNG files: TkAgg on a
+  virtual X server (``Xvfb``; skipped without it or tkinter), frames blitted to the screen.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAP = os.path.join(ROOT, "etc", "maps", "corridor-rooms.map")
@@ -61,7 +66,33 @@ def frame_ms(walls, n: int = 30) -> float:
     return dt * 1000.0
 
 
-def live(duration_s: float = 10.0) -> dict:
+@contextlib.contextmanager
+def xvfb() -> Iterator[str | None]:
+    """A virtual X display (``:N``) for the window figures, or None without Xvfb/tkinter."""
+    try:
+        import tkinter  # noqa: F401  # probe only
+    except ImportError:
+        yield None
+        return
+    if shutil.which("Xvfb") is None:
+        yield None
+        return
+    rfd, wfd = os.pipe()
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(wfd), "-screen", "0", "900x900x24",
+                             "-nolisten", "tcp"], pass_fds=(wfd,), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    os.close(wfd)
+    try:
+        with os.fdopen(rfd) as fh:
+            n = fh.readline().strip()
+        yield f":{n}" if n.isdigit() else None
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def live(duration_s: float = 10.0, display: str | None = None) -> dict:
+    """``display``: follow in a TkAgg window on that X display instead of writing PNGs."""
     from powerbot.arcos.packets import SimLaserPacket, Sip, encode_sim_laser, encode_sip
 
     sip = encode_sip(Sip(type=0x32, xpos=0, ypos=0, th_counts=0, left_vel=0, right_vel=0,
@@ -73,11 +104,13 @@ def live(duration_s: float = 10.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         field = pathlib.Path(tmp) / "run.jsonl"
         truth = pathlib.Path(tmp) / "run.truth.jsonl"
+        out_dir = ["--out-dir", str(pathlib.Path(tmp) / "frames")] if display is None else []
+        env = dict(os.environ) if display is None else dict(os.environ, DISPLAY=display,
+                                                              MPLBACKEND="TkAgg")
         proc = subprocess.Popen([sys.executable, "-m", "powerbot.app.cli", "view",
                                  "--truth", str(truth), "--field", str(field), "--map", MAP,
-                                 "--fps", "10", "--out-dir", str(pathlib.Path(tmp) / "frames"),
-                                 "--idle-exit", "1.5"], cwd=ROOT, stdout=subprocess.PIPE,
-                                text=True)
+                                 "--fps", "10", *out_dir, "--idle-exit", "1.5"], cwd=ROOT,
+                                stdout=subprocess.PIPE, text=True, env=env)
         written = 0
         with field.open("w") as ff, truth.open("w") as tf:
             ff.write(json.dumps({"event": "session", "truth_t0_s": 0.0}) + "\n")
@@ -130,6 +163,16 @@ def main() -> None:
     print(f"view_live_lag_ms: p95 {s['p95_lag_s'] * 1000:.0f} ms, worst "
           f"{s['max_lag_s'] * 1000:.0f} ms (read + draw + PNG of a frame; the period is "
           f"100 ms; first frame with the static background {s['first_frame_s'] * 1000:.0f} ms)")
+    with xvfb() as display:
+        if display is None:
+            print("view_window: skipped (no Xvfb or tkinter)")
+            return
+        w = live(10.0, display)
+    print(f"view_window_frames: {w['frames']} frames in a 10 s live 10 Hz log, TkAgg window "
+          f"on Xvfb (115 at most)")
+    print(f"view_window_records: {w['records']} of {w['written']} records read")
+    print(f"view_window_lag_ms: p95 {w['p95_lag_s'] * 1000:.0f} ms, worst "
+          f"{w['max_lag_s'] * 1000:.0f} ms (read + draw + blit to the window; period 100 ms)")
 
 if __name__ == "__main__":
     main()

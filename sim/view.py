@@ -447,13 +447,13 @@ class Renderer:
         self._set_limits((cx - span, cx + span, cy - span, cy + span))
 
     def save(self, path: pathlib.Path) -> None:
-        """The current frame (the blitted canvas buffer) as PNG."""
-        import matplotlib.image
+        """The current frame (the blitted canvas buffer) as an RGB PNG (fast zlib level:
+        the encoding is most of a headless frame's cost)."""
         import numpy as np
+        from PIL import Image
 
         buf = self.fig.canvas.buffer_rgba()  # type: ignore[attr-defined]  # an Agg canvas
-        matplotlib.image.imsave(path, np.asarray(buf),
-                                pil_kwargs={"compress_level": 1})
+        Image.fromarray(np.asarray(buf)[:, :, :3]).save(path, format="PNG", compress_level=1)
 
     def show(self) -> None:
         """Put the blitted frame on the screen (the window's pending events are handled;

@@ -54,7 +54,14 @@ def test_laser_rx_in_the_field_log_and_the_scan_lies_on_the_walls(tmp_path):
     assert math.hypot(x, y) < 3.0
     out = tmp_path / "rep"
     assert main(["report", str(log), "--out", str(out)]) == 0
-    assert (out / "path.png").stat().st_size > 10_000
+    # the scan is in the path figure: its readings are drawn in C2 (tab:green), a colour
+    # nothing else in that figure uses
+    import matplotlib.image
+    import numpy as np
+
+    img = (matplotlib.image.imread(out / "path.png")[:, :, :3] * 255).astype(int)
+    green = (abs(img - np.array([44, 160, 44])) < 25).all(axis=2)
+    assert green.sum() > 300
 
 
 def test_bad_sim_map_is_a_config_error(tmp_path, capsys):
