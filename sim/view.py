@@ -322,7 +322,13 @@ class Renderer:
                 raise ViewError(f"no window can open: matplotlib's backend is {backend!r} "
                                 "(no display?); expected an interactive one (set DISPLAY or "
                                 "MPLBACKEND), or --out-dir DIR for PNG frames")
-        self.fig, self.ax = plt.subplots(figsize=(size_in, size_in), dpi=dpi)
+        # a known world sets the figure's shape (a wide map, a wide figure: no blank bands)
+        aspect = 1.0
+        if state.walls:
+            xs = [v for w in state.walls for v in (w.x0, w.x1)]
+            ys = [v for w in state.walls for v in (w.y0, w.y1)]
+            aspect = min(1.5, max(0.5, (max(ys) - min(ys) + 1.0) / (max(xs) - min(xs) + 1.0)))
+        self.fig, self.ax = plt.subplots(figsize=(size_in, size_in * aspect + 0.8), dpi=dpi)
         ax = self.ax
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.25)
@@ -359,6 +365,7 @@ class Renderer:
                         self.point, self.ref, self.clock]
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
         ax.set_title("powerbot view")
+        self.fig.tight_layout()
         self._background: object | None = None
         self.fig.canvas.mpl_connect("resize_event", self._invalidate)
         # any full render (ours, or the GUI's after a resize, an expose, a toolbar zoom)
