@@ -15,12 +15,15 @@ Owns :class:`LaserConfig` (mounting pose and scan defaults, from the robot's par
   to the larger, counter-clockwise (ARIA places reading i at start + i x increment from the
   sensor heading), in packets of at most 32 readings (MobileSim's ``MaxReadingsPerPacket``).
   0x60 leads with the odometry pose (mm, mm, deg, i16; ARIA skips it); 0x61 gives
-  reflectance 0 and ends with laser index 0 and flags 0.
+  reflectance 0 and ends with laser index 0 and flags 0. :func:`encode_scan` writes the whole
+  scan in one numpy conversion, byte for byte what ``arcos.packets.encode_sim_laser`` (the
+  codec, which decodes them too) makes of each packet.
 * **Ranges** are ray casts from the laser's true position (robot true pose + mounting
   offset) against the world's walls (``World.index.cast_fan``: each wall near enough is
-  tested only against the rays inside the angle it subtends), in mm, plus optional Gaussian range
-  noise (``noise_m``, seeded); a ray that hits nothing within ``max_range_m`` reads
-  ``max_range_m``.
+  tested only against the rays inside the angle it subtends), in mm, plus optional Gaussian
+  range noise (``noise_m``, seeded, drawn afresh each scan); a ray that hits nothing within
+  ``max_range_m`` reads ``max_range_m``. While the true pose does not change (a robot at
+  rest) the last cast is reused.
 
 Choices: the laser is on the robot whether or not the client ever asks for it (it costs
 nothing until enabled). ``flipped`` in the parameter file is recorded but does not reverse the
