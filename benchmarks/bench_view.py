@@ -79,8 +79,8 @@ def xvfb() -> Iterator[str | None]:
         return
     rfd, wfd = os.pipe()
     proc = subprocess.Popen(["Xvfb", "-displayfd", str(wfd), "-screen", "0", "900x900x24",
-                             "-nolisten", "tcp"], pass_fds=(wfd,), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                             "-nolisten", "tcp", "-noreset"], pass_fds=(wfd,),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(wfd)
     try:
         with os.fdopen(rfd) as fh:

@@ -36,9 +36,11 @@ milliseconds, well inside a 10 Hz log period (``benchmarks/bench_view.py``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import pathlib
+import signal
 import sys
 import time
 from collections import deque
@@ -328,7 +330,11 @@ class Renderer:
             xs = [v for w in state.walls for v in (w.x0, w.x1)]
             ys = [v for w in state.walls for v in (w.y0, w.y1)]
             aspect = min(1.5, max(0.5, (max(ys) - min(ys) + 1.0) / (max(xs) - min(xs) + 1.0)))
-        self.fig, self.ax = plt.subplots(figsize=(size_in, size_in * aspect + 0.8), dpi=dpi)
+        try:
+            self.fig, self.ax = plt.subplots(figsize=(size_in, size_in * aspect + 0.8),
+                                             dpi=dpi)
+        except ImportError as exc:     # the backend loads with the first figure
+            raise ViewError(f"no window can open: {exc}") from None
         ax = self.ax
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.25)
@@ -563,23 +569,28 @@ def _replay_events(truth: list[dict[str, Any]], fieldlog: list[dict[str, Any]],
         yield t, kind, r
 
 
-def run(args: argparse.Namespace) -> int:
+def _arg_error(args: argparse.Namespace) -> str | None:
+    """What is wrong with the options (one line), or None."""
     if args.truth is None and args.field is None:
-        print("powerbot view: expected --truth and/or --field, found neither", file=sys.stderr)
-        return 2
+        return "expected --truth and/or --field, found neither"
     if not args.fps > 0:
-        print(f"powerbot view: --fps: expected > 0, found {args.fps}", file=sys.stderr)
-        return 2
-    try:
-        state = _state(args)
-    except (MapError, WorldError) as exc:
-        print(f"powerbot view: {exc}", file=sys.stderr)
-        return 2
+        return f"--fps: expected > 0, found {args.fps}"
     for opt, path in (("--truth", args.truth), ("--field", args.field)):
         if args.replay and path is not None and not pathlib.Path(path).is_file():
-            print(f"powerbot view: {opt} {path}: expected a log file, found none",
-                  file=sys.stderr)
-            return 2
+            return f"{opt} {path}: expected a log file, found none"
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    error = _arg_error(args)
+    if error is None:
+        try:
+            state = _state(args)
+        except (MapError, WorldError) as exc:
+            error = str(exc)
+    if error is not None:
+        print(f"powerbot view: {error}", file=sys.stderr)
+        return 2
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -593,10 +604,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot view: {exc}", file=sys.stderr)
         return 2
     stats: dict[str, float] = {"frames": 0, "records": 0, "max_lag_s": 0.0}
-
+    stop: list[int] = []
     def frame() -> bool:
-        """Draw one frame; True when the view should stop (frame limit, window closed)."""
-        if renderer.closed:
+        """Draw one frame; True when the view should stop (frame limit, window closed,
+        Ctrl-C)."""
+        if stop or renderer.closed:
             return True
         renderer.draw(state)
         if out_dir is not None:
@@ -607,11 +619,13 @@ def run(args: argparse.Namespace) -> int:
         return args.max_frames is not None and renderer.frames >= args.max_frames
 
     period = 1.0 / args.fps
+    previous = _stop_on_signals(stop)
     try:
         if args.replay:
             _replay(args, state, frame, period, stats, renderer.wait)
             # a window keeps the last frame until it is closed (or Ctrl-C)
-            while args.max_frames is None and renderer.interactive and not renderer.closed:
+            while (args.max_frames is None and renderer.interactive and not renderer.closed
+                   and not stop):
                 renderer.wait(0.1)
         else:
             _live(args, state, frame, period, stats, renderer.wait)
@@ -619,8 +633,21 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         renderer.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(json.dumps({"event": "view_done", **stats}), flush=True)
     return 0
+
+
+def _stop_on_signals(stop: list[int]) -> dict[int, Any]:
+    """Ctrl-C and SIGTERM append to ``stop`` (the loops end at their next frame) instead of
+    raising KeyboardInterrupt, which a window toolkit's callback would report and swallow.
+    Returns the handlers replaced (none off the main thread, where the defaults stay)."""
+    previous: dict[int, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):
+            previous[sig] = signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    return previous
 
 
 def _load_all(path: str | None) -> list[dict[str, Any]]:

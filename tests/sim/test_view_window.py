@@ -5,7 +5,9 @@ headless (Agg) it opens none either.
 
 The window test needs ``Xvfb``, tkinter and Pillow's X screen grab; it is skipped without
 them. Its X server picks a free display itself (``-displayfd``), so it cannot collide with
-another one started at the same time (``xvfb-run -a`` can)."""
+another one started at the same time (``xvfb-run -a`` can), and runs with ``-noreset``: by
+default an X server resets when its last client leaves, and a connection made meanwhile
+fails (matplotlib's display probe and each screen grab are such clients)."""
 
 from __future__ import annotations
 
@@ -112,19 +114,13 @@ print(json.dumps(out))
 '''
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(180)
-def test_window_follows_a_live_log_and_opens_no_port(tmp_path):
-    why = _have_window_tools()
-    if why:
-        pytest.skip(why)
-    driver = tmp_path / "driver.py"
-    driver.write_text(DRIVER)
-    truth = tmp_path / "live.truth.jsonl"
+def _run_on_xvfb(driver: pathlib.Path, truth: pathlib.Path
+                 ) -> tuple[subprocess.CompletedProcess[str], bool]:
+    """The driver run with DISPLAY on a fresh Xvfb; and whether that server died meanwhile."""
     rfd, wfd = os.pipe()
     xvfb = subprocess.Popen(["Xvfb", "-displayfd", str(wfd), "-screen", "0", "900x900x24",
-                             "-nolisten", "tcp"], pass_fds=(wfd,), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                             "-nolisten", "tcp", "-noreset"], pass_fds=(wfd,),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(wfd)
     try:
         with os.fdopen(rfd) as fh:
@@ -134,10 +130,30 @@ def test_window_follows_a_live_log_and_opens_no_port(tmp_path):
         env.pop("XAUTHORITY", None)
         r = subprocess.run([sys.executable, str(driver), str(truth), str(ROOT), str(MAP),
                             str(pathlib.Path(__file__).parent)], env=env,
-                           capture_output=True, text=True, timeout=170)
+                           capture_output=True, text=True, timeout=80)
+        died = xvfb.poll() is not None
     finally:
         xvfb.terminate()
         xvfb.wait(10)
+    return r, died
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_window_follows_a_live_log_and_opens_no_port(tmp_path):
+    why = _have_window_tools()
+    if why:
+        pytest.skip(why)
+    driver = tmp_path / "driver.py"
+    driver.write_text(DRIVER)
+    truth = tmp_path / "live.truth.jsonl"
+    for _attempt in range(2):
+        truth.unlink(missing_ok=True)
+        r, server_died = _run_on_xvfb(driver, truth)
+        if not server_died:
+            break
+    else:
+        pytest.skip("the virtual X server died under the test twice (killed from outside?)")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["window"], out
