@@ -20,7 +20,13 @@ Time: the field log's ``t``; truth ``t_s`` is moved onto it with the session's `
 until interrupted (or ``--idle-exit S`` without new data); ``--replay`` reads the files whole
 and plays them back at ``--speed`` 1 or 2 x their own time, or 0 = as fast as frames can be
 drawn. ``--out-dir DIR`` writes every frame as ``frame-NNNNN.png`` (no display needed, Agg);
-without it a window opens (any interactive matplotlib backend). No port is opened.
+without it a window opens (any interactive matplotlib backend, ``MPLBACKEND`` chooses; with
+no display that is one error line and exit 2). The window is blitted like the PNG frames:
+shown once, then each frame restores the static background and draws the moving artists
+(no full redraw per frame); a full render the toolkit does itself (resize, expose, toolbar
+zoom) takes the new background. Between frames the window's event loop runs, so it stays
+responsive; closing it ends the view, and a replay keeps its last frame until then. No port
+is opened (a web backend, ``MPLBACKEND=WebAgg``, is held to 127.0.0.1).
 
 Why matplotlib: it is already the ``report`` extra, draws the same figures headless (tests
 and screenshots are PNG) and interactively, and redraws a few hundred artists in tens of
@@ -30,9 +36,11 @@ milliseconds, well inside a 10 Hz log period (``benchmarks/bench_view.py``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import pathlib
+import signal
 import sys
 import time
 from collections import deque
@@ -43,10 +51,11 @@ from typing import IO, Any
 from powerbot.arcos.codec import Decoder
 from powerbot.arcos.packets import SimLaserPacket, Sip, decode_packet
 
+from .errors import SimError
 from .mapfile import MapError, load_map
 from .world import Bumpers, SonarUnit, Wall, WorldError, parse_wall, sonar_layout
 
-__all__ = ["HELP", "Follower", "Renderer", "ViewState", "configure", "run"]
+__all__ = ["HELP", "Follower", "Renderer", "ViewError", "ViewState", "configure", "run"]
 
 HELP = "live view of a run from its truth and/or field log (world, robot, rays, trail)"
 
@@ -54,6 +63,12 @@ HELP = "live view of a run from its truth and/or field log (world, robot, rays, 
 TRAIL = 5000
 #: SIP sonar readings at this range or more are "no echo" and not drawn (m)
 SONAR_MAX_M = 4.99
+#: matplotlib backends that cannot open a window
+_NON_INTERACTIVE = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
+
+
+class ViewError(SimError):
+    """The view cannot run as asked (no window can open, ...)."""
 
 
 class Follower:
@@ -291,13 +306,35 @@ class Renderer:
                  size_in: float = 7.0, dpi: float = 90.0) -> None:
         import matplotlib
 
+        # a web backend (MPLBACKEND=WebAgg) serves the figure: on the loopback only
+        matplotlib.rcParams["webagg.address"] = "127.0.0.1"
         if not interactive:
             matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError as exc:     # MPLBACKEND names a GUI toolkit that cannot load
+            raise ViewError(f"no window can open: {exc}") from None
         from matplotlib.collections import LineCollection
 
         self.plt = plt
-        self.fig, self.ax = plt.subplots(figsize=(size_in, size_in), dpi=dpi)
+        self.interactive = interactive
+        if interactive:
+            backend = str(matplotlib.get_backend()).lower()
+            if backend in _NON_INTERACTIVE:
+                raise ViewError(f"no window can open: matplotlib's backend is {backend!r} "
+                                "(no display?); expected an interactive one (set DISPLAY or "
+                                "MPLBACKEND), or --out-dir DIR for PNG frames")
+        # a known world sets the figure's shape (a wide map, a wide figure: no blank bands)
+        aspect = 1.0
+        if state.walls:
+            xs = [v for w in state.walls for v in (w.x0, w.x1)]
+            ys = [v for w in state.walls for v in (w.y0, w.y1)]
+            aspect = min(1.5, max(0.5, (max(ys) - min(ys) + 1.0) / (max(xs) - min(xs) + 1.0)))
+        try:
+            self.fig, self.ax = plt.subplots(figsize=(size_in, size_in * aspect + 0.8),
+                                             dpi=dpi)
+        except ImportError as exc:     # the backend loads with the first figure
+            raise ViewError(f"no window can open: {exc}") from None
         ax = self.ax
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.25)
@@ -334,8 +371,12 @@ class Renderer:
                         self.point, self.ref, self.clock]
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
         ax.set_title("powerbot view")
+        self.fig.tight_layout()
         self._background: object | None = None
         self.fig.canvas.mpl_connect("resize_event", self._invalidate)
+        # any full render (ours, or the GUI's after a resize, an expose, a toolbar zoom)
+        # takes the new static background and puts the moving artists back on it
+        self.fig.canvas.mpl_connect("draw_event", self._on_draw)
         self._limits: tuple[float, float, float, float] | None = None
         xs = [v for w in state.walls for v in (w.x0, w.x1)]
         ys = [v for w in state.walls for v in (w.y0, w.y1)]
@@ -343,10 +384,23 @@ class Renderer:
         if xs:
             self._set_limits((min(xs) - 0.5, max(xs) + 0.5, min(ys) - 0.5, max(ys) + 0.5))
         self.frames = 0
+        if interactive:
+            manager = self.fig.canvas.manager
+            if manager is not None:
+                manager.set_window_title("powerbot view")
+            plt.show(block=False)
+            self.fig.canvas.flush_events()
 
     def _invalidate(self, _event: object = None) -> None:
         """A resized window: render the static background again on the next frame."""
         self._background = None
+
+    def _on_draw(self, _event: object = None) -> None:
+        canvas = self.fig.canvas
+        # Agg canvases (every backend that blits) have this; FigureCanvasBase doesn't
+        self._background = canvas.copy_from_bbox(self.fig.bbox)  # type: ignore[attr-defined]
+        for a in self.dynamic:
+            self.ax.draw_artist(a)
 
     def _set_limits(self, lim: tuple[float, float, float, float]) -> None:
         if lim != self._limits:
@@ -380,9 +434,8 @@ class Renderer:
             if state.laser_rays else ""))
         canvas = self.fig.canvas
         if self._background is None:
-            canvas.draw()                     # the static part (animated artists skipped)
-            # Agg canvases (every backend that blits) have these; FigureCanvasBase doesn't
-            self._background = canvas.copy_from_bbox(self.fig.bbox)  # type: ignore[attr-defined]
+            canvas.draw()                     # the static part; _on_draw keeps it
+        # Agg canvases (every backend that blits) have this; FigureCanvasBase doesn't
         canvas.restore_region(self._background)  # type: ignore[attr-defined]
         for a in self.dynamic:
             self.ax.draw_artist(a)
@@ -407,17 +460,32 @@ class Renderer:
         self._set_limits((cx - span, cx + span, cy - span, cy + span))
 
     def save(self, path: pathlib.Path) -> None:
-        """The current frame (the blitted canvas buffer) as PNG."""
-        import matplotlib.image
+        """The current frame (the blitted canvas buffer) as an RGB PNG (fast zlib level:
+        the encoding is most of a headless frame's cost)."""
         import numpy as np
+        from PIL import Image
 
         buf = self.fig.canvas.buffer_rgba()  # type: ignore[attr-defined]  # an Agg canvas
-        matplotlib.image.imsave(path, np.asarray(buf),
-                                pil_kwargs={"compress_level": 1})
+        Image.fromarray(np.asarray(buf)[:, :, :3]).save(path, format="PNG", compress_level=1)
 
     def show(self) -> None:
+        """Put the blitted frame on the screen (the window's pending events are handled;
+        no full redraw, which ``plt.pause`` would force every frame)."""
         self.fig.canvas.flush_events()
-        self.plt.pause(0.001)
+
+    @property
+    def closed(self) -> bool:
+        """The window was closed (never, headless)."""
+        return self.interactive and not self.plt.fignum_exists(self.fig.number)
+
+    def wait(self, seconds: float) -> None:
+        """Let ``seconds`` pass: with a window, in its event loop (it stays responsive)."""
+        if seconds <= 0:
+            return
+        if self.interactive and not self.closed:
+            self.fig.canvas.start_event_loop(seconds)
+        else:
+            time.sleep(seconds)
 
     def close(self) -> None:
         self.plt.close(self.fig)
@@ -501,23 +569,28 @@ def _replay_events(truth: list[dict[str, Any]], fieldlog: list[dict[str, Any]],
         yield t, kind, r
 
 
-def run(args: argparse.Namespace) -> int:
+def _arg_error(args: argparse.Namespace) -> str | None:
+    """What is wrong with the options (one line), or None."""
     if args.truth is None and args.field is None:
-        print("powerbot view: expected --truth and/or --field, found neither", file=sys.stderr)
-        return 2
+        return "expected --truth and/or --field, found neither"
     if not args.fps > 0:
-        print(f"powerbot view: --fps: expected > 0, found {args.fps}", file=sys.stderr)
-        return 2
-    try:
-        state = _state(args)
-    except (MapError, WorldError) as exc:
-        print(f"powerbot view: {exc}", file=sys.stderr)
-        return 2
+        return f"--fps: expected > 0, found {args.fps}"
     for opt, path in (("--truth", args.truth), ("--field", args.field)):
         if args.replay and path is not None and not pathlib.Path(path).is_file():
-            print(f"powerbot view: {opt} {path}: expected a log file, found none",
-                  file=sys.stderr)
-            return 2
+            return f"{opt} {path}: expected a log file, found none"
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    error = _arg_error(args)
+    if error is None:
+        try:
+            state = _state(args)
+        except (MapError, WorldError) as exc:
+            error = str(exc)
+    if error is not None:
+        print(f"powerbot view: {error}", file=sys.stderr)
+        return 2
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -527,9 +600,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"powerbot view: matplotlib is needed (pip install 'powerbot[report]'): {exc}",
               file=sys.stderr)
         return 2
+    except ViewError as exc:
+        print(f"powerbot view: {exc}", file=sys.stderr)
+        return 2
     stats: dict[str, float] = {"frames": 0, "records": 0, "max_lag_s": 0.0}
-
+    stop: list[int] = []
     def frame() -> bool:
+        """Draw one frame; True when the view should stop (frame limit, window closed,
+        Ctrl-C)."""
+        if stop or renderer.closed:
+            return True
         renderer.draw(state)
         if out_dir is not None:
             renderer.save(out_dir / f"frame-{renderer.frames:05d}.png")
@@ -539,17 +619,35 @@ def run(args: argparse.Namespace) -> int:
         return args.max_frames is not None and renderer.frames >= args.max_frames
 
     period = 1.0 / args.fps
+    previous = _stop_on_signals(stop)
     try:
         if args.replay:
-            _replay(args, state, frame, period, stats)
+            _replay(args, state, frame, period, stats, renderer.wait)
+            # a window keeps the last frame until it is closed (or Ctrl-C)
+            while (args.max_frames is None and renderer.interactive and not renderer.closed
+                   and not stop):
+                renderer.wait(0.1)
         else:
-            _live(args, state, frame, period, stats)
+            _live(args, state, frame, period, stats, renderer.wait)
     except KeyboardInterrupt:
         pass
     finally:
         renderer.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(json.dumps({"event": "view_done", **stats}), flush=True)
     return 0
+
+
+def _stop_on_signals(stop: list[int]) -> dict[int, Any]:
+    """Ctrl-C and SIGTERM append to ``stop`` (the loops end at their next frame) instead of
+    raising KeyboardInterrupt, which a window toolkit's callback would report and swallow.
+    Returns the handlers replaced (none off the main thread, where the defaults stay)."""
+    previous: dict[int, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):
+            previous[sig] = signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    return previous
 
 
 def _load_all(path: str | None) -> list[dict[str, Any]]:
@@ -563,7 +661,7 @@ def _load_all(path: str | None) -> list[dict[str, Any]]:
 
 
 def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
-            period: float, stats: dict[str, float]) -> None:
+            period: float, stats: dict[str, float], wait: Callable[[float], None]) -> None:
     fieldlog = _load_all(args.field)
     truth = _load_all(args.truth)
     t0 = next((float(r["truth_t0_s"]) for r in fieldlog if r.get("event") == "session"
@@ -586,16 +684,14 @@ def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool
             next_frame = start_t + (math.floor((t - start_t) / period + 1e-9) + 1) * period
             if args.speed > 0:
                 due = wall0 + (t - start_t) / args.speed
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                wait(due - time.monotonic())
         (state.add_field if kind == "field" else state.add_truth)(r)
         stats["records"] += 1
     frame()
 
 
 def _live(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
-          period: float, stats: dict[str, float]) -> None:
+          period: float, stats: dict[str, float], wait: Callable[[float], None]) -> None:
     truth = Follower(args.truth) if args.truth else None
     fieldlog = Follower(args.field) if args.field else None
     last_new = time.monotonic()
@@ -626,9 +722,7 @@ def _live(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool],
                 stats["p95_lag_s"] = round(sorted(lags)[int(0.95 * (len(lags) - 1))], 4)
             if args.idle_exit is not None and time.monotonic() - last_new > args.idle_exit:
                 return
-            rest = period - (time.monotonic() - tick)
-            if rest > 0:
-                time.sleep(rest)
+            wait(period - (time.monotonic() - tick))
     finally:
         for f in (truth, fieldlog):
             if f is not None:
