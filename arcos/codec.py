@@ -28,12 +28,14 @@ from dataclasses import dataclass
 
 from .checksum import checksum
 from .constants import HEADER, MAX_COUNT, MIN_COUNT
+from .frozen import fast_init
 
 __all__ = ["REJECT_REASONS", "Decoder", "Packet", "encode_packet"]
 
 REJECT_REASONS = ("bad_header", "bad_checksum", "bad_length", "truncated")
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Packet:
     """One framed packet: ``type`` (first body byte), ``payload`` (rest of body), ``raw`` (wire)."""

@@ -67,6 +67,7 @@ from . import commands as cmds
 from .codec import Decoder, Packet, encode_packet
 from .constants import HEADER, HOSTBAUD_CODES, SIP_TYPES, Command, PacketType
 from .errors import ArcosError, LinkLost
+from .frozen import fast_init
 from .packets import ConfigPacket, Identity, ServerPacket, Sip, decode_packet
 
 if TYPE_CHECKING:
@@ -172,11 +173,13 @@ _HANDSHAKE = frozenset({S.INIT, S.SYNC, S.SYNC_PAUSE, S.STALE_CLOSE, S.STALE_BRA
 
 
 # --- events -----------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Event:
     """Base of everything a :class:`Connection` emits."""
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Send(Event):
     """I/O request: write ``data`` now. ``what`` names it (e.g. ``"SYNC0"``, ``"PULSE"``)."""
@@ -185,6 +188,7 @@ class Send(Event):
     what: str
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class SetBaud(Event):
     """I/O request: change the line speed to ``baud`` (serial links only)."""
@@ -192,6 +196,7 @@ class SetBaud(Event):
     baud: int
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class PacketReceived(Event):
     """A valid packet arrived at ``t_s`` (every one, for logging hooks); ``decoded`` as by
@@ -202,17 +207,20 @@ class PacketReceived(Event):
     t_s: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class IdentityReceived(Event):
     identity: Identity
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class ConfigReceived(Event):
     config: ConfigPacket
     t_s: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class SipReceived(Event):
     sip: Sip  # raw units
@@ -220,6 +228,7 @@ class SipReceived(Event):
     t_s: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Connected(Event):
     identity: Identity
@@ -228,6 +237,7 @@ class Connected(Event):
     baud: int | None  # line speed in use (None on links without one)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class LinkDown(Event):
     """The link is gone: ``reason`` says why (silence, hangup, reset)."""
@@ -235,6 +245,7 @@ class LinkDown(Event):
     reason: str
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class RobotReset(Event):
     """The controller sent a reset packet (0xFE/0xFF); a :class:`LinkDown` follows."""
@@ -242,6 +253,7 @@ class RobotReset(Event):
     packet_type: int
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class HandshakeFailed(Event):
     """The handshake gave up: ``reason``, what was ``tried`` and what was ``heard``."""
@@ -251,6 +263,7 @@ class HandshakeFailed(Event):
     heard: str
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Closed(Event):
     """The session is over (CLOSE sent, or nothing to close)."""

@@ -25,6 +25,7 @@ from itertools import chain
 from .codec import Packet, encode_packet
 from .constants import PacketType
 from .errors import ProtocolError
+from .frozen import fast_init
 
 __all__ = [
     "CONFIG_LAYOUT",
@@ -118,6 +119,7 @@ def _cstr(value: str, name: str) -> bytes:
 # dataclasses
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class SyncReply:
     """Server echo of SYNC0 or SYNC1 (type 0 or 1, no payload), spec §4.1."""
@@ -125,6 +127,7 @@ class SyncReply:
     n: int
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Identity:
     """SYNC2 reply (type 2): robot name, class and subclass, spec §4.1-4.2."""
@@ -134,6 +137,7 @@ class Identity:
     subclass: str
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Sip:
     """Standard SIP (type 0x32 stopped / 0x33 moving), raw wire units, spec §5.2.
@@ -305,6 +309,7 @@ CONFIG_LAYOUT: tuple[tuple[str, str], ...] = (
 )
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class EncoderPacket:
     """ENCODER packet (type 0x90): left and right encoder counts, i32 LE each (§6.2, §11)."""
@@ -313,6 +318,7 @@ class EncoderPacket:
     right_counts: int
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class SimLaserPacket:
     """Simulated laser readings, type 0x60 (``extended=False``) or 0x61 (extended), §9.5.
@@ -337,6 +343,7 @@ class SimLaserPacket:
     flags: int | None = None
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class RawPacket:
     """Any packet type we do not decode (kept, never an error)."""

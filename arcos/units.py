@@ -24,6 +24,7 @@ from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from .frozen import fast_init
 from .packets import Sip
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+_PI = math.pi
 _DEFAULT_ANGLE_CONV = _TWO_PI / 4096.0
 
 
@@ -176,6 +178,7 @@ class OdometryUnwrapper:
 # --- state --------------------------------------------------------------------------------
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class RobotState:
     """One SIP in SI units. Pose is the axle midpoint in the odometry frame (§5.3).
@@ -251,26 +254,11 @@ def sip_to_state(sip: Sip, params: _Params, unwrapper: OdometryUnwrapper,
     else:
         sonar_m = {n: r * rng_m for n, r in sip.sonar if n in numbers}
     flags = sip.flags & 0xFFFF
+    # positional, in field order (t_s, x_m, y_m, th_rad, v_m_s, w_rad_s, left_m_s, right_m_s,
+    # battery_v, stall_left, stall_right, bumpers_front, bumpers_rear, motors_enabled, estop,
+    # flags, sonar_m, sip, th_unwrapped_rad, sonar_enabled, moving): keywords cost more here
     return RobotState(
-        t_s=t_s,
-        x_m=xc * dist_m,
-        y_m=yc * dist_m,
-        th_rad=normalize_angle(th),
-        v_m_s=(left_mm_s + right_mm_s) / 2000.0,
-        w_rad_s=w,
-        left_m_s=left_mm_s / 1000.0,
-        right_m_s=right_mm_s / 1000.0,
-        battery_v=battery_v,
-        stall_left=bool(low & 1),
-        stall_right=bool(high & 1),
-        bumpers_front=high >> 1,
-        bumpers_rear=low >> 1,
-        motors_enabled=bool(flags & 0x0001),
-        estop=bool(flags & 0x0020),
-        flags=flags,
-        sonar_m=sonar_m,
-        sip=sip,
-        th_unwrapped_rad=th,
-        sonar_enabled=bool(flags & 0x001E),
-        moving=sip.type == 0x33,
-    )
+        t_s, xc * dist_m, yc * dist_m, (th + _PI) % _TWO_PI - _PI,
+        (left_mm_s + right_mm_s) / 2000.0, w, left_mm_s / 1000.0, right_mm_s / 1000.0,
+        battery_v, bool(low & 1), bool(high & 1), high >> 1, low >> 1, bool(flags & 0x0001),
+        bool(flags & 0x0020), flags, sonar_m, sip, th, bool(flags & 0x001E), sip.type == 0x33)

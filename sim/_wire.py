@@ -189,22 +189,22 @@ def sip(cfg: FirmwareConfig, conv: Conversions, *, x: float, y: float, th: float
     typ = 0x33 if (moving and cfg.sip_moving_type) else 0x32
     th_counts = _clip16(wrap_angle(th) / conv.angle_conv_rad)
     rc = conv.range_conv
-    pairs = tuple((n, v if 0 <= v <= 65535 else (0 if v < 0 else 65535))
-                  for n, v in ((n, round(r * 1000.0 / rc)) for n, r in sonar))
+    # clamped to the u16 range; the same expression per reading as ever (bit-identical)
+    pairs = tuple([(n, v if 0 <= (v := round(r * 1000.0 / rc)) <= 65535
+                    else (0 if v < 0 else 65535)) for n, r in sonar])
     stall = (0x0001 if stall_left else 0) | (0x0100 if stall_right else 0) | (bumpers & 0xFEFE)
     batt = max(0.0, battery_v)
-    fields: dict[str, Any] = dict(
-        type=typ, xpos=round(x * 1000.0 / conv.dist_conv_mm) & 0x7FFF,
-        ypos=round(y * 1000.0 / conv.dist_conv_mm) & 0x7FFF, th_counts=th_counts,
-        left_vel=left_raw, right_vel=right_raw, battery_dv=min(255, round(batt * 10)),
-        stall_bumpers=stall, control=th_counts, flags=flags, compass=0, sonar=pairs)
-    if cfg.sip_tail:
-        soc = max(0, min(100, round(100 * (batt / cfg.nominal_battery_v - 0.8) / 0.2)))
-        fields.update(grip_state=0, anport=0, analog=0, digin=digin, digout=digout,
-                      battery_x10=min(65535, round(batt * 10)), charge_state=0,
-                      rotvel_ddeg_s=_clip16(math.degrees(w) * 10), fault_flags=0, latvel=0,
-                      temperature=-127, state_of_charge=soc)
-    return encode_sip(Sip(**fields))
+    dc = conv.dist_conv_mm
+    # positional, in Sip's field order (keywords through a dict cost more per SIP)
+    head = (typ, round(x * 1000.0 / dc) & 0x7FFF, round(y * 1000.0 / dc) & 0x7FFF, th_counts,
+            left_raw, right_raw, min(255, round(batt * 10)), stall, th_counts, flags, 0, pairs)
+    if not cfg.sip_tail:
+        return encode_sip(Sip(*head))
+    soc = max(0, min(100, round(100 * (batt / cfg.nominal_battery_v - 0.8) / 0.2)))
+    # tail: grip_state, anport, analog, digin, digout, battery_x10, charge_state,
+    # rotvel_ddeg_s, fault_flags, latvel, temperature, state_of_charge
+    return encode_sip(Sip(*head, 0, 0, 0, digin, digout, min(65535, round(batt * 10)), 0,
+                          _clip16(math.degrees(w) * 10), 0, 0, -127, soc))
 
 
 IO_PACKET_TYPE = 0xF0

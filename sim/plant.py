@@ -66,6 +66,7 @@ import structlog
 
 from powerbot.arcos.angles import wrap_angle as _wrap
 from powerbot.arcos.datafiles import find_data_file, list_data_files
+from powerbot.arcos.frozen import fast_init
 from powerbot.model.robot import (
     DynamicModel,
     PhysicalParams,
@@ -308,6 +309,7 @@ def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, A
     return SimConfig(physical, plant)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Sensing:
     """What the firmware measures (never truth). Speeds are wheel rim speeds (m/s)."""
@@ -321,6 +323,7 @@ class Sensing:
     stall_right: bool
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Odometry:
     """Axle pose dead-reckoned from the encoders (world frame at start; heading unwrapped)."""
@@ -330,6 +333,7 @@ class Odometry:
     th_rad: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Truth:
     """Ground truth at ``t_s`` (for the truth log and tests)."""

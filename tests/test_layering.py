@@ -41,6 +41,7 @@ ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
     "arcos.clock", "arcos.angles", "arcos.limits", "arcos.datafiles", "arcos.rest",
+    "arcos.frozen",
 }
 #: the one locator of shipped data (robot files, presets, default config)
 DATA_LOCATOR = "arcos.datafiles"
