@@ -144,6 +144,27 @@ class ProfileModel:
         f = x - i
         return q[i] + f * (q[i + 1] - q[i])
 
+    def integrals(self, taus: list[float]) -> list[tuple[float, float]]:
+        """``integral(tau)`` for every ``tau``: the same values, in one pass over lists (the
+        identifier asks for two per delay candidate per SIP; issue 14)."""
+        if self._t0 is None or not self._cv:
+            return [(0.0, 0.0)] * len(taus)
+        t0, h = self._t0, self.step_s
+        cv, cw, v, w = list(self._cv), list(self._cw), self._v, self._w
+        n = len(cv) - 1
+        out = []
+        for tau in taus:
+            x = (tau - t0) / h
+            if x <= 0 or x >= n:
+                # outside the grid: the end speed held (before the first command: at rest)
+                k = 0 if x <= 0 else n
+                out.append((cv[k] + v[k] * (x - k) * h, cw[k] + w[k] * (x - k) * h))
+            else:
+                i = int(x)
+                f = x - i
+                out.append((cv[i] + f * (cv[i + 1] - cv[i]), cw[i] + f * (cw[i + 1] - cw[i])))
+        return out
+
     def velocity(self, tau: float) -> tuple[float, float]:
         return self._at(self._v, tau, False), self._at(self._w, tau, False)
 
@@ -190,12 +211,14 @@ class DelayIdentifier:
         lam = math.exp(-dt / self.memory_s)
         b = self.b
         moved = abs(ds) + b * abs(dth)
-        for j, d in enumerate(self.candidates):
-            sv1, sw1 = model.integral(t_s - d)
-            sv0, sw0 = model.integral(t0 - d)
+        cands = self.candidates
+        err = self._err
+        ends = model.integrals([t_s - d for d in cands])
+        starts = model.integrals([t0 - d for d in cands])
+        for j, ((sv1, sw1), (sv0, sw0)) in enumerate(zip(ends, starts, strict=True)):
             ev = ds - (sv1 - sv0)
             ew = b * (dth - (sw1 - sw0))
-            self._err[j] = lam * self._err[j] + ev * ev + ew * ew
+            err[j] = lam * err[j] + ev * ev + ew * ew
         # excitation: how much the *changes* of speed say about the delay (steady motion
         # fits every candidate alike); measured as the spread of the candidates' errors
         self._excitation = lam * self._excitation + moved
@@ -353,10 +376,13 @@ class LatencyCompensator:
         n = max(1, math.ceil(horizon / h - 1e-9))
         step = horizon / n
         tau = t_meas - d
-        sv0, sw0 = self.model.integral(tau)
+        taus = [tau]
         for _ in range(n):
             tau += step
-            sv1, sw1 = self.model.integral(tau)
+            taus.append(tau)
+        sums = self.model.integrals(taus)
+        sv0, sw0 = sums[0]
+        for sv1, sw1 in sums[1:]:
             ds, dth = sv1 - sv0, sw1 - sw0
             mid = th + 0.5 * dth
             x += ds * math.cos(mid)

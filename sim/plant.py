@@ -902,27 +902,29 @@ class Plant:
             b_emf = self._b_emf
             w_true = (self._state[5], self._state[6])
             self._w_ref_prev = w_refs
+            ref, integ = self._ref, self._integ
+            copysign = math.copysign
             for i in (0, 1):
                 w_ref = w_refs[i]
                 if braking:
-                    self._ref[i] = th_hat[i]
-                    self._integ[i] = 0.0
+                    ref[i] = th_hat[i]
+                    integ[i] = 0.0
                 else:
-                    self._ref[i] += w_ref * dt
-                e = self._ref[i] - th_hat[i]
+                    ref[i] += w_ref * dt
+                e = ref[i] - th_hat[i]
                 # anti-windup: the reference never runs further ahead than the torque limit
                 if kp > 0 and abs(e) * kp > tw_lim:
-                    e = math.copysign(tw_lim / kp, e)
-                    self._ref[i] = th_hat[i] + e
+                    e = copysign(tw_lim / kp, e)
+                    ref[i] = th_hat[i] + e
                 if holding:
                     # holding still: PD on the cell centre, no integrator (no load at rest)
-                    self._integ[i] = 0.0
+                    integ[i] = 0.0
                     demand = self._kp_hold * e - self._kd_hold * w_hat[i]
                 else:
-                    self._integ[i] += e * dt
-                    if ki > 0 and abs(self._integ[i]) * ki > tw_lim:
-                        self._integ[i] = math.copysign(tw_lim / ki, self._integ[i])
-                    demand = kp * e + kd * (w_ref - w_hat[i]) + ki * self._integ[i] + ff[i]
+                    integ[i] += e * dt
+                    if ki > 0 and abs(integ[i]) * ki > tw_lim:
+                        integ[i] = copysign(tw_lim / ki, integ[i])
+                    demand = kp * e + kd * (w_ref - w_hat[i]) + ki * integ[i] + ff[i]
                 # voltage drive: back-EMF about the fed-forward reference speed (see PlantConfig)
                 demand += b_emf * (w_ref - w_true[i])
                 tau_m = demand / kg
@@ -1069,64 +1071,75 @@ class Plant:
         return (x_g, y_g, phi, th_r, th_l, w_r, w_l)
 
     def _sense(self, dt: float) -> None:
+        # hot path (every tick): the lists and constants as locals; each wheel's observer,
+        # measured speed and stall test in one pass (same arithmetic and RNG order as before)
         c = self.config
         s = self._state
         cpr = self._cpr
         dc = self._dc
-        inc = [0, 0]
+        sat, slip, th_prev = self._sat, self._slip, self._th_prev
+        counts, noise_counts = self._counts, self._noise_counts
         slip_ratio = c.saturation_slip_ratio
+        enc_noise = c.encoder_noise_std_counts
+        floor = math.floor
+        inc0 = inc1 = 0
         for i in (0, 1):
             th = s[3 + i]
-            if slip_ratio and self._sat[i]:
+            if slip_ratio and sat[i]:
                 # saturated torque: the tyre slips; driving it spins ahead of the ground,
                 # braking it lags behind (encoder-level slip: the body keeps the no-slip model)
-                d_th = th - self._th_prev[i]
-                self._slip[i] += slip_ratio * abs(d_th) * (
+                d_th = th - th_prev[i]
+                slip[i] += slip_ratio * abs(d_th) * (
                     1.0 if self._tau_w[i] * s[5 + i] > 0 else -1.0)
-            self._th_prev[i] = th
-            raw = math.floor((th + self._slip[i]) * cpr)
-            if c.encoder_noise_std_counts:
-                self._noise_counts[i] += round(self._rng.gauss(0.0, c.encoder_noise_std_counts))
-            new = raw + self._noise_counts[i]
-            inc[i] = new - self._counts[i]
-            self._counts[i] = new
+            th_prev[i] = th
+            raw = floor((th + slip[i]) * cpr)
+            if enc_noise:
+                noise_counts[i] += round(self._rng.gauss(0.0, enc_noise))
+            new = raw + noise_counts[i]
+            if i:
+                inc1 = new - counts[1]
+            else:
+                inc0 = new - counts[0]
+            counts[i] = new
         # odometry of the axle from the increments (midpoint heading)
-        sr, sl = inc[0] * dc, inc[1] * dc
+        odo = self._odo
+        sr, sl = inc0 * dc, inc1 * dc
         ds = 0.5 * (sr + sl)
         dth = (sr - sl) / (2 * self._b_fw)
-        mid = self._odo[2] + 0.5 * dth
-        self._odo[0] += ds * math.cos(mid)
-        self._odo[1] += ds * math.sin(mid)
-        self._odo[2] += dth
-        # observer: predict with the applied torque, correct with the count (cell centre)
+        mid = odo[2] + 0.5 * dth
+        odo[0] += ds * math.cos(mid)
+        odo[1] += ds * math.sin(mid)
+        odo[2] += dth
+        # observer: predict with the applied torque, correct with the count (cell centre);
+        # measured wheel rim speeds: the observer's rate estimate (+ optional seeded noise);
+        # stall: torque saturated while the wheel (nearly) does not turn
         (f01, f02, f12, g0, g1), (l0, l1, l2) = self._obs_f, self._obs_l
-        for i in (0, 1):
-            tq = self._tau_w[i]
-            th = self._th_hat[i] + f01 * self._w_hat[i] + f02 * self._d_hat[i] + g0 * tq
-            w = self._w_hat[i] + f12 * self._d_hat[i] + g1 * tq
-            eps = (self._counts[i] + 0.5) / cpr - th
-            self._th_hat[i] = th + l0 * eps
-            self._w_hat[i] = w + l1 * eps
-            self._d_hat[i] += l2 * eps
-        # measured wheel rim speeds: the observer's rate estimate (+ optional seeded noise)
+        th_hat, w_hat, d_hat = self._th_hat, self._w_hat, self._d_hat
+        tau_w, meas, r_fw = self._tau_w, self._meas, self._r_fw
+        stall_timer, stall = self._stall_timer, self._stall
         noise = c.speed_noise_std_m_s
+        stall_speed, stall_time = c.stall_speed_m_s, c.stall_time_s - 1e-12
         for i in (0, 1):
-            m = self._w_hat[i] * self._r_fw
+            tq = tau_w[i]
+            th = th_hat[i] + f01 * w_hat[i] + f02 * d_hat[i] + g0 * tq
+            w = w_hat[i] + f12 * d_hat[i] + g1 * tq
+            eps = (counts[i] + 0.5) / cpr - th
+            th_hat[i] = th + l0 * eps
+            w_hat[i] = w_i = w + l1 * eps
+            d_hat[i] += l2 * eps
+            m = w_i * r_fw
             if noise:
                 m += self._rng.gauss(0.0, noise)
-            self._meas[i] = m
-        # stall: torque saturated while the wheel (nearly) does not turn
-        for i in (0, 1):
-            if self._sat[i] and abs(self._meas[i]) < c.stall_speed_m_s:
-                self._stall_timer[i] += dt
+            meas[i] = m
+            if sat[i] and abs(m) < stall_speed:
+                stall_timer[i] += dt
             else:
-                self._stall_timer[i] = 0.0
-            stalled = self._stall_timer[i] >= c.stall_time_s - 1e-12
-            if stalled != self._stall[i]:
+                stall_timer[i] = 0.0
+            stalled = stall_timer[i] >= stall_time
+            if stalled != stall[i]:
                 log.info("wheel_stall", side=_SIDES[i], stalled=stalled,
                          t_s=round(self.time_s, 4))
-            self._stall[i] = stalled
-
+                stall[i] = stalled
 
 def _observer_gains(j: float, dt: float, pole_rad_s: float
                     ) -> tuple[tuple[float, float, float, float, float],
