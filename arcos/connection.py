@@ -410,7 +410,10 @@ class Connection:
         for pkt in self.decoder.feed(data, now):
             self.stats.rx_packets += 1
             self._on_packet(out, pkt, now)
-        self._on_time(out, now)
+        if self.state is State.CONNECTED:  # what _on_time does first in this state
+            self._connected_time(out, now)
+        else:
+            self._on_time(out, now)
         return out
 
     def tick(self, now: float) -> list[Event]:

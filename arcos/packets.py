@@ -369,6 +369,8 @@ def decode_packet(pkt: Packet) -> ServerPacket:
     """
     t = pkt.type
     payload = bytes(pkt.payload)
+    if t in _SIP_TYPE_BYTES:  # the steady stream first
+        return decode_sip(t, payload)
     if t in {0, 1}:
         return SyncReply(t)
     if t == 2:
