@@ -59,8 +59,9 @@ def truth_snapshot(firmware: Firmware) -> dict[str, object]:
     truth = getattr(plant, "truth", None)
     if callable(truth):
         t = truth()
-        if dataclasses.is_dataclass(t) and not isinstance(t, type):
-            names, get = _getter(type(t))
+        g = _GETTERS.get(type(t))   # a dataclass type seen before: skip the checks
+        if g is not None or (dataclasses.is_dataclass(t) and not isinstance(t, type)):
+            names, get = g or _getter(type(t))
             values = get(t)
             try:  # the usual case: every value a finite float or a bool, taken as it is
                 plain = all(map(_isfinite, values))
