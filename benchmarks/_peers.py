@@ -12,6 +12,7 @@ every process of one run is measured over the same window.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
@@ -97,8 +98,25 @@ def start_sim(*args: str) -> tuple[subprocess.Popen[str], dict[str, object]]:
     return proc, json.loads(proc.stdout.readline())
 
 
+def session_members(sid: int) -> list[int]:
+    """Every live process of session ``sid`` (zombies excluded)."""
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":
+            out.append(int(d.name))
+    return out
+
+
 def stop(proc: subprocess.Popen[str], *, group: bool = False) -> None:
-    """SIGTERM, then SIGKILL after 10 s (the whole session for ``group``)."""
+    """SIGTERM, then SIGKILL after 10 s (the whole session for ``group``: AMRISim under
+    ``xvfb-run`` ignores SIGTERM and outlives xvfb-run, so what is left of the session once
+    the leader is gone gets SIGKILL after 3 s)."""
     try:
         if group:
             os.killpg(proc.pid, signal.SIGTERM)
@@ -113,6 +131,13 @@ def stop(proc: subprocess.Popen[str], *, group: bool = False) -> None:
         proc.wait(10)
     except ProcessLookupError:
         pass
+    if group:
+        deadline = time.monotonic() + 3.0
+        while session_members(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        for pid in session_members(proc.pid):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 def start_amrisim(path: pathlib.Path, port: int, log: pathlib.Path) -> subprocess.Popen[str]:
