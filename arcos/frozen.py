@@ -50,7 +50,7 @@ def fast_init(cls: type[T]) -> type[T]:
         raise TypeError(f"fast_init: expected a frozen, slotted dataclass, found {cls!r}")
     if hasattr(cls, "__post_init__"):
         raise TypeError(f"fast_init: {cls.__name__} has a __post_init__")
-    fields = dataclasses.fields(cls)
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]  # checked just above
     names: dict[str, Any] = {"_FACTORY": _FACTORY}
     sig: list[str] = []
     body: list[str] = []
@@ -72,10 +72,10 @@ def fast_init(cls: type[T]) -> type[T]:
             sig.append(f.name)
         body.append(f"    _set{i}(self, {f.name})")
     src = f"def __init__(self, {', '.join(sig)}):\n" + ("\n".join(body) or "    pass") + "\n"
-    exec(src, names)  # noqa: S102 - code generated from the class's own field names
+    exec(src, names)  # code generated from the class's own field names
     init = names["__init__"]
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__module__ = cls.__module__
     init.__doc__ = cls.__init__.__doc__
-    cls.__init__ = init  # type: ignore[misc]  # the dataclass's own __init__, replaced
+    cls.__init__ = init  # type: ignore[method-assign]  # the dataclass's own, replaced
     return cls
