@@ -35,13 +35,10 @@ Imports: ``control.safety`` (``Limits``), ``control.velocity`` (``SipTimestamps`
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
-
-import numpy as np
 
 from powerbot.arcos.angles import wrap_angle
 from powerbot.control.errors import ControlError
@@ -168,30 +165,6 @@ class ProfileModel:
                 out.append((cv[i] + f * (cv[i + 1] - cv[i]), cw[i] + f * (cw[i + 1] - cw[i])))
         return out
 
-    def integrals_array(self, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``integral(tau)`` for an array of ``tau`` as two arrays (v and w integrals): the
-        same IEEE operations as :meth:`integral`, element-wise, over the grid window the
-        ``taus`` need (the identifier's 2 x 51 per SIP; issue 14)."""
-        if self._t0 is None or not self._cv:
-            return np.zeros(len(taus)), np.zeros(len(taus))
-        h = self.step_s
-        x = (taus - self._t0) / h
-        n = len(self._cv) - 1
-        lo = max(0, min(n, int(x.min())))
-        hi = max(lo, min(n, int(x.max()) + 1))
-        win = slice(lo, hi + 1)
-        cv, cw, v, w = (np.fromiter(itertools.islice(q, win.start, win.stop), float)
-                        for q in (self._cv, self._cw, self._v, self._w))
-        inside = (x > 0) & (x < n)
-        k = np.where(inside, x.astype(np.int64), np.where(x <= 0, 0, n))   # int(x) for x > 0
-        j = k - lo
-        j1 = np.minimum(j + 1, hi - lo)
-        f = x - k
-        # inside: q[i] + f (q[i+1] - q[i]); outside: q[k] + rate[k] (x - k) h
-        a_v = np.where(inside, cv[j] + f * (cv[j1] - cv[j]), cv[j] + v[j] * f * h)
-        a_w = np.where(inside, cw[j] + f * (cw[j1] - cw[j]), cw[j] + w[j] * f * h)
-        return a_v, a_w
-
     def velocity(self, tau: float) -> tuple[float, float]:
         return self._at(self._v, tau, False), self._at(self._w, tau, False)
 
@@ -209,7 +182,6 @@ class DelayIdentifier:
             raise LatencyError(f"DelayIdentifier: expected 0 < step_s <= max_delay_s <= 2 s, "
                                f"found step_s={step_s!r}, max_delay_s={max_delay_s!r}")
         self.candidates = [i * step_s for i in range(round(max_delay_s / step_s) + 1)]
-        self._cand_array = np.array(self.candidates)
         self.step_s = float(step_s)
         self.prior_s = float(prior_s)
         self.memory_s = float(memory_s)
@@ -239,12 +211,14 @@ class DelayIdentifier:
         lam = math.exp(-dt / self.memory_s)
         b = self.b
         moved = abs(ds) + b * abs(dth)
-        cands = self._cand_array
-        sv1, sw1 = model.integrals_array(t_s - cands)
-        sv0, sw0 = model.integrals_array(t0 - cands)
-        ev = ds - (sv1 - sv0)
-        ew = b * (dth - (sw1 - sw0))
-        self._err = (lam * np.array(self._err) + ev * ev + ew * ew).tolist()
+        cands = self.candidates
+        err = self._err
+        ends = model.integrals([t_s - d for d in cands])
+        starts = model.integrals([t0 - d for d in cands])
+        for j, ((sv1, sw1), (sv0, sw0)) in enumerate(zip(ends, starts, strict=True)):
+            ev = ds - (sv1 - sv0)
+            ew = b * (dth - (sw1 - sw0))
+            err[j] = lam * err[j] + ev * ev + ew * ew
         # excitation: how much the *changes* of speed say about the delay (steady motion
         # fits every candidate alike); measured as the spread of the candidates' errors
         self._excitation = lam * self._excitation + moved
