@@ -79,7 +79,8 @@ def truth_snapshot(firmware: Firmware) -> dict[str, object]:
     return snap
 
 
-_ENCODE = json.JSONEncoder(separators=(",", ":")).encode
+# no circular-reference check: a snapshot is a flat dict of numbers built here (issue 14)
+_ENCODE = json.JSONEncoder(separators=(",", ":"), check_circular=False).encode
 
 
 class TruthLog:
