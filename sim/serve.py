@@ -561,8 +561,8 @@ class Server:
             r = [fd for fd in r if fd != self._wake_r]
         if isinstance(ep, TcpEndpoint) and not listen_tcp and ep.listener.fileno() in r:
             ep.refuse_pending()
-        if isinstance(ep, PtyEndpoint):
-            ep.clients_changed()
+        if isinstance(ep, PtyEndpoint) and ep.openers.fd >= 0 and ep.openers.fd in r:
+            ep.clients_changed()   # only when inotify has events (a failed read costs more)
         if ep.fileno() in r:
             if listen_tcp:
                 assert isinstance(ep, TcpEndpoint)
