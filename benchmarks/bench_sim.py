@@ -8,6 +8,9 @@ All processes start together and their CPU is read from ``/proc`` over one windo
   ``ArcosClient`` driving VEL/RVEL every 100 ms): the simulator's CPU per 100 ms cycle.
 - ``sim_cpu_per_cycle_idle``: a second ``powerbot sim`` nobody has opened; also its wake-ups
   per second (voluntary context switches).
+- ``sim_wakeups_per_s_after_client``: a ``powerbot sim`` whose one client came, drove and
+  closed: its wake-ups per second over 5 s with nobody (0 when it sleeps until input; a
+  polling loop shows as tens per second).
 - With ``POWERBOT_AMRISIM``: the same two figures for AMRISim (headless, TCP) in the same
   window, the same client driving it, and the ratios ours / AMRISim's. Without it: our
   figures only, and a line saying that no ratio was possible.
@@ -93,7 +96,38 @@ def _one_run(tmp: pathlib.Path, aria: pathlib.Path | None,
             _peers.stop(p, group=group)
 
 
+def idle_after_client(window_s: float = 5.0) -> tuple[float, float]:
+    """Wake-ups per second and CPU ms per cycle of a ``powerbot sim`` whose one client has
+    come, driven and closed (the pty slave closed again): the idle case after a session."""
+    from powerbot.arcos.client import ArcosClient
+
+    with tempfile.TemporaryDirectory() as d:
+        link = str(pathlib.Path(d) / "robot")
+        sim, _ = _peers.start_sim("--link", link)
+        try:
+            with ArcosClient.open(link) as c:
+                c.enable_motors(True)
+                c.set_velocity(0.2, 0.0)
+                c.poll(1.0)
+            time.sleep(3.0)                  # braked to rest and the session over
+            w0, c0, t0 = _peers.wakeups(sim.pid), _peers.cpu_s(sim.pid), time.monotonic()
+            time.sleep(window_s)
+            dt = time.monotonic() - t0
+            return ((_peers.wakeups(sim.pid) - w0) / dt,
+                    1e3 * (_peers.cpu_s(sim.pid) - c0) / (dt / CYCLE_S))
+        finally:
+            _peers.stop(sim)
+
+
 def main() -> None:
+    import logging
+
+    import structlog
+
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
+    wk_after, cpu_after = idle_after_client()
+    print(f"sim_wakeups_per_s_after_client: {wk_after:.1f} /s (a client came, drove 1 s and "
+          f"closed; then 5 s with nobody; {cpu_after:.3f} ms CPU per 100 ms cycle)")
     aria, amrisim = _peers.find_aria(), _peers.find_amrisim()
     client = "ARIA simpleMotionCommands" if aria else "this project's ArcosClient"
     runs = []
