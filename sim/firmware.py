@@ -859,11 +859,16 @@ class Firmware:
         sonar: list[tuple[int, float]] = []
         if s.sonar_arrays and self.config.sonar_per_sip:
             tx, ty, tth = self.plant.true_pose()
+            arrays, bank = s.sonar_arrays, _SONAR_BANK
             readings = [r for r in self.world.ranges_m(tx, ty, tth)
-                        if s.sonar_arrays >> min(3, r[0] // 8) & 1]
-            k = min(self.config.sonar_per_sip, len(readings))
-            start = self._sonar_cursor % max(1, len(readings))
-            sonar = [readings[(start + i) % len(readings)] for i in range(k)]
+                        if arrays >> (bank[r[0]] if 0 <= r[0] < 256 else min(3, r[0] // 8))
+                        & 1]
+            n = len(readings)
+            k = min(self.config.sonar_per_sip, n)
+            start = self._sonar_cursor % max(1, n)
+            # readings[(start + i) % n] for i < k, as slices (k <= n)
+            sonar = (readings[start:start + k] if start + k <= n
+                     else readings[start:] + readings[:start + k - n])
             self._sonar_cursor = start + k
         flags = 0
         if self.motors_enabled:
@@ -892,6 +897,10 @@ class Firmware:
         if self.laser is not None and self.laser.active:
             self._out += self.laser.packets(self.world, self.plant.true_pose(), (x, y, th),
                                             self._t)
+
+
+#: sonar number -> its bank (n // 8, capped at 3) for the SONAR enable bits
+_SONAR_BANK = tuple(min(3, n // 8) for n in range(256))
 
 
 class _LenientDecoder:
