@@ -139,7 +139,11 @@ class PlantConfig:
     torque saturates slip by that fraction of its rotation as seen by its encoder (driving:
     ahead of the ground; braking: behind), so odometry drifts under hard acceleration or an
     e-stop; the body's motion keeps the no-slip model. Disabled motors give no drive torque,
-    only a light dynamic brake ``disabled_damping_nm_s`` per wheel.
+    only a light dynamic brake ``disabled_damping_nm_s`` per wheel and the wheel's rolling
+    resistance ``disabled_rolling_nm`` (Coulomb friction, wheel side, linear below
+    ``_ROLL_EPS_RAD_S`` so the integrator stays smooth): a coasting robot comes to a stop in
+    finite time instead of creeping on for seconds at a few mm/s, as the viscous brake alone
+    made it do. While the motors are on the wheel PID masters the friction.
 
     Robot variants (``sim.variants``, docs/sim.md "Robot variants"):
     ``command_delay_s`` holds every motion command (VEL/RVEL/VEL2/STOP/HEAD/MOVE setpoints)
@@ -179,6 +183,7 @@ class PlantConfig:
     stall_time_s: float = 0.1
     stall_speed_m_s: float = 0.01
     disabled_damping_nm_s: float = 0.5
+    disabled_rolling_nm: float = 0.5
     heading_gain_s: float = 2.0
     move_gain_s: float = 2.0
     heading_tolerance_rad: float = math.radians(0.5)
@@ -199,7 +204,7 @@ class PlantConfig:
                 raise PlantError("PlantConfig", name, "a finite number > 0", v)
         for name in ("speed_noise_std_m_s", "command_delay_s",
                      "encoder_noise_std_counts", "saturation_slip_ratio", "stall_speed_m_s",
-                     "disabled_damping_nm_s",
+                     "disabled_damping_nm_s", "disabled_rolling_nm",
                      "heading_tolerance_rad", "move_tolerance_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
@@ -388,6 +393,7 @@ _SIDES = ("right", "left")
 # within this many counts of their reference; until then the full PID brings them back
 _SETTLE_W_RAD_S = 0.02
 _SETTLE_COUNTS = 1.0
+_ROLL_EPS_RAD_S = 0.02     # rolling resistance is linear below this wheel rate (smooth at rest)
 
 
 class Plant:
@@ -873,8 +879,10 @@ class Plant:
             tau = [_clamp(tr, plim), _clamp(tl, plim)]
             sat = [abs(tr) > plim, abs(tl) > plim]
         elif not self._enabled:
-            damp = c.disabled_damping_nm_s
-            tau = [-damp * self._state[5], -damp * self._state[6]]
+            damp, roll = c.disabled_damping_nm_s, c.disabled_rolling_nm
+            w_r, w_l = self._state[5], self._state[6]
+            tau = [-damp * w_r - roll * max(-1.0, min(1.0, w_r / _ROLL_EPS_RAD_S)),
+                   -damp * w_l - roll * max(-1.0, min(1.0, w_l / _ROLL_EPS_RAD_S))]
         else:
             refs = self._targets(dt)
             tau = [0.0, 0.0]

@@ -152,8 +152,8 @@ def test_the_robots_estop_stops_the_run_and_nothing_re_enables(tmp_path):
     f = next(r for r in c.of("fault") if r["kind"] == "estop")
     assert f["estop"] is True
     # the simulated e-stop brakes at the torque limit, then cuts motor power below the
-    # plant's at-rest speed, and the robot creeps on at < 15 mm/s (sim.firmware, not the daemon)
-    assert_stopped(c, snaps, robot, "estop", rest_v=0.015)
+    # plant's at-rest speed, and the wheels' rolling resistance stops the coasting robot
+    assert_stopped(c, snaps, robot, "estop")
     enable1 = [r for r in c.of("tx") if r["hex"] == "fafb06043b0100053b"]
     assert len(enable1) == 1 and enable1[0]["t"] < 5.0   # only the start's ENABLE 1
 

@@ -213,12 +213,14 @@ def test_motors_disabled_no_drive_torque_and_coast_to_rest():
     _run(p, 5.0)
     p.set_motors_enabled(False)
     log = _run(p, 1.0)
-    # only the light dynamic brake (0.5 N m s/rad per wheel: time constant ≈ 2.6 s), nowhere
-    # near the profile decel
-    assert 0.6 < log[-1].v_m_s < 0.75
-    assert log[0].tau_r_nm == pytest.approx(-0.5 * log[0].w_r_rad_s, rel=1e-2)
-    _run(p, 15.0)
-    assert abs(p.truth().v_m_s) < 0.01
+    # only the light dynamic brake (0.5 N m s/rad per wheel: time constant ≈ 2.6 s) and the
+    # rolling resistance (0.5 N m per wheel), nowhere near the profile decel
+    assert 0.6 < log[-1].v_m_s < 0.72
+    assert log[0].tau_r_nm == pytest.approx(-0.5 * log[0].w_r_rad_s - 0.5, rel=1e-2)
+    _run(p, 6.0)
+    # the rolling resistance stops it: no creep at a few mm/s (the viscous brake alone left
+    # the robot at 3 mm/s seconds after an e-stop or a stall stop)
+    assert abs(p.truth().v_m_s) < 1e-6 and abs(p.truth().w_rad_s) < 1e-6
     p.set_velocity(0.5, 0.0)           # commands while disabled are not acted upon ...
     _run(p, 1.0)
     assert abs(p.truth().v_m_s) < 0.01
