@@ -260,7 +260,7 @@ class FieldLog:
     def tick(self, record: Mapping[str, object]) -> None:
         """One ``tick`` record; give it JSON-ready values (``TickRecord.json_fields``: no NaN)
         and it is encoded once."""
-        if not self.closed:
+        if not self.closed and self.error is None:
             self._record("tick", record)
 
     def warning(self, kind: str, message: str, t: float | None = None, **fields: object

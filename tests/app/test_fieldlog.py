@@ -227,3 +227,24 @@ def test_track_stats_window():
     assert s.max_track == pytest.approx(0.4)
     assert s.rmse_track == pytest.approx(((0.09 + 0.16) / 2) ** 0.5)
     assert TrackStats(5.0).rmse_track is None
+
+
+def test_after_a_write_error_a_tick_writes_nothing_and_the_fault_is_said_once(tmp_path, capfd):
+    """ENOSPC on a packet line, then a tick: the log is dead after the first error, so the
+    tick neither tries the disk again nor says the fault a second time (it did when the disk
+    happened to fill on a packet line rather than a tick line)."""
+    log = FieldLog(tmp_path / "r.jsonl")
+    tries = []
+
+    def full(line):
+        tries.append(line)
+        raise OSError(28, "No space left on device")
+
+    log._sink.msg = full
+    log.rx(0.05, b"\xfa\xfb\x03\x00\x00\x00", "SYNC0")
+    log.tick(TICK)
+    log.write("fault", kind="x", message="y")
+    log.close()
+    assert len(tries) == 1 and '"rx"' in tries[0]
+    assert isinstance(log.error, OSError)
+    assert capfd.readouterr().err.count("powerbot: fault: field log") == 1
