@@ -23,8 +23,12 @@ lint: venv
 	$(BIN)/ruff check --no-fix .
 	tools/typecheck
 
+# the suite in parallel (pytest-xdist): one worker per core (nproc, at most 8; JOBS=0 runs
+# it in this process); --dist loadgroup keeps an xdist_group on one worker (tests sharing a
+# module fixture: the wheel's venv, ...), and tests/conftest.py hands out the long tests first
+JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); [ $$n -gt 8 ] && n=8; echo $$n)
 test: lint
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(JOBS) --dist loadgroup --no-loadscope-reorder
 
 # the fast subset: no real-time, subprocess or peer tests (README, Tests)
 test-fast: venv

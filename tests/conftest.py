@@ -69,3 +69,47 @@ def _isolate_data_dirs(tmp_path_factory, monkeypatch):
     every test sees an empty user directory and the shipped data (children inherit this)."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
     monkeypatch.delenv("POWERBOT_ETC", raising=False)
+
+
+
+def _module_fixture_group(item):
+    """The module's name if ``item`` uses a module-scoped (or wider) fixture defined in its
+    own test module (an expensive set-up such as a rendered figure set or a recorded run),
+    else None."""
+    info = getattr(item, "_fixtureinfo", None)
+    module = getattr(item, "module", None)
+    if info is None or module is None:
+        return None
+    for name in item.fixturenames:
+        for fixturedef in info.name2fixturedefs.get(name, ()):
+            if (fixturedef.scope in ("module", "package", "session")
+                    and getattr(fixturedef.func, "__module__", None) == module.__name__):
+                return module.__name__
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under xdist (``make test`` runs ``-n ... --dist loadgroup``):
+
+    * the tests of a module that share a module-scoped fixture of that module (the wheel's
+      venv, the rendered paper figures, the recorded replay log) are one ``xdist_group``, so
+      the fixture is set up once, on one worker, not once per worker;
+    * the long tests are handed out first (``--no-loadscope-reorder`` keeps this order): the
+      groups test files declare (the wheel's, the longest), the module-fixture groups, then
+      ``slow`` tests, with the many short tests last to fill in behind them; otherwise a
+      long test collected late would run alone on one worker at the end while the others
+      sit idle. A stable sort: within each rank the collection order stays.
+
+    Serial runs keep the plain collection order."""
+    if not getattr(config.option, "numprocesses", None):
+        return
+    ranks = {}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            ranks[item.nodeid] = 0             # a group its test file declares (the wheel's)
+        elif (group := _module_fixture_group(item)) is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+            ranks[item.nodeid] = 1
+        else:
+            ranks[item.nodeid] = 2 if item.get_closest_marker("slow") is not None else 3
+    items.sort(key=lambda item: ranks[item.nodeid])

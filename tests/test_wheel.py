@@ -5,7 +5,9 @@ on PyPI) installs beside it and both import and work.
 
 The slow tests need the package registry (pip; set ``POWERBOT_NO_REGISTRY=1`` to skip them
 where there is none); they are the slowest of the suite and are marked ``slow``.
-``test_package_data_covers_etc`` is fast and checks pyproject's globs.
+``test_package_data_covers_etc`` is fast and checks pyproject's globs. Under xdist the slow
+ones are one ``xdist_group`` (``--dist loadgroup``): one worker builds and installs the wheel once
+for the three of them.
 """
 
 from __future__ import annotations
@@ -83,6 +85,7 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> Venv:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")
 def test_wheel_installs_only_powerbot_with_its_data(venv: Venv) -> None:
     with zipfile.ZipFile(venv.wheel) as z:
         names = z.namelist()
@@ -96,6 +99,7 @@ def test_wheel_installs_only_powerbot_with_its_data(venv: Venv) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")
 def test_installed_commands_work_outside_the_checkout(venv: Venv) -> None:
     out = venv.powerbot("--version")
     assert out.stdout.strip() == "powerbot 0.1.0"
@@ -129,6 +133,7 @@ def test_installed_commands_work_outside_the_checkout(venv: Venv) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")
 def test_python_control_installs_beside_powerbot(venv: Venv) -> None:
     venv.python("-m", "pip", "install", "-q", "control", timeout=PIP_TIMEOUT_S)
     code = (
