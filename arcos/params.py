@@ -273,7 +273,7 @@ def load_params_file(path: str | os.PathLike[str]) -> RobotParams:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
+        mark = e.problem_mark if isinstance(e, yaml.MarkedYAMLError) else None
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ParamsError(p, "<yaml>", "valid YAML", f"syntax error{where}") from e
     if not isinstance(data, dict):

@@ -17,11 +17,15 @@ import dataclasses
 import json
 import math
 import sys
-from typing import Any, TextIO
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, TextIO
 
 from .client import ArcosClient
 from .errors import ArcosError, ConnectError, LinkLost, TransportError
 from .transport import validate_url
+
+if TYPE_CHECKING:
+    from .units import RobotState
 
 HELP = "connect to a robot, print its identity, CONFIG and decoded SIPs, disconnect"
 
@@ -87,8 +91,8 @@ def _emit_header(client: ArcosClient, as_json: bool, out: TextIO) -> None:
     ident = _plain(client.identity)
     params = client.params
     cfg = _plain(client.config)
-    pinfo = {"subclass": getattr(params, "subclass", None),
-             "source": str(getattr(params, "source", "") or "")}
+    pinfo = {"subclass": params.subclass if params is not None else None,
+             "source": str(params.source or "") if params is not None else ""}
     if as_json:
         _jl(out, {"type": "identity", "url": client.url, "baud": client.baud, **(ident or {})})
         _jl(out, {"type": "params", **pinfo})
@@ -137,44 +141,44 @@ def _stream(client: ArcosClient, seconds: float, as_json: bool, out: TextIO,
     return EXIT_OK
 
 
-def _state_dict(st: Any) -> dict[str, Any]:
-    d: dict[str, Any] = {}
+def _state_dict(st: RobotState) -> dict[str, object]:
+    d: dict[str, object] = {}
     for f in dataclasses.fields(st):
         if f.name == "sip":
             continue
-        v = getattr(st, f.name)
+        v = getattr(st, f.name)   # every field of the dataclass, by name
         if isinstance(v, dict):
             v = {str(k): _num(x) for k, x in sorted(v.items())}
         d[f.name] = _num(v)
-    sip = getattr(st, "sip", None)
-    if sip is not None:
-        d["sip_type"] = getattr(sip, "type", None)
+    if st.sip is not None:
+        d["sip_type"] = st.sip.type
     return d
 
 
-def _state_line(st: Any, rel: float) -> str:
-    def f(name: str, fmt: str) -> str:
-        v = getattr(st, name, None)
+def _state_line(st: RobotState, rel: float) -> str:
+    def f(v: float | None, fmt: str) -> str:
         return "?" if v is None else format(v, fmt)
 
     stall = ("L" if st.stall_left else "-") + ("R" if st.stall_right else "-")
-    return (f"sip +{rel:7.3f}s  x={f('x_m', '.3f')} m  y={f('y_m', '.3f')} m  "
-            f"th={math.degrees(st.th_rad):7.2f} deg  v={f('v_m_s', '.3f')} m/s  "
-            f"w={f('w_rad_s', '.3f')} rad/s  L={f('left_m_s', '.3f')} R={f('right_m_s', '.3f')} "
-            f"m/s  batt={f('battery_v', '.1f')} V  motors={'on' if st.motors_enabled else 'off'}"
+    return (f"sip +{rel:7.3f}s  x={f(st.x_m, '.3f')} m  y={f(st.y_m, '.3f')} m  "
+            f"th={math.degrees(st.th_rad):7.2f} deg  v={f(st.v_m_s, '.3f')} m/s  "
+            f"w={f(st.w_rad_s, '.3f')} rad/s  L={f(st.left_m_s, '.3f')} "
+            f"R={f(st.right_m_s, '.3f')} "
+            f"m/s  batt={f(st.battery_v, '.1f')} V  motors={'on' if st.motors_enabled else 'off'}"
             f"  estop={'YES' if st.estop else 'no'}  stall={stall}  "
             f"bump={st.bumpers_front}/{st.bumpers_rear}  sonar={len(st.sonar_m)}")
 
 
-def _plain(obj: Any) -> dict[str, Any] | None:
+def _plain(obj: object) -> dict[str, object] | None:
     if obj is None:
         return None
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _num(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: _num(getattr(obj, f.name))   # the dataclass's fields, by name
+                for f in dataclasses.fields(obj)}
     return {"value": repr(obj)}
 
 
-def _num(v: Any) -> Any:
+def _num(v: object) -> object:
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, (bytes, bytearray)):
@@ -184,5 +188,5 @@ def _num(v: Any) -> Any:
     return v
 
 
-def _jl(out: TextIO, obj: dict[str, Any]) -> None:
+def _jl(out: TextIO, obj: Mapping[str, object]) -> None:
     out.write(json.dumps(obj, separators=(",", ":")) + "\n")

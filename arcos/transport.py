@@ -292,11 +292,11 @@ def _open_device(path: str, baud: int) -> SerialTransport:
 
 def _reason(exc: BaseException) -> str:
     """The useful part of a pyserial/OS error, e.g. 'connection refused'."""
-    err = getattr(exc, "errno", None)
+    err = exc.errno if isinstance(exc, OSError) else None   # SerialException is an OSError
     if err is None and exc.args and isinstance(exc.args[0], int):
         err = exc.args[0]
     for cause in (exc, exc.__cause__, exc.__context__):
-        code = getattr(cause, "errno", None)
+        code = cause.errno if isinstance(cause, OSError) else None
         if code is not None:
             err = code
             break

@@ -59,6 +59,10 @@ class _Params(Protocol):  # the attributes of arcos.params.RobotParams used here
     def range_conv(self) -> float: ...
     @property
     def diff_conv(self) -> float: ...
+    @property
+    def sonar_numbers(self) -> Collection[int] | None:
+        """The sonar numbers the robot has (the others are dropped), None: keep all."""
+        ...
 
 
 #: bits on the line per byte of an 8N1 serial frame (start bit, 8 data bits, stop bit)
@@ -222,7 +226,7 @@ class _NumbersCache:
 
     def of(self, params: _Params) -> Collection[int] | None:
         if self.params is not params:
-            self.numbers = getattr(params, "sonar_numbers", None)
+            self.numbers = params.sonar_numbers
             self.params = params
         return self.numbers
 
