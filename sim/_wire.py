@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from powerbot.arcos.angles import wrap_angle
 from powerbot.arcos.codec import encode_packet
@@ -25,6 +25,9 @@ from powerbot.arcos.packets import (
     encode_identity,
     encode_sip,
 )
+
+if TYPE_CHECKING:
+    from powerbot.arcos.params import RobotParams
 
 
 class FirmwareConfig(Protocol):
@@ -79,7 +82,8 @@ class _Session(Protocol):
     rot_decel: float
 
 __all__ = [
-    "Conversions", "PlantPort", "Reading", "Sensed", "config_packet", "encoder", "identity", "sip",
+    "Conversions", "Overlaps", "PlantLike", "PlantPort", "PushOut", "Reading", "Sensed",
+    "config_packet", "encoder", "identity", "sip",
 ]
 
 
@@ -94,18 +98,14 @@ class Conversions:
     vel2_divisor: float = 20.0         # mm/s per VEL2 byte unit
 
     @classmethod
-    def from_params(cls, params: Any) -> Conversions:
+    def from_params(cls, params: RobotParams | None) -> Conversions:
         d = cls()
         if params is None:
             return d
-
-        def get(name: str, default: float) -> float:
-            v = getattr(params, name, None)
-            return float(v) if v else default
-
-        return cls(get("dist_conv_mm", d.dist_conv_mm), get("angle_conv_rad", d.angle_conv_rad),
-                   get("vel_conv", d.vel_conv), get("range_conv", d.range_conv),
-                   get("vel2_divisor", d.vel2_divisor))
+        p = params   # a zero factor (never in a loaded file: they are checked positive) keeps d's
+        return cls(float(p.dist_conv_mm or d.dist_conv_mm),
+                   float(p.angle_conv_rad or d.angle_conv_rad), float(p.vel_conv or d.vel_conv),
+                   float(p.range_conv or d.range_conv), float(p.vel2_divisor or d.vel2_divisor))
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,30 +228,51 @@ def encoder(left: int, right: int) -> bytes:
     return encode_encoder(EncoderPacket(max(-lim, min(lim, left)), max(-lim, min(lim, right))))
 
 
+#: ``overlaps(x, y, th)``: the body at that pose meets a solid wall
+Overlaps = Callable[[float, float, float], bool]
+#: ``push_out(x, y, th)``: the position that takes the body out of a wall, or None
+PushOut = Callable[[float, float, float], "tuple[float, float] | None"]
+
+
+class PlantLike(Protocol):
+    """Everything the firmware asks of its physics: ``sim.plant.Plant`` satisfies it, and so
+    must a test double (``tests/sim/_kinplant.py``). Every capability is required, so nothing
+    is probed at run time; a plant without a feature implements it as a no-op or as a
+    zero-velocity setpoint."""
+
+    def set_limits(self, *, max_v_m_s: float, max_w_rad_s: float, accel_m_s2: float,
+                   decel_m_s2: float, rot_accel_rad_s2: float,
+                   rot_decel_rad_s2: float) -> None: ...
+    def set_absolute_limits(self, wheel_m_s: float, w_rad_s: float) -> None: ...
+    def set_obstacles(self, overlaps: Overlaps | None, push_out: PushOut | None = None) -> None: ...
+    def set_velocity(self, v_m_s: float, w_rad_s: float) -> None: ...
+    def set_wheel_velocities(self, left_m_s: float, right_m_s: float) -> None: ...
+    def set_motors_enabled(self, on: bool) -> None: ...
+    def emergency_stop(self) -> None: ...
+    def set_wheel_blocked(self, side: str, blocked: bool) -> None: ...
+    def advance(self, dt: float) -> None: ...
+    def odometry(self) -> tuple[float, float, float]: ...
+    def true_pose(self) -> tuple[float, float, float]: ...
+    def sense(self) -> Reading: ...
+    def truth(self) -> object:
+        """The ground truth for the truth log: a dataclass (``sim.plant.Truth``) or a dict."""
+        ...
+
+
 class PlantPort:
-    """Adapter from the firmware's needs to ``sim.plant.Plant`` (the only place naming it).
+    """Adapter from the firmware's needs to a :class:`PlantLike` (``sim.plant.Plant``; the
+    only place naming its methods)."""
 
-    Optional plant features (``set_motors_enabled``, ``emergency_stop``) degrade to a plain
-    zero-velocity setpoint when a plant lacks them (e.g. a kinematic test double); a plant
-    without ``set_obstacles`` simply ignores solid walls.
-    """
+    __slots__ = ("plant",)
 
-    __slots__ = ("_has_enable", "_has_estop", "plant")
-
-    def __init__(self, plant: Any) -> None:
+    def __init__(self, plant: PlantLike) -> None:
         self.plant = plant
-        self._has_enable = callable(getattr(plant, "set_motors_enabled", None))
-        self._has_estop = callable(getattr(plant, "emergency_stop", None))
 
-    def set_obstacles(self, overlaps: Callable[[float, float, float], bool] | None,
-                      push_out: Callable[[float, float, float], tuple[float, float] | None]
-                      | None = None) -> None:
-        fn = getattr(self.plant, "set_obstacles", None)
-        if callable(fn):
-            if push_out is None:
-                fn(overlaps)
-            else:
-                fn(overlaps, push_out)
+    def set_obstacles(self, overlaps: Overlaps | None, push_out: PushOut | None = None) -> None:
+        if push_out is None:
+            self.plant.set_obstacles(overlaps)
+        else:
+            self.plant.set_obstacles(overlaps, push_out)
 
     def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
                    rot_accel: float, rot_decel: float) -> None:
@@ -260,9 +281,7 @@ class PlantPort:
                               rot_decel_rad_s2=rot_decel)
 
     def set_absolute_limits(self, wheel_m_s: float, w_rad_s: float) -> None:
-        fn = getattr(self.plant, "set_absolute_limits", None)
-        if callable(fn):
-            fn(wheel_m_s, w_rad_s)
+        self.plant.set_absolute_limits(wheel_m_s, w_rad_s)
 
     def set_velocity(self, v: float, w: float) -> None:
         self.plant.set_velocity(v, w)
@@ -271,16 +290,10 @@ class PlantPort:
         self.plant.set_wheel_velocities(left, right)
 
     def set_motors_enabled(self, on: bool) -> None:
-        if self._has_enable:
-            self.plant.set_motors_enabled(on)
-        elif not on:
-            self.plant.set_velocity(0.0, 0.0)
+        self.plant.set_motors_enabled(on)
 
     def emergency_stop(self) -> None:
-        if self._has_estop:
-            self.plant.emergency_stop()
-        else:
-            self.plant.set_velocity(0.0, 0.0)
+        self.plant.emergency_stop()
 
     def set_wheel_blocked(self, side: str, blocked: bool) -> None:
         self.plant.set_wheel_blocked(side, blocked)
@@ -289,12 +302,10 @@ class PlantPort:
         self.plant.advance(dt)
 
     def odometry(self) -> tuple[float, float, float]:
-        pose: tuple[float, float, float] = self.plant.odometry()
-        return pose
+        return self.plant.odometry()
 
     def true_pose(self) -> tuple[float, float, float]:
-        pose: tuple[float, float, float] = self.plant.true_pose()
-        return pose
+        return self.plant.true_pose()
 
     #: measured rim speed below which a wheel counts as stopped (m/s). Generous on purpose:
     #: encoder quantisation (one count per window) and optional noise show in the measured speed.
@@ -305,5 +316,4 @@ class PlantPort:
         return abs(s.left_m_s) < self.REST_M_S and abs(s.right_m_s) < self.REST_M_S
 
     def sense(self) -> Reading:
-        reading: Reading = self.plant.sense()
-        return reading
+        return self.plant.sense()

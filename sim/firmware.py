@@ -274,8 +274,8 @@ class Firmware:
             enabled (spec §9.5); None = no laser (those commands are ignored as unknown).
     """
 
-    def __init__(self, plant: Any, config: FirmwareConfig | None = None, *,
-                 params: Any | None = None, world: World | None = None,
+    def __init__(self, plant: _wire.PlantLike, config: FirmwareConfig | None = None, *,
+                 params: RobotParams | None = None, world: World | None = None,
                  on_tick: Callable[[float, Firmware], None] | None = None,
                  start: float = 0.0, laser: SimLaser | None = None) -> None:
         self.config = cfg = config or FirmwareConfig()

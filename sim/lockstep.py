@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import structlog
@@ -38,6 +38,7 @@ from .truthlog import truth_snapshot
 from .world import World
 
 if TYPE_CHECKING:
+    from powerbot.arcos.params import RobotParams
     from powerbot.model.robot import PhysicalParams
 
     from .plant import Plant
@@ -98,7 +99,7 @@ def make_plant(physics: str | PhysicalParams = "default", *,
                initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
                dist_conv_mm: float | None = None, variants: Iterable[str] = (),
                sip_cycle_s: float = 0.1,
-               **plant_config: Any) -> Plant:  # Any: PlantConfig's fields, of their own types
+               **plant_config: object) -> Plant:
     """Build a ``sim.plant.Plant``.
 
     Args:
@@ -132,7 +133,7 @@ def make_plant(physics: str | PhysicalParams = "default", *,
                 sorted(set(names) | set(model.PRESETS))) + ") or FILE.yaml", physics)
     else:
         params, pcfg = physics, PlantConfig()
-    over = dict(plant_config)
+    over: dict[str, Any] = dict(plant_config)   # Any: PlantConfig's fields, of their own types
     over["seed"] = seed
     if dist_conv_mm is not None:
         over["dist_conv_mm"] = dist_conv_mm
@@ -267,9 +268,9 @@ class LockstepRobot:
                  initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  world: World | None = None,
                  faults: FaultInjector | Iterable[FaultSpec | str] | None = None,
-                 on_truth: Callable[[dict[str, Any]], None] | None = None,
-                 params: Any | None = None, seed: int = 0, latency_s: float = 0.0,
-                 plant_options: dict[str, Any] | None = None,
+                 on_truth: Callable[[dict[str, object]], None] | None = None,
+                 params: RobotParams | None = None, seed: int = 0, latency_s: float = 0.0,
+                 plant_options: Mapping[str, object] | None = None,
                  laser: SimLaser | None = None, variants: Iterable[str] = ()) -> None:
         self.clock = clock
         self.variants = tuple(variants)
@@ -285,7 +286,13 @@ class LockstepRobot:
             firmware = Firmware(plant, config, params=params, world=world, start=clock.now(),
                                 laser=laser)
         self.firmware = firmware
-        self.plant = firmware.plant.plant
+        from .plant import Plant as _Plant  # loaded already: the firmware's plant is one
+
+        driven = firmware.plant.plant
+        if not isinstance(driven, _Plant):   # the robot's users reach Plant's own methods
+            raise TypeError(f"LockstepRobot needs a firmware over a sim.plant.Plant, "
+                            f"not {type(driven).__name__}")
+        self.plant: Plant = driven
         link_faults = variant_faults(self.variants)
         if isinstance(faults, FaultInjector):
             self.faults = faults

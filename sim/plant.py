@@ -246,8 +246,8 @@ def sim_config_names() -> list[str]:
     return list(list_data_files(SIM_CONFIG_DIR))
 
 
-def load_sim_config(path: str | pathlib.Path | None = None, data: Mapping[str, Any] | None = None,  # noqa: C901 - a check per key
-                    ) -> SimConfig:
+def load_sim_config(path: str | pathlib.Path | None = None,  # noqa: C901 - a check per key
+                    data: Mapping[str, object] | None = None) -> SimConfig:
     """Read a simulator YAML (``preset:``, ``physical: {...}``, ``plant: {...}``).
 
     ``path`` may be a file or a bare name of a file in ``etc/sim/`` (``"default"``,
@@ -1175,12 +1175,15 @@ def _wrap32(n: int) -> int:
     return n - _INT32 if n >= 2**31 else n
 
 
-def plant_from_config(cfg: SimConfig | str | pathlib.Path | None = None,
-                      **kw: Any) -> Plant:
-    """Convenience: a :class:`Plant` from a :class:`SimConfig` or an ``etc/sim`` name/path."""
+def plant_from_config(cfg: SimConfig | str | pathlib.Path | None = None, *,
+                      initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                      pose_point: str = "axle", start_s: float = 0.0) -> Plant:
+    """Convenience: a :class:`Plant` from a :class:`SimConfig` or an ``etc/sim`` name/path
+    (the keywords are :class:`Plant`'s)."""
     if not isinstance(cfg, SimConfig):
         cfg = load_sim_config(cfg)
-    return Plant(cfg.physical, cfg.plant, **kw)
+    return Plant(cfg.physical, cfg.plant, initial_pose=initial_pose, pose_point=pose_point,
+                 start_s=start_s)
 
 
 __all__.append("plant_from_config")

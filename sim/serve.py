@@ -55,7 +55,7 @@ import threading
 import time
 import tty
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Protocol
 
 import structlog
 
@@ -65,7 +65,8 @@ from powerbot.sim.errors import SimError
 from .faults import FaultInjector, FaultTarget
 from .firmware import Firmware
 
-__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "ServedRobot", "Server", "TcpEndpoint",
+__all__ = ["PtyEndpoint", "ScaledClock", "ServeError", "ServedRobot", "Server", "ServerClock",
+           "TcpEndpoint",
            "parse_hostport", "stopping_only"]
 
 log = structlog.get_logger(__name__)
@@ -180,6 +181,14 @@ class _OpenWatch:
         if self.fd >= 0:
             os.close(self.fd)
             self.fd = -1
+
+
+class ServerClock(Protocol):
+    """What the server reads of its clock: the firmware's time in seconds. A
+    :class:`ScaledClock` also scales the server's waits to wall time; any other clock (a
+    test's virtual one) waits its own seconds."""
+
+    def now(self) -> float: ...
 
 
 class ScaledClock:
@@ -493,13 +502,13 @@ class Server:
         firmware: the robot (any :class:`ServedRobot`; the faults' state changes apply to a
             :class:`Firmware` only).
         endpoint: :class:`PtyEndpoint` or :class:`TcpEndpoint`.
-        clock: object with ``now()`` in firmware seconds (default :class:`ScaledClock`).
+        clock: a :class:`ServerClock` in firmware seconds (default :class:`ScaledClock`).
         faults: optional :class:`FaultInjector`.
         max_wait_s: longest single wait while the robot is not quiescent (wall seconds).
     """
 
     def __init__(self, firmware: ServedRobot, endpoint: PtyEndpoint | TcpEndpoint, *,
-                 clock: Any | None = None, faults: FaultInjector | None = None,
+                 clock: ServerClock | None = None, faults: FaultInjector | None = None,
                  max_wait_s: float = 0.25) -> None:
         self.firmware = firmware
         self._fault_target: FaultTarget | None = \
@@ -517,8 +526,8 @@ class Server:
         os.set_blocking(self._wake_w, False)
 
     def _wall_wait(self, sim_dt: float) -> float:
-        scale = getattr(self.clock, "wall_delay", None)
-        w = scale(sim_dt) if scale else sim_dt
+        clock = self.clock
+        w = clock.wall_delay(sim_dt) if isinstance(clock, ScaledClock) else sim_dt
         return max(0.0, min(self.max_wait_s, w))
 
     def stop(self) -> None:

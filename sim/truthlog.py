@@ -17,7 +17,7 @@ import math
 import operator
 import sys
 from collections.abc import Callable, Mapping
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, cast
 
 if TYPE_CHECKING:
     from .firmware import Firmware
@@ -38,12 +38,15 @@ def _plain(v: object) -> object:
     return v
 
 
+#: the values of a truth dataclass's fields, in field order
+_Get = Callable[[object], tuple[object, ...]]
 #: dataclass type -> (field names, their getter): looked up once per type, not per tick
-_GETTERS: dict[type, tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]]] = {}
-_isfinite = math.isfinite
+_GETTERS: dict[type, tuple[tuple[str, ...], _Get]] = {}
+#: typed for any value: a non-number raises TypeError, which truth_snapshot catches
+_isfinite = cast("Callable[[object], bool]", math.isfinite)
 
 
-def _getter(cls: type) -> tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]]:
+def _getter(cls: type) -> tuple[tuple[str, ...], _Get]:
     g = _GETTERS.get(cls)
     if g is None:
         names = tuple(f.name for f in dataclasses.fields(cls))
@@ -55,24 +58,21 @@ def _getter(cls: type) -> tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]
 def truth_snapshot(firmware: Firmware) -> dict[str, object]:
     """Plant truth + firmware state at ``firmware.now`` (flat dict, SI units)."""
     snap: dict[str, object] = {"t_s": firmware.now}
-    plant = firmware.plant.plant
-    truth = getattr(plant, "truth", None)
-    if callable(truth):
-        t = truth()
-        g = _GETTERS.get(type(t))   # a dataclass type seen before: skip the checks
-        if g is not None or (dataclasses.is_dataclass(t) and not isinstance(t, type)):
-            names, get = g or _getter(type(t))
-            values = get(t)
-            try:  # the usual case: every value a finite float or a bool, taken as it is
-                plain = all(map(_isfinite, values))
-            except TypeError:  # a str, tuple, numpy scalar...: value by value
-                plain = False
-            if plain:
-                snap.update(zip(names, values, strict=True))
-            else:
-                snap.update({k: _plain(v) for k, v in zip(names, values, strict=True)})
-        elif isinstance(t, dict):
-            snap.update({k: _plain(v) for k, v in t.items()})
+    t = firmware.plant.plant.truth()
+    g = _GETTERS.get(type(t))   # a dataclass type seen before: skip the checks
+    if g is not None or (dataclasses.is_dataclass(t) and not isinstance(t, type)):
+        names, get = g or _getter(type(t))
+        values = get(t)
+        try:  # the usual case: every value a finite float or a bool, taken as it is
+            plain = all(map(_isfinite, values))
+        except TypeError:  # a str, tuple, numpy scalar...: value by value
+            plain = False
+        if plain:
+            snap.update(zip(names, values, strict=True))
+        else:
+            snap.update({k: _plain(v) for k, v in zip(names, values, strict=True)})
+    elif isinstance(t, dict):
+        snap.update({k: _plain(v) for k, v in t.items()})
     snap.update(t_s=firmware.now, motors_enabled=firmware.motors_enabled,
                 session=firmware.state.value, watchdog=firmware.watchdog_tripped,
                 estop=firmware.estop_pressed)

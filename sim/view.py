@@ -46,14 +46,21 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import IO, Any
+from types import FrameType
+from typing import IO, TYPE_CHECKING, TypeAlias
 
 from powerbot.arcos.codec import Decoder
+from powerbot.arcos.jsontypes import JsonObject
 from powerbot.arcos.packets import SimLaserPacket, Sip, decode_packet
 
 from .errors import SimError
 from .mapfile import MapError, load_map
 from .world import Bumpers, SonarUnit, Wall, WorldError, parse_wall, sonar_layout
+
+if TYPE_CHECKING:   # matplotlib is optional (powerbot[report]) and imported lazily
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["HELP", "Follower", "Renderer", "ViewError", "ViewState", "configure", "run"]
 
@@ -88,7 +95,7 @@ class Follower:
     def _part_path(self, part: int) -> pathlib.Path:
         return self.path if part == 0 else self.path.with_name(f"{self.path.name}.{part}")
 
-    def read(self) -> list[dict[str, Any]]:
+    def read(self) -> list[JsonObject]:
         out = self._read_current()
         while self._part_path(self._part + 1).exists():
             out += self._read_current()         # the rest of the finished part
@@ -99,7 +106,7 @@ class Follower:
             out += self._read_current()
         return out
 
-    def _read_current(self) -> list[dict[str, Any]]:
+    def _read_current(self) -> list[JsonObject]:
         if self._fh is None:
             try:
                 self._fh = self._part_path(self._part).open(encoding="utf-8", errors="replace")
@@ -127,7 +134,7 @@ class Follower:
             self._fh.close()
 
 
-def _num(rec: dict[str, Any], *keys: str) -> tuple[float, ...] | None:
+def _num(rec: JsonObject, *keys: str) -> tuple[float, ...] | None:
     vals = [rec.get(k) for k in keys]
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
         return tuple(float(v) for v in vals)  # type: ignore[arg-type]  # all numbers (above)
@@ -163,7 +170,7 @@ class ViewState:
     _laser_cfg: dict[str, float] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ truth log
-    def add_truth(self, rec: dict[str, Any]) -> None:
+    def add_truth(self, rec: JsonObject) -> None:
         p = _num(rec, "t_s", "x_a_m", "y_a_m", "phi_rad")
         if p is None:
             return
@@ -178,9 +185,11 @@ class ViewState:
         if isinstance(las, dict):
             pose, rng = las.get("pose"), las.get("ranges_m")
             a0, da = las.get("start_rad"), las.get("increment_rad")
-            if (isinstance(pose, list) and len(pose) == 3 and isinstance(rng, list)
+            lpose = ([float(v) for v in pose if isinstance(v, (int, float))]
+                     if isinstance(pose, list) and len(pose) == 3 else [])
+            if (len(lpose) == 3 and isinstance(rng, list)
                     and isinstance(a0, (int, float)) and isinstance(da, (int, float))):
-                lx, ly, lth = (float(v) for v in pose)
+                lx, ly, lth = lpose
                 self.laser_rays = [(lx, ly, lx + r * math.cos(lth + a0 + i * da),
                                     ly + r * math.sin(lth + a0 + i * da))
                                    for i, r in enumerate(rng) if isinstance(r, (int, float))
@@ -188,23 +197,10 @@ class ViewState:
                 self.laser_source = "truth"
 
     # ------------------------------------------------------------------ field log
-    def add_field(self, rec: dict[str, Any]) -> None:
+    def add_field(self, rec: JsonObject) -> None:
         ev = rec.get("event")
         if ev == "session":
-            t0 = rec.get("truth_t0_s")
-            if isinstance(t0, (int, float)):
-                self.truth_t0_s = float(t0)
-            ident = rec.get("identity")
-            if isinstance(ident, dict) and isinstance(ident.get("subclass"), str):
-                self.sonar = sonar_layout(ident["subclass"])
-            las = rec.get("laser")
-            if isinstance(las, dict):
-                self._laser_cfg = {k: float(v) for k, v in las.items()
-                                   if isinstance(v, (int, float))}
-            org = rec.get("odometry_origin")
-            if isinstance(org, list) and len(org) == 3 and all(
-                    isinstance(v, (int, float)) for v in org):
-                self.odom_origin = (float(org[0]), float(org[1]), float(org[2]))
+            self._add_session(rec)
             return
         if ev == "tick":
             p = _num(rec, "t", "x", "y", "th")
@@ -222,9 +218,10 @@ class ViewState:
                 self.ref = self._to_map(rf[0], rf[1])
                 self.ref_trail.append(self.ref)
             return
-        if ev == "rx" and isinstance(rec.get("hex"), str):
+        hex_ = rec.get("hex")
+        if ev == "rx" and isinstance(hex_, str):
             try:
-                raw = bytes.fromhex(rec["hex"])
+                raw = bytes.fromhex(hex_)
             except ValueError:
                 return
             for pkt in Decoder().feed(raw):
@@ -234,6 +231,24 @@ class ViewState:
                         self.sonar_m[num] = rng / 1000.0
                 elif isinstance(d, SimLaserPacket):
                     self._laser_packet(d)
+
+    def _add_session(self, rec: JsonObject) -> None:
+        t0 = rec.get("truth_t0_s")
+        if isinstance(t0, (int, float)):
+            self.truth_t0_s = float(t0)
+        ident = rec.get("identity")
+        sub = ident.get("subclass") if isinstance(ident, dict) else None
+        if isinstance(sub, str):
+            self.sonar = sonar_layout(sub)
+        las = rec.get("laser")
+        if isinstance(las, dict):
+            self._laser_cfg = {k: float(v) for k, v in las.items()
+                               if isinstance(v, (int, float))}
+        org = rec.get("odometry_origin")
+        if isinstance(org, list):
+            o = [float(v) for v in org if isinstance(v, (int, float))]
+            if len(org) == 3 and len(o) == 3:
+                self.odom_origin = (o[0], o[1], o[2])
 
     def _to_map(self, x: float, y: float) -> tuple[float, float]:
         ox, oy, oth = self.odom_origin
@@ -301,6 +316,10 @@ class Renderer:
     and restored each frame; only the moving artists (``animated=True``) are drawn on top. The
     background is re-rendered only when the view limits change (no map: the limits grow with
     the trail, in steps)."""
+
+    fig: Figure
+    ax: Axes
+    dynamic: list[Artist]
 
     def __init__(self, state: ViewState, *, interactive: bool = False,
                  size_in: float = 7.0, dpi: float = 90.0) -> None:
@@ -532,7 +551,7 @@ def _origin(text: str) -> tuple[float, float, float]:
 class _FixedOrigin(ViewState):
     """A state whose odometry origin the command line fixed (the session cannot move it)."""
 
-    def add_field(self, rec: dict[str, Any]) -> None:
+    def add_field(self, rec: JsonObject) -> None:
         keep = self.odom_origin
         super().add_field(rec)
         self.odom_origin = keep
@@ -548,15 +567,15 @@ def _state(args: argparse.Namespace) -> ViewState:
     return ViewState(walls=walls)
 
 
-def _stream(follower: Follower | None) -> list[dict[str, Any]]:
+def _stream(follower: Follower | None) -> list[JsonObject]:
     return follower.read() if follower is not None else []
 
 
-def _replay_events(truth: list[dict[str, Any]], fieldlog: list[dict[str, Any]],
-                   t0: float) -> Iterator[tuple[float, str, dict[str, Any]]]:
+def _replay_events(truth: list[JsonObject], fieldlog: list[JsonObject],
+                   t0: float) -> Iterator[tuple[float, str, JsonObject]]:
     """Both logs merged in log time (field ``t``; truth ``t_s + truth_t0_s``); records
     without a time (header, session) come first."""
-    ev: list[tuple[float, int, str, dict[str, Any]]] = []
+    ev: list[tuple[float, int, str, JsonObject]] = []
     for k, r in enumerate(fieldlog):
         t = r.get("t")
         ev.append((float(t) if isinstance(t, (int, float)) else -math.inf, k, "field", r))
@@ -639,18 +658,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stop_on_signals(stop: list[int]) -> dict[int, Any]:
+#: what ``signal.signal`` returns and takes: a handler, SIG_DFL / SIG_IGN, or None
+_Handler: TypeAlias = "Callable[[int, FrameType | None], object] | int | None"
+
+
+def _stop_on_signals(stop: list[int]) -> dict[int, _Handler]:
     """Ctrl-C and SIGTERM append to ``stop`` (the loops end at their next frame) instead of
     raising KeyboardInterrupt, which a window toolkit's callback would report and swallow.
     Returns the handlers replaced (none off the main thread, where the defaults stay)."""
-    previous: dict[int, Any] = {}
+    previous: dict[int, _Handler] = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(ValueError):
             previous[sig] = signal.signal(sig, lambda signum, _frame: stop.append(signum))
     return previous
 
 
-def _load_all(path: str | None) -> list[dict[str, Any]]:
+def _load_all(path: str | None) -> list[JsonObject]:
     if path is None:
         return []
     f = Follower(path)
@@ -664,8 +687,8 @@ def _replay(args: argparse.Namespace, state: ViewState, frame: Callable[[], bool
             period: float, stats: dict[str, float], wait: Callable[[float], None]) -> None:
     fieldlog = _load_all(args.field)
     truth = _load_all(args.truth)
-    t0 = next((float(r["truth_t0_s"]) for r in fieldlog if r.get("event") == "session"
-               and isinstance(r.get("truth_t0_s"), (int, float))), 0.0)
+    t0 = next((float(v) for r in fieldlog if r.get("event") == "session"
+               for v in (r.get("truth_t0_s"),) if isinstance(v, (int, float))), 0.0)
     state.truth_t0_s = t0
     events = list(_replay_events(truth, fieldlog, t0))
     timed = [e for e in events if math.isfinite(e[0])]

@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +47,9 @@ import numpy.typing as npt
 from powerbot.sim.errors import SimError
 
 from .spatial import SegmentGrid
+
+if TYPE_CHECKING:
+    from powerbot.arcos.params import RobotParams
 
 __all__ = [
     "P3DX_SONAR",
@@ -130,11 +134,11 @@ def sonar_layout(subclass: str) -> tuple[SonarUnit, ...]:
     return P3DX_SONAR if subclass.lower().startswith("p3") else POWERBOT_SONAR
 
 
-def sonar_units(params: object | None, subclass: str) -> tuple[SonarUnit, ...]:
+def sonar_units(params: RobotParams | None, subclass: str) -> tuple[SonarUnit, ...]:
     """Transducers from robot parameters (``arcos.params.RobotParams.sonar_units``, the
     numbers ARIA knows, so it never warns about an unknown sonar number, spec §5.2), else the
     built-in layout for ``subclass``. Units at the origin facing -180 deg are placeholders."""
-    units = getattr(params, "sonar_units", None) if params is not None else None
+    units = params.sonar_units if params is not None else None
     if not units:
         return sonar_layout(subclass)
     out = []
@@ -245,20 +249,16 @@ class Bumpers:
     contact_m: float = 0.02
 
     @classmethod
-    def from_params(cls, params: object | None) -> Bumpers:
+    def from_params(cls, params: RobotParams | None) -> Bumpers:
         d = cls()
         if params is None:
             return d
-        def g(name: str, dflt: float) -> float:
-            v = getattr(params, name, None)
-            return v if v else dflt
-
-        nf = g("num_front_bumpers", d.front_segments) if getattr(
-            params, "front_bumpers", True) else 0
-        nr = g("num_rear_bumpers", d.rear_segments) if getattr(params, "rear_bumpers", True) \
-            else 0
-        return cls(g("robot_length_front_m", d.front_x_m), -g("robot_length_rear_m", -d.rear_x_m),
-                   g("robot_width_m", d.width_m), int(nf), int(nr), d.contact_m)
+        p = params   # a zero (unset) value keeps the default
+        nf = (p.num_front_bumpers or d.front_segments) if p.front_bumpers else 0
+        nr = (p.num_rear_bumpers or d.rear_segments) if p.rear_bumpers else 0
+        return cls(p.robot_length_front_m or d.front_x_m,
+                   -(p.robot_length_rear_m or -d.rear_x_m),
+                   p.robot_width_m or d.width_m, int(nf), int(nr), d.contact_m)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,9 @@
 """A kinematic stand-in plant for protocol tests that must not depend on the dynamics.
 
 Trapezoidal (rate-limited) v/w setpoint tracking, exact unicycle integration, encoder counts
-from wheel travel. Implements exactly what ``sim._wire.PlantPort`` calls on a plant.
+from wheel travel. Implements ``sim._wire.PlantLike``, exactly what ``PlantPort`` calls on a
+plant: motors-off and e-stop are a zero-velocity setpoint, solid walls and absolute limits
+are ignored.
 """
 
 from __future__ import annotations
@@ -31,6 +33,19 @@ class KinematicPlant:
 
     def set_wheel_velocities(self, left: float, right: float) -> None:
         self.v_set, self.w_set = (left + right) / 2, (right - left) / (2 * self.b)
+
+    def set_absolute_limits(self, wheel_m_s: float, w_rad_s: float) -> None:
+        pass
+
+    def set_obstacles(self, overlaps, push_out=None) -> None:
+        pass
+
+    def set_motors_enabled(self, on: bool) -> None:
+        if not on:
+            self.set_velocity(0.0, 0.0)
+
+    def emergency_stop(self) -> None:
+        self.set_velocity(0.0, 0.0)
 
     def set_wheel_blocked(self, side: str, blocked: bool) -> None:
         self.blocked[side] = blocked
