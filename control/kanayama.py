@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -29,8 +29,12 @@ from powerbot.control.errors import ControlError
 from powerbot.control.references import RefSample
 from powerbot.control.safety import Limits, SafetyGate
 
+if TYPE_CHECKING:
+    from powerbot.control.loop import Reference
+
 __all__ = [
     "ControllerError",
+    "GainsConfig",
     "KanayamaController",
     "KanayamaGains",
     "KinematicRun",
@@ -54,6 +58,18 @@ Pose = tuple[float, float, float]
 class ControllerError(ControlError, ValueError):
     """A controller was built or driven outside its conditions (what was expected, what
     was found). Shared by the Kanayama and linearizing controllers."""
+
+
+class GainsConfig(Protocol):
+    """The gains as the configuration holds them (``app.config.KanayamaGains``; control does
+    not import the application)."""
+
+    @property
+    def kx(self) -> float: ...
+    @property
+    def ky(self) -> float: ...
+    @property
+    def kth(self) -> float: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,7 +107,7 @@ class KanayamaGains:
         return KanayamaGains(self.k_x, self.k_y * s * s, self.k_theta * s)
 
     @classmethod
-    def from_config(cls, cfg: Any) -> KanayamaGains:
+    def from_config(cls, cfg: GainsConfig) -> KanayamaGains:
         """From ``control.config.KanayamaGains`` (fields ``kx, ky, kth``)."""
         return cls(float(cfg.kx), float(cfg.ky), float(cfg.kth))
 
@@ -187,14 +203,13 @@ class KinematicRun:
     lyapunov: np.ndarray
 
 
-def simulate_kinematic(reference: Any, pose0: Pose, gains: KanayamaGains, *, dt_s: float,
+def simulate_kinematic(reference: Reference, pose0: Pose, gains: KanayamaGains, *, dt_s: float,
                        duration_s: float) -> KinematicRun:
     """Closed loop of the law on a unicycle, integrated with the exact arc update.
 
     The command is computed at t_k from the error at t_k and held over [t_k, t_k + dt]
-    (seed 001's predictive model, model.md §4.4). ``reference`` is anything with
-    ``sample(t)`` returning a :class:`RefSample`-like object (x_m, y_m, th_rad, v_m_s,
-    w_rad_s); the units are whatever the reference and gains use.
+    (seed 001's predictive model, model.md §4.4). ``reference`` is a
+    ``control.loop.Reference``; the units are whatever the reference and gains use.
     """
     n = int(duration_s / dt_s + 0.5)
     t = np.arange(n + 1) * dt_s
@@ -290,7 +305,7 @@ class KanayamaController:
     def update(self, t_s: float, dt_s: float, pose: Pose, wheel_rates: tuple[float, float],
                ref: RefSample) -> tuple[float, float]:
         """One control step: (v, w) in m/s, rad/s for the axle pose and reference."""
-        if getattr(ref, "finished", False):
+        if ref.finished:
             if not self.finished:
                 log.info("reference_finished", controller=self.kind, t_s=t_s)
             self.finished = True

@@ -38,11 +38,11 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from powerbot.arcos.angles import wrap_angle
 from powerbot.control.errors import ControlError
-from powerbot.control.safety import Limits
+from powerbot.control.safety import Limits, ReportsClamps
 from powerbot.control.velocity import SipTimestamps
 
 if TYPE_CHECKING:
@@ -279,7 +279,8 @@ class LatencyCompensator:
     """Wraps a controller: identify the delay, predict the state over it (module docstring).
 
     Args:
-        inner: the controller (``reset``/``update``; ``controlled_point`` etc. forwarded).
+        inner: the controller (``reset``/``update``; ``controlled_point``, and
+            ``last_request``/``last_clamps`` when it reports its clamps, forwarded).
         client: ``state`` (the latest ``RobotState``: ``t_s``, pose).
         clock: ``now()``.
         reference: ``sample(t)`` on the loop's time axis (the framed reference).
@@ -334,14 +335,24 @@ class LatencyCompensator:
         #: age of the pose the controller is given, on the robot's SIP grid: now - the SIP's
         #: de-jittered time (the loop's ``state_age`` is from the receipt)
         self.sip_age_s = 0.0
-
-    def __getattr__(self, name: str) -> object:
-        # everything else (gains, params, lookahead ...) is the wrapped controller's
-        return getattr(self._inner, name)
+        self._reports = isinstance(inner, ReportsClamps)
+        self._last_command = (0.0, 0.0)
 
     @property
     def inner(self) -> Controller:
         return self._inner
+
+    # ReportsClamps, for the loop's records: the inner controller's, when it reports them;
+    # else its command as it returned it, unclamped
+    @property
+    def last_request(self) -> tuple[float, float]:
+        if self._reports:
+            return cast("ReportsClamps", self._inner).last_request
+        return self._last_command
+
+    @property
+    def last_clamps(self) -> tuple[str, ...]:
+        return cast("ReportsClamps", self._inner).last_clamps if self._reports else ()
 
     def controlled_point(self, pose: Pose) -> tuple[float, float]:
         return self._inner.controlled_point(pose)
@@ -389,7 +400,7 @@ class LatencyCompensator:
         self.sip_age_s = 0.0 if st is None else now - self._sip_time(float(st.t_s))
         if self.mode == "off" or st is None:
             self.horizon_s = 0.0
-            v, w = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
+            v, w = self._last_command = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
             self.model.command(now, float(v), float(w))
             return v, w
         d = self.delay_s
@@ -430,6 +441,6 @@ class LatencyCompensator:
         rates = (float(wheel_rates[0]) + (dv + b * dw) / r,
                  float(wheel_rates[1]) + (dv - b * dw) / r)
         ref_pred = ref if ref.finished else self._reference.sample(t_s + (t_pred - now))
-        v, w = self._inner.update(t_s, dt_s, (x, y, th), rates, ref_pred)
+        v, w = self._last_command = self._inner.update(t_s, dt_s, (x, y, th), rates, ref_pred)
         self.model.command(now, float(v), float(w))
         return v, w

@@ -212,7 +212,7 @@ class LinearizingController:
                 ref.ay_m_s2 + kv * (ref.vy_m_s - yd2) + kp * e2)
 
     def _raw_accelerations(self, pose: Pose, wheel_rates: Vec2, ref: RefSample) -> Vec2:
-        if getattr(ref, "finished", False):
+        if ref.finished:
             if not self.finished:
                 log.info("reference_finished", controller=self.kind, t_s=ref.t)
             self.finished = True
@@ -279,7 +279,7 @@ class LinearizingController:
     def update(self, t_s: float, dt_s: float, pose: Pose, wheel_rates: Vec2,
                ref: RefSample) -> tuple[float, float]:
         """One tick: integrate u over ``dt_s`` into the setpoints; return their (v, w)."""
-        if getattr(ref, "finished", False):
+        if ref.finished:
             if not self.finished:
                 log.info("reference_finished", controller=self.kind, t_s=t_s)
             self.finished = True
