@@ -100,6 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{'a file' if os.path.exists(args.etc) else 'nothing'}", file=sys.stderr)
             return 2
         os.environ[ENV_ETC] = os.path.abspath(args.etc)  # children (the embedded sim) see it
+    # argparse.Namespace: the chosen subcommand's parser set these defaults, or none did
     if getattr(args, "_unavailable", None):
         print(f"powerbot {args.command}: unavailable: {args._unavailable}", file=sys.stderr)
         return 2

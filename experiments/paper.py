@@ -39,7 +39,7 @@ from powerbot.control.linearizing import LinearizingController, LinearizingGains
 from powerbot.control.references import InitialPose, Reference
 from powerbot.control.safety import Limits
 from powerbot.model.robot import DynamicModel, PhysicalParams
-from powerbot.observer.base import WheelRates
+from powerbot.observer.base import VelocityEstimator, WheelRates
 
 __all__ = ["PaperRun", "run_paper"]
 
@@ -147,7 +147,7 @@ def _initial_axle(reference: Reference,
 
 def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = None,
               model_params: PhysicalParams | None = None, controller: str = "linearizing",
-              velocity_source: Any = "true", duration_s: float | None = None,
+              velocity_source: str | VelocityEstimator = "true", duration_s: float | None = None,
               dt_s: float = 0.01, pose_noise_m: float = 0.0, pose_noise_rad: float = 0.0,
               seed: int = 0, initial_pose: InitialPose | tuple[float, float, float] | None = None,
               initial_wheel_rates: tuple[float, float] = (0.0, 0.0), substeps: int = 1,
@@ -188,8 +188,8 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
     plant_p = plant_params if plant_params is not None else PhysicalParams()
     model_p = model_params if model_params is not None else plant_p
     plant = DynamicModel(plant_p)
-    true_vs = isinstance(velocity_source, str)
-    if true_vs and velocity_source != "true":
+    estimator = None if isinstance(velocity_source, str) else velocity_source
+    if estimator is None and velocity_source != "true":
         raise ControllerError(f"velocity_source: expected 'true' or an estimator object, "
                               f"found {velocity_source!r}")
     kinematic = controller == "kanayama" and kanayama_mode == "kinematic"
@@ -240,7 +240,7 @@ def run_paper(reference: Reference, *, plant_params: PhysicalParams | None = Non
             nx, ny = rng.normal(0.0, pose_noise_m, 2) if pose_noise_m > 0 else (0.0, 0.0)
             nt = rng.normal(0.0, pose_noise_rad) if pose_noise_rad > 0 else 0.0
             meas = (axle[0] + float(nx), axle[1] + float(ny), axle[2] + float(nt))
-        est = eta if true_vs else _as_pair(velocity_source.update(tk, *meas))
+        est = eta if estimator is None else _as_pair(estimator.update(tk, *meas))
         eta_used[k] = est
         ref = reference.sample(tk)
         p_ref[k] = (ref.x_m, ref.y_m)
@@ -324,7 +324,7 @@ def figures(*, t_from: float = 10.0, duration_s: float = 40.0,
             sources.append(("linearizing", "enn"))
         for ctrl, vs in sources:
             for label, model in params:
-                source: Any = "true"
+                source: str | VelocityEstimator = "true"
                 if vs == "enn":
                     from powerbot.observer import EnnObserver
 

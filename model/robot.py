@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import Field, dataclass, field, fields, replace
-from typing import Any
 
 import numpy as np
 
@@ -158,7 +157,7 @@ class PhysicalParams:
         return {f.name: getattr(self, f.name) for f in _dataclass_fields()}
 
 
-def _dataclass_fields() -> tuple[Field[Any], ...]:  # the method above shadows ``fields``
+def _dataclass_fields() -> tuple[Field[float], ...]:  # the method above shadows ``fields``
     return fields(PhysicalParams)
 
 
@@ -180,7 +179,7 @@ def preset(name: str) -> PhysicalParams:
         raise PhysicalParamsError("preset", "name", f"one of {sorted(PRESETS)}", name) from None
 
 
-def load_physical_params(data: Mapping[str, Any] | None = None, *, source: str = "<mapping>",
+def load_physical_params(data: Mapping[str, object] | None = None, *, source: str = "<mapping>",
                          base: PhysicalParams | str | None = None,
                          **overrides: float) -> PhysicalParams:
     """Build parameters from a parsed YAML mapping plus keyword overrides.

@@ -34,11 +34,13 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from powerbot.arcos.jsontypes import JsonObject, JsonValue
 from powerbot.observer.errors import ObserverConfigError, WeightsFileError
 
 __all__ = ["WEIGHTS_FORMAT", "ElmanConfig", "ElmanNetwork", "LearningSchedule"]
@@ -155,30 +157,30 @@ class ElmanConfig:
             if not getattr(self, name) >= 0.0:
                 raise ObserverConfigError(name, ">= 0", getattr(self, name))
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonObject:
         """JSON-ready form (used inside weights files)."""
-        d = dataclasses.asdict(self)
+        d: JsonObject = dataclasses.asdict(self)
         d["output_scale"] = list(self.output_scale)
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> ElmanConfig:
+    def from_dict(cls, d: Mapping[str, JsonValue]) -> ElmanConfig:
         """Inverse of ``to_dict``; unknown keys are an error."""
-        d = dict(d)
+        kw: dict[str, Any] = dict(d)   # Any: keyword arguments, checked by __post_init__
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(kw) - known)
         if unknown:
             raise ObserverConfigError("ElmanConfig", f"keys among {sorted(known)}", unknown)
-        sched = d.get("schedule")
+        sched = kw.get("schedule")
         if isinstance(sched, dict):
             sknown = {f.name for f in dataclasses.fields(LearningSchedule)}
             bad = sorted(set(sched) - sknown)
             if bad:
                 raise ObserverConfigError("schedule", f"keys among {sorted(sknown)}", bad)
-            d["schedule"] = LearningSchedule(**sched)
-        if "output_scale" in d:
-            d["output_scale"] = tuple(d["output_scale"])
-        return cls(**d)
+            kw["schedule"] = LearningSchedule(**sched)
+        if "output_scale" in kw:
+            kw["output_scale"] = tuple(kw["output_scale"])
+        return cls(**kw)
 
 
 def _flat_views(shapes: tuple[tuple[int, ...], ...]) -> tuple[np.ndarray, list[np.ndarray]]:

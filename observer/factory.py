@@ -26,7 +26,7 @@ ESTIMATOR_KINDS: dict[str, type[PoseStreamEstimator]] = {
 }
 
 
-def make_estimator(kind: str, **kw: Any) -> PoseStreamEstimator:
+def make_estimator(kind: str, **kw: object) -> PoseStreamEstimator:
     """Build the estimator named ``kind``.
 
     Args:
@@ -42,8 +42,9 @@ def make_estimator(kind: str, **kw: Any) -> PoseStreamEstimator:
         raise ObserverConfigError(
             "kind", f"one of {sorted(ESTIMATOR_KINDS)}", kind
         ) from None
+    options: dict[str, Any] = kw   # Any: each estimator takes its own; a wrong one: TypeError
     try:
-        return cls(**kw)
+        return cls(**options)
     except TypeError as exc:
         raise ObserverConfigError(f"{kind} arguments", "arguments the estimator takes",
                                   str(exc)) from exc
