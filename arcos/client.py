@@ -32,7 +32,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import FrameType
-from typing import Any, Self
+from typing import Any, Self, TypedDict, Unpack
 
 import structlog
 
@@ -64,7 +64,7 @@ from .rest import brake_to_rest
 from .transport import Transport, open_transport
 from .units import OdometryUnwrapper, RobotState, line_load, sip_to_state
 
-__all__ = ["ArcosClient", "ClientStats", "Limits", "MonotonicClock"]
+__all__ = ["ArcosClient", "ClientOptions", "ClientStats", "Limits", "MonotonicClock"]
 
 log = structlog.get_logger(__name__)
 
@@ -95,6 +95,21 @@ class ClientStats:
 @dataclass(slots=True)
 class _Mutable:
     clamps: Counter[str] = field(default_factory=Counter)
+
+
+class ClientOptions(TypedDict, total=False):
+    """The keyword options of :class:`ArcosClient` that :meth:`ArcosClient.open` forwards
+    (their defaults are ``__init__``'s)."""
+
+    params: RobotParams | None
+    link_timeout_s: float
+    keepalive_s: float
+    on_rx: Callable[[Packet, float], None] | None
+    on_tx: Callable[[bytes, float, str], None] | None
+    on_sip: Callable[[RobotState], None] | None
+    switch_baud: bool
+    connect_timeout_s: float
+    stop_timeout_s: float
 
 
 class ArcosClient:
@@ -173,8 +188,9 @@ class ArcosClient:
 
     @classmethod
     def open(cls, url: str, *, baud: int = 9600, clock: Clock | None = None,
-             **kw: Any) -> ArcosClient:  # Any: keyword options forwarded to __init__
-        """Open ``url`` with :func:`open_transport` at ``baud`` and wrap it (not connected yet).
+             **kw: Unpack[ClientOptions]) -> ArcosClient:
+        """Open ``url`` with :func:`open_transport` at ``baud`` and wrap it (not connected yet);
+        ``kw`` are :meth:`__init__`'s other keyword options (:class:`ClientOptions`).
 
         Raises:
             TransportError: the URL is bad, the device is missing, permission is denied...
