@@ -32,6 +32,7 @@ from typing import Any, TypeAlias
 import structlog
 
 from powerbot.app.errors import AppError
+from powerbot.arcos.jsontypes import JsonValue  # what _clean makes of any field
 
 LOG_SCHEMA = "powerbot.fieldlog"
 LOG_SCHEMA_VERSION = 1
@@ -45,9 +46,6 @@ class FieldLogError(AppError):
 
 #: one record as read back (``json.loads`` of a line): an object whose values are JSON values
 Record: TypeAlias = dict[str, Any]  # Any: json.loads' values; readers narrow with isinstance
-
-#: a JSON value as written (``_clean`` makes any field one)
-JsonValue: TypeAlias = "bool | int | float | str | list[JsonValue] | dict[str, JsonValue] | None"
 
 
 # --------------------------------------------------------------------------------- writing
