@@ -106,21 +106,22 @@ class SmoothedEnnObserver(EnnObserver):
         self._buf: deque[tuple[float, float, float, float]] = deque()
         self._th_unwrapped = 0.0
         self.last_rate_factor = 1.0
+        self._kf_built = False   # EnnObserver.__init__ resets the model before the filter exists
         # **kw: EnnObserver's own keyword arguments, which it checks itself
         super().__init__(wheel_radius_m, half_track_m, learning_rate=learning_rate,
                          **kw)  # type: ignore[arg-type]
         self._kf = KalmanEstimator(self.wheel_radius_m, self.half_track_m,
                                    point_offset_m=self.point_offset_m, max_dt_s=self.max_dt_s,
                                    **self._kalman_kw)
+        self._kf_built = True
         self.last_source = "seed"
         self._kf_fed = True
 
     def _reset_model(self) -> None:
         super()._reset_model()
         self._buf = deque()
-        kf = getattr(self, "_kf", None)     # None while EnnObserver.__init__ resets
-        if kf is not None:
-            kf.reset()
+        if self._kf_built:
+            self._kf.reset()
 
     def _start(self, t_s: float, x_m: float, y_m: float, th_rad: float) -> None:
         super()._start(t_s, x_m, y_m, th_rad)
