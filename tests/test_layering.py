@@ -4,8 +4,8 @@
   its pure modules import no I/O (serial, socket, select, os-level pty, subprocess).
 - ``model`` (the robot model the simulator and the controllers share) imports numpy and the
   standard library only.
-- ``observer`` imports numpy, the standard library and ``arcos.angles`` (the project's one
-  angle wrap) only.
+- ``observer`` imports numpy, the standard library, ``arcos.angles`` (the project's one
+  angle wrap) and ``arcos.jsontypes`` (the JSON value types) only.
 - ``sim`` imports ``arcos``'s pure modules and ``model``, never anything else of the project.
 - ``control`` (the algorithms and the loop) imports ``arcos``, ``observer`` and ``model``,
   never ``sim``, ``app`` or ``experiments``.
@@ -41,12 +41,13 @@ ARCOS_PURE = {
     "arcos", "arcos.constants", "arcos.checksum", "arcos.codec", "arcos.commands",
     "arcos.packets", "arcos.params", "arcos.units", "arcos.connection", "arcos.errors",
     "arcos.clock", "arcos.angles", "arcos.limits", "arcos.datafiles", "arcos.rest",
-    "arcos.frozen",
+    "arcos.frozen", "arcos.jsontypes",
 }
 #: the one locator of shipped data (robot files, presets, default config)
 DATA_LOCATOR = "arcos.datafiles"
 #: the one angle convention is shared by every package, observer included
-OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle"}
+OBSERVER_MAY = {"arcos.angles", "arcos.angles.wrap_angle", "arcos.jsontypes",
+                "arcos.jsontypes.JsonObject", "arcos.jsontypes.JsonValue"}
 #: ``app`` modules that may reach the simulator: the embedded robot and the registry
 APP_EMBEDS_SIM = {"app.run", "app.replay", "app.cli"}
 ARCOS_IO = {"arcos.client", "arcos.transport", "arcos.probe", "arcos.conform.bench"}
