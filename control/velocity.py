@@ -15,7 +15,11 @@ differentiates poses turns 10 ms of jitter at 0.3 m/s into 3 mm of apparent moti
 ``sip_cycle_s`` given, :class:`SipTimestamps` puts each SIP back on the robot's own grid: the
 firmware sends a SIP every cycle, so the receive time is ``t0 + n T + latency + jitter`` with
 jitter >= 0; the estimate is ``t0 + n T +`` the least ``latency + jitter`` seen over the last
-``window`` SIPs (never later than the receipt; restarted after a gap of more than 2 T).
+``window`` SIPs (never later than the receipt; restarted after a gap of more than
+``restart_cycles`` T). ``n`` is the slot at or before the receipt, not the nearest one: a host
+stall makes the daemon read a SIP up to a cycle late (several in a bunch), and rounding put
+it in the next slot, dated it at its receipt and, as the new least offset, every later SIP
+almost a cycle early (tests/control/test_host_stalls.py).
 
 Imports: ``observer`` (lazily, so ``sip`` works without it), stdlib.
 """
@@ -98,12 +102,19 @@ class SipTimestamps:
     ``correct(t)`` is idempotent for the same ``t`` (several users may ask for one SIP).
     """
 
-    def __init__(self, sip_cycle_s: float, *, window: int = 50) -> None:
+    #: a receipt up to this fraction of a cycle ahead of the grid's phase is taken as early
+    EARLY = 0.02
+    #: this many SIPs in a row more than T/2 after the phase move the phase one slot on
+    REANCHOR = 3
+
+    def __init__(self, sip_cycle_s: float, *, window: int = 50,
+                 restart_cycles: float = 10.0) -> None:
         if not (math.isfinite(sip_cycle_s) and sip_cycle_s > 0):
             raise VelocitySourceError(f"sip_cycle_s: expected a finite number > 0, found "
                                       f"{sip_cycle_s!r}")
         self.period_s = float(sip_cycle_s)
         self.window = int(window)
+        self.restart_cycles = float(restart_cycles)
         self.reset()
 
     def reset(self) -> None:
@@ -117,14 +128,27 @@ class SipTimestamps:
         if t == self._last_in:
             return self._out
         T = self.period_s
-        if self._t0 is None or (self._last_in is not None and t - self._last_in > 2.0 * T):
+        if self._t0 is None or (self._last_in is not None and
+                                t - self._last_in > self.restart_cycles * T):
             self._t0, self._offsets = t, []
         self._last_in = t
-        n = round((t - self._t0) / T)
-        offset = t - self._t0 - n * T
-        self._offsets.append(offset)
+        # the slot at or before the receipt on the grid seen so far: receive jitter is >= 0,
+        # so a SIP read late (after a host stall, up to a whole cycle) belongs to the slot
+        # before it, not to the nearest one (rounding put it in the next slot, dated it at its
+        # receipt and, as the new minimum offset, every later SIP early for the whole window)
+        # (the grid's first few SIPs still take the nearest slot: the first may be the late one)
+        phase = min(self._offsets) if self._offsets else 0.0
+        x = (t - self._t0 - phase) / T
+        n = math.floor(x + self.EARLY) if len(self._offsets) >= self.REANCHOR else round(x)
+        self._offsets.append(t - self._t0 - n * T)
         if len(self._offsets) > self.window:
             del self._offsets[0]
+        recent = self._offsets[-self.REANCHOR:]
+        if len(recent) == self.REANCHOR and all(o - phase > 0.5 * T for o in recent):
+            # SIPs keep arriving more than T/2 after the phase: it was taken from a late SIP
+            # (the grid's first); move the late-phase offsets one slot on
+            self._offsets = [o - T if o - phase > 0.5 * T else o for o in self._offsets]
+            n += 1
         out = self._t0 + n * T + min(self._offsets)
         out = min(t, max(out, self._last_out + 1e-6))
         self._last_out = self._out = out

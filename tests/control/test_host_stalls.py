@@ -1,0 +1,104 @@
+"""A loaded host: the daemon stalls, reads SIPs late (up to a whole cycle, several in a bunch)
+while the robot's SIP grid goes on. ``control.velocity.SipTimestamps`` must date each SIP on
+its grid slot *at or before* its receipt; rounding to the nearest slot dated a SIP read more
+than T/2 late at its receipt and, as the new minimum offset, every later SIP ~T too early,
+so the pose-differentiating estimators (enn-sg, kalman) saw a near-zero interval, spiked, and
+the tracking error grew 5-10x under load (lockstep, virtual clock: deterministic)."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from powerbot.app.config import load_config
+from powerbot.app.daemon import Daemon
+from powerbot.app.fieldlog import FieldLog, read_log
+from powerbot.app.run import (
+    build_reference,
+    controller_factory,
+    lockstep_connector,
+    velocity_source_factory,
+)
+from powerbot.control.velocity import SipTimestamps
+
+T = 0.1
+
+
+@pytest.mark.parametrize("late_s", [0.03, 0.06, 0.08, 0.095])
+def test_a_sip_read_late_is_dated_on_its_own_slot(late_s):
+    ts = SipTimestamps(T)
+    base = 5.0 + 0.002                        # grid: 2 ms receive latency
+    for k in range(20):
+        assert ts.correct(base + k * T) == pytest.approx(base + k * T, abs=1e-9)
+    # the host stalls: SIP 20 is read late_s late, then the grid resumes
+    assert ts.correct(base + 20 * T + late_s) == pytest.approx(base + 20 * T, abs=1e-9)
+    for k in range(21, 80):
+        assert ts.correct(base + k * T + 0.001 * (k % 3)) == pytest.approx(base + k * T,
+                                                                           abs=1e-9)
+
+
+def test_a_stall_longer_than_two_cycles_keeps_the_grid():
+    ts = SipTimestamps(T)
+    base = 2.0 + 0.003
+    for k in range(10):
+        ts.correct(base + k * T)
+    # 0.38 s without a read: SIPs 10..13 arrive in one bunch, only the newest is seen
+    assert ts.correct(base + 13 * T + 0.08) == pytest.approx(base + 13 * T, abs=1e-9)
+    assert ts.correct(base + 14 * T) == pytest.approx(base + 14 * T, abs=1e-9)
+
+
+def test_a_late_first_sip_does_not_set_the_phase():
+    ts = SipTimestamps(T)
+    ts.correct(1.0 + 0.02)                    # the grid's first SIP was 20 ms late
+    for k in range(1, 10):
+        out = ts.correct(1.0 + k * T)
+    assert out == pytest.approx(1.0 + 9 * T, abs=1e-9)
+
+
+class _StallingTransport:
+    """The lockstep link, but before a read the host may stall (virtual time passes: the
+    robot runs on and its SIPs queue up)."""
+
+    def __init__(self, inner, clock, rng, p, stall_s):
+        self._inner, self._clock, self._rng, self._p, self._s = inner, clock, rng, p, stall_s
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def read(self, timeout_s):
+        if self._rng.random() < self._p:
+            self._clock.sleep(self._rng.uniform(0.0, self._s))
+        return self._inner.read(timeout_s)
+
+
+def _run(tmp_path, stalls):
+    cfg = load_config(None, {"run.trajectory": "seed000-circle-compact", "run.duration_s": 30.0,
+                             "log.path": str(tmp_path / "run.jsonl"), "sim.lockstep": True})
+    clock, connect = lockstep_connector(cfg, [], None)
+    rng = random.Random(5)
+    plain = connect.robot.transport
+    if stalls:
+        connect.robot.transport = lambda: _StallingTransport(plain(), clock, rng, 0.08, 0.3)
+    log = FieldLog(cfg.log.path)
+    try:
+        outcome = Daemon(cfg, clock=clock, connect=connect,
+                         reference=build_reference(cfg.run.trajectory),
+                         make_controller=controller_factory(cfg),
+                         make_velocity_source=velocity_source_factory(cfg),
+                         fieldlog=log).run()
+    finally:
+        log.close()
+    return outcome, read_log(cfg.log.path)
+
+
+def test_host_stalls_do_not_spoil_the_default_tracking(tmp_path):
+    """Default daemon (linearizing, enn-sg, latency auto) under a stall schedule: the run's
+    overruns are real, yet it tracks as the SIP's own speeds let it, and no delay is
+    mis-identified (the robot has none)."""
+    _, c = _run(tmp_path, stalls=True)
+    s = c.summary
+    assert s["exit"] == "duration" and s["overruns"] >= 10
+    ticks = c.of("tick")
+    assert max(t["delay_s"] for t in ticks) < 0.02
+    assert s["rmse_track"] < 0.012, s["rmse_track"]
