@@ -113,6 +113,8 @@ class Reference(Protocol):
 
 log = structlog.get_logger(__name__)
 
+#: most states kept between two ticks for the velocity source (a longer stall: the newest)
+_BACKLOG = 16
 
 
 class LoopError(ControlError, RuntimeError):
@@ -264,6 +266,8 @@ class ControlLoop:
         self._track_conv = RunningMoments()
         self._first_start: float | None = None
         self._last_start: float | None = None
+        #: states decoded since the last tick (``_received``), oldest first
+        self._backlog: list[RobotState] = []
 
     # ------------------------------------------------------------------ waiting
     def _poll_until(self, t: float, should_stop: Callable[[], bool]) -> bool:
@@ -273,9 +277,15 @@ class ControlLoop:
             remaining = t - clock.now()
             if remaining <= 0.0:
                 return True
-            client.poll(min(remaining, self.period_s))
+            self._received(client.poll(min(remaining, self.period_s)))
             if should_stop():
                 return False
+
+    def _received(self, states: object) -> None:
+        """Keep the states a poll decoded (oldest first) for the velocity source."""
+        if isinstance(states, list):
+            self._backlog.extend(states)
+            del self._backlog[:-_BACKLOG]
 
     def _wait_fresh(self, newer_than: float | None, until: float) -> RobotState | None:
         """Poll until a state newer than ``newer_than`` arrives or ``until`` passes."""
@@ -287,7 +297,7 @@ class ControlLoop:
             remaining = until - clock.now()
             if remaining <= 0.0:
                 return state
-            client.poll(remaining)
+            self._received(client.poll(remaining))
 
     def _start_time(self) -> float:
         """Wait for the robot's state and choose ``t0``."""
@@ -340,6 +350,7 @@ class ControlLoop:
             if self._push_limits:
                 self._send_limits()
             t0 = self._start_time()
+            self._backlog.clear()
             if self.supervisor is not None:
                 self.supervisor.reset(self.clock.now())
             k = 0
@@ -470,8 +481,12 @@ class ControlLoop:
             extrapolated = True
             self.extrapolated_ticks += 1
         pose = (x, y, th)
-        # (2) the velocity estimate
-        w_r, w_l = self.velocity_source.update(state)
+        # (2) the velocity estimate, given every SIP received since the last tick: after a
+        # host stall they arrive in a bunch, and an estimator given only the newest would
+        # differentiate over the whole stall
+        missed = [s for s in self._backlog if s is not state and s.t_s <= state.t_s]
+        self._backlog.clear()
+        w_r, w_l = self.velocity_source.update(state, missed)
         rates = (float(w_r), float(w_l))
         # (3) the control
         ref = self.reference.sample(t)

@@ -27,6 +27,7 @@ Imports: ``observer`` (lazily, so ``sip`` works without it), stdlib.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
 
 from powerbot.control.errors import ControlError
@@ -63,8 +64,11 @@ class VelocitySource(Protocol):
     wheel_radius_m: float
     half_track_m: float
 
-    def update(self, state: RobotState) -> tuple[float, float]:
-        """Wheel rates ``(w_r, w_l)`` in rad/s for the latest ``RobotState``."""
+    def update(self, state: RobotState, missed: Sequence[RobotState] = ()
+               ) -> tuple[float, float]:
+        """Wheel rates ``(w_r, w_l)`` in rad/s for the latest ``RobotState``; ``missed`` are
+        the SIPs received since the previous call and before ``state``, oldest first (after
+        a host stall several arrive in one read, with one receive time)."""
         ...
 
     def reset(self) -> None:
@@ -88,7 +92,8 @@ class SipVelocitySource:
         self.wheel_radius_m = float(wheel_radius_m)
         self.half_track_m = float(half_track_m)
 
-    def update(self, state: RobotState) -> tuple[float, float]:
+    def update(self, state: RobotState, missed: Sequence[RobotState] = ()
+               ) -> tuple[float, float]:
         r = self.wheel_radius_m
         return (float(state.right_m_s) / r, float(state.left_m_s) / r)
 
@@ -177,17 +182,32 @@ class EstimatorVelocitySource:
         self.kind = kind
         self.timestamps = timestamps
         self._last_t: float | None = None
+        self._last_est: float | None = None
         self._last: tuple[float, float] = (0.0, 0.0)
 
-    def update(self, state: RobotState) -> tuple[float, float]:
+    def update(self, state: RobotState, missed: Sequence[RobotState] = ()
+               ) -> tuple[float, float]:
         t = float(state.t_s)
         if self._last_t is not None and t <= self._last_t:
             return self._last  # same SIP as last tick (or out of order): no new information
-        t_est = self.timestamps.correct(t) if self.timestamps is not None else t
-        est = self.estimator.update(t_est, float(state.x_m), float(state.y_m),
-                                    float(state.th_rad))
+        seq = [s for s in missed if self._last_t is None or s.t_s > self._last_t]
+        seq.append(state)
+        if self.timestamps is None:
+            times = [float(s.t_s) for s in seq]
+        else:
+            # the SIPs since the last call are consecutive: with the newest on its grid slot,
+            # the k-th before it is k cycles older, whatever time a stalled host read it at
+            # (a bunch arrives in one read, or in a few within a millisecond)
+            newest = self.timestamps.correct(t)
+            T = self.timestamps.period_s
+            times = [newest - (len(seq) - 1 - i) * T for i in range(len(seq))]
+        for st, t_est in zip(seq, times, strict=True):
+            if self._last_est is not None and t_est <= self._last_est:
+                continue
+            est = self.estimator.update(t_est, float(st.x_m), float(st.y_m), float(st.th_rad))
+            self._last = (float(est.w_r), float(est.w_l))
+            self._last_est = t_est
         self._last_t = t
-        self._last = (float(est.w_r), float(est.w_l))
         return self._last
 
     def reset(self) -> None:
@@ -195,6 +215,7 @@ class EstimatorVelocitySource:
         if self.timestamps is not None:
             self.timestamps.reset()
         self._last_t = None
+        self._last_est = None
         self._last = (0.0, 0.0)
 
 

@@ -72,14 +72,14 @@ class _StallingTransport:
         return self._inner.read(timeout_s)
 
 
-def _run(tmp_path, stalls):
-    cfg = load_config(None, {"run.trajectory": "seed000-circle-compact", "run.duration_s": 30.0,
+def _run(tmp_path, p, stall_s, seed, duration_s=30.0):
+    cfg = load_config(None, {"run.trajectory": "seed000-circle-compact",
+                             "run.duration_s": duration_s,
                              "log.path": str(tmp_path / "run.jsonl"), "sim.lockstep": True})
     clock, connect = lockstep_connector(cfg, [], None)
-    rng = random.Random(5)
+    rng = random.Random(seed)
     plain = connect.robot.transport
-    if stalls:
-        connect.robot.transport = lambda: _StallingTransport(plain(), clock, rng, 0.08, 0.3)
+    connect.robot.transport = lambda: _StallingTransport(plain(), clock, rng, p, stall_s)
     log = FieldLog(cfg.log.path)
     try:
         outcome = Daemon(cfg, clock=clock, connect=connect,
@@ -96,9 +96,54 @@ def test_host_stalls_do_not_spoil_the_default_tracking(tmp_path):
     """Default daemon (linearizing, enn-sg, latency auto) under a stall schedule: the run's
     overruns are real, yet it tracks as the SIP's own speeds let it, and no delay is
     mis-identified (the robot has none)."""
-    _, c = _run(tmp_path, stalls=True)
+    _, c = _run(tmp_path, 0.08, 0.3, 5)
     s = c.summary
     assert s["exit"] == "duration" and s["overruns"] >= 10
     ticks = c.of("tick")
     assert max(t["delay_s"] for t in ticks) < 0.02
     assert s["rmse_track"] < 0.012, s["rmse_track"]
+
+
+def test_long_stalls_feed_the_estimator_every_sip(tmp_path):
+    """Stalls up to 0.5 s: up to five SIPs wait in one read. The estimator is given all of
+    them, one cycle apart on the grid (``ControlLoop`` passes the SIPs polled since the last
+    tick; ``EstimatorVelocitySource.update(state, missed)``), not the newest alone."""
+    _, c = _run(tmp_path, 0.1, 0.5, 9)
+    s = c.summary
+    assert s["exit"] == "duration" and s["overruns"] >= 20
+    assert s["rmse_track"] < 0.035, s["rmse_track"]   # 47 mm given only the newest
+
+
+class _Times:
+    """An estimator that records the times it is fed."""
+
+    def __init__(self):
+        self.t = []
+
+    def update(self, t_s, x_m, y_m, th_rad):
+        self.t.append(t_s)
+        return type("R", (), {"w_r": 0.0, "w_l": 0.0})()
+
+    def reset(self):
+        self.t.clear()
+
+
+def test_a_bunch_read_at_once_is_dated_one_cycle_apart():
+    from powerbot.arcos.units import RobotState
+    from powerbot.control.velocity import EstimatorVelocitySource
+
+    def st(t):
+        return RobotState(t_s=t, x_m=0.3 * t, y_m=0.0, th_rad=0.0, v_m_s=0.3, w_rad_s=0.0,
+                          left_m_s=0.3, right_m_s=0.3, battery_v=24.0, stall_left=False,
+                          stall_right=False, bumpers_front=0, bumpers_rear=0,
+                          motors_enabled=True, estop=False, flags=0)
+
+    est = _Times()
+    src = EstimatorVelocitySource(est, wheel_radius_m=0.1, half_track_m=0.3,
+                                  timestamps=SipTimestamps(T))
+    for k in range(10):
+        src.update(st(1.002 + k * T))
+    # a 0.3 s stall: SIPs 10, 11, 12 come in one read at 2.272
+    bunch = [st(2.272), st(2.272), st(2.272)]
+    src.update(bunch[-1], bunch[:-1])
+    assert est.t[-3:] == pytest.approx([2.002, 2.102, 2.202], abs=1e-9)
