@@ -17,7 +17,8 @@ model, ``(ds_j, dth_j) = integral of R over [t_prev - D_j, t_s - D_j]``, is comp
 motion the SIP's odometry shows (``ds`` along the heading, ``dth``), on the SIP's receive
 times. Squared errors (``dth`` weighted by the half track) are averaged with a forgetting time
 ``memory_s``; the delay is the candidate with the least error, refined by a parabola through
-its neighbours, once the commands have moved the robot enough to tell (``min_excitation``);
+its neighbours, once the commands have moved the robot enough to tell (``min_excitation``),
+leaving an identified delay only for a candidate whose error is ``switch_margin`` lower;
 until then it is ``prior_s``. It uses the pose, not the SIP's speed fields: the firmware's
 speed is an observer estimate with its own lag, the odometry is the counts themselves.
 
@@ -211,7 +212,7 @@ class DelayIdentifier:
 
     def __init__(self, *, max_delay_s: float = 0.5, step_s: float = 0.01, prior_s: float = 0.0,
                  memory_s: float = 8.0, min_excitation: float = 0.5,
-                 half_track_m: float = 0.313) -> None:
+                 half_track_m: float = 0.313, switch_margin: float = 0.25) -> None:
         if not (0 < step_s <= max_delay_s <= 2.0):
             raise LatencyError(f"DelayIdentifier: expected 0 < step_s <= max_delay_s <= 2 s, "
                                f"found step_s={step_s!r}, max_delay_s={max_delay_s!r}")
@@ -221,6 +222,7 @@ class DelayIdentifier:
         self.memory_s = float(memory_s)
         self.min_excitation = float(min_excitation)
         self.b = float(half_track_m)
+        self.switch_margin = float(switch_margin)
         self.reset()
 
     def reset(self) -> None:
@@ -265,6 +267,15 @@ class DelayIdentifier:
             return      # nothing to tell the candidates apart yet (e.g. at rest)
         if self._excitation < self.min_excitation * 0.01:
             return
+        if self.identified:
+            # hysteresis: leave the identified delay only for a candidate that explains the
+            # motion clearly better. In steady motion every candidate predicts nearly the same
+            # motion (the errors lie within a few per cent) and the least one is noise: a host
+            # stall's sample then threw the delay from 0 to max_delay_s in one SIP, and the
+            # prediction over it (tests/control/test_host_stalls.py)
+            cur = min(range(len(err)), key=lambda i: abs(self.candidates[i] - self.delay_s))
+            if abs(j - cur) > 1 and err[cur] <= (1.0 + self.switch_margin) * lo:
+                return
         d = self.candidates[j]
         if 0 < j < len(err) - 1:
             a, b, c = err[j - 1], err[j], err[j + 1]

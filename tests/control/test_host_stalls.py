@@ -72,7 +72,24 @@ class _StallingTransport:
         return self._inner.read(timeout_s)
 
 
-def _run(tmp_path, p, stall_s, seed, duration_s=30.0):
+class _StallingController:
+    """The real controller, but the host may stall between its update and the send: that
+    command reaches the robot late (a real, intermittent delay)."""
+
+    def __init__(self, inner, clock, rng, p, stall_s):
+        self._inner, self._clock, self._rng, self._p, self._s = inner, clock, rng, p, stall_s
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def update(self, *args):
+        out = self._inner.update(*args)
+        if self._rng.random() < self._p:
+            self._clock.sleep(self._rng.uniform(0.0, self._s))
+        return out
+
+
+def _run(tmp_path, p, stall_s, seed, duration_s=30.0, p_ctl=0.0, ctl_stall_s=0.0):
     cfg = load_config(None, {"run.trajectory": "seed000-circle-compact",
                              "run.duration_s": duration_s,
                              "log.path": str(tmp_path / "run.jsonl"), "sim.lockstep": True})
@@ -80,11 +97,13 @@ def _run(tmp_path, p, stall_s, seed, duration_s=30.0):
     rng = random.Random(seed)
     plain = connect.robot.transport
     connect.robot.transport = lambda: _StallingTransport(plain(), clock, rng, p, stall_s)
+    make = controller_factory(cfg)
     log = FieldLog(cfg.log.path)
     try:
         outcome = Daemon(cfg, clock=clock, connect=connect,
                          reference=build_reference(cfg.run.trajectory),
-                         make_controller=controller_factory(cfg),
+                         make_controller=lambda c: _StallingController(
+                             make(c), clock, rng, p_ctl, ctl_stall_s),
                          make_velocity_source=velocity_source_factory(cfg),
                          fieldlog=log).run()
     finally:
@@ -147,3 +166,14 @@ def test_a_bunch_read_at_once_is_dated_one_cycle_apart():
     bunch = [st(2.272), st(2.272), st(2.272)]
     src.update(bunch[-1], bunch[:-1])
     assert est.t[-3:] == pytest.approx([2.002, 2.102, 2.202], abs=1e-9)
+
+
+def test_steady_motion_under_stalls_does_not_throw_the_delay_to_its_bound(tmp_path):
+    """Stalls before reads and between compute and send: in steady motion every delay
+    candidate fits nearly alike, and one stall's sample moved the least of them from 0 to
+    0.47 s (max_delay_s 0.5) in one SIP, and the compensator predicted over it.
+    ``DelayIdentifier`` leaves its delay only for a candidate clearly better
+    (``switch_margin``)."""
+    _, c = _run(tmp_path, 0.05, 0.2, 12, duration_s=60.0, p_ctl=0.2, ctl_stall_s=0.15)
+    assert c.summary["exit"] == "duration"
+    assert max(t["delay_s"] for t in c.of("tick")[100:]) < 0.1
