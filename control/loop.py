@@ -80,7 +80,8 @@ class RobotLink(Protocol):
     def config(self) -> ConfigPacket | None: ...
     @property
     def limits(self) -> Limits | None: ...
-    def poll(self, timeout_s: float = 0.0) -> object: ...
+    def poll(self, timeout_s: float = 0.0) -> list[RobotState]:
+        """Read what arrived within ``timeout_s``; the states decoded, oldest first."""
     def set_velocity(self, v_m_s: float, w_rad_s: float) -> None: ...
     def set_velocity_limits(self, v_max_m_s: float | None = None,
                             w_max_rad_s: float | None = None) -> None: ...
@@ -281,11 +282,10 @@ class ControlLoop:
             if should_stop():
                 return False
 
-    def _received(self, states: object) -> None:
+    def _received(self, states: list[RobotState]) -> None:
         """Keep the states a poll decoded (oldest first) for the velocity source."""
-        if isinstance(states, list):
-            self._backlog.extend(states)
-            del self._backlog[:-_BACKLOG]
+        self._backlog.extend(states)
+        del self._backlog[:-_BACKLOG]
 
     def _wait_fresh(self, newer_than: float | None, until: float) -> RobotState | None:
         """Poll until a state newer than ``newer_than`` arrives or ``until`` passes."""
