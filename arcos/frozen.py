@@ -21,6 +21,7 @@ Only for plain classes: a ``__post_init__``, an ``InitVar``, a ``kw_only`` or an
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import types
 from typing import Any, TypeVar
 
@@ -71,6 +72,11 @@ def fast_init(cls: type[T]) -> type[T]:
         else:
             sig.append(f.name)
         body.append(f"    _set{i}(self, {f.name})")
+    # an InitVar is no field, but the dataclass's own __init__ takes it: refuse any such gap
+    wanted = list(inspect.signature(cls.__init__).parameters)[1:]
+    if wanted != [f.name for f in fields]:
+        raise TypeError(f"fast_init: {cls.__name__}.__init__ takes more than its fields "
+                        f"(an InitVar?): expected {[f.name for f in fields]}, found {wanted}")
     src = f"def __init__(self, {', '.join(sig)}):\n" + ("\n".join(body) or "    pass") + "\n"
     exec(src, names)  # code generated from the class's own field names
     init = names["__init__"]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import FrozenInstanceError, dataclass, field
+from dataclasses import FrozenInstanceError, InitVar, dataclass, field
 
 import pytest
 
@@ -52,7 +52,12 @@ def test_refuses_what_it_cannot_reproduce() -> None:
     class NoSlots:
         a: int
 
-    for cls in (WithPost, Mutable, NoSlots):
+    @dataclass(frozen=True, slots=True)
+    class WithInitVar:  # no __post_init__: the dataclass's __init__ takes b and drops it
+        a: int
+        b: InitVar[int] = 0
+
+    for cls in (WithPost, Mutable, NoSlots, WithInitVar):
         with pytest.raises(TypeError):
             fast_init(cls)
 
