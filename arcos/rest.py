@@ -1,10 +1,11 @@
 """Brake to rest: the one stop-and-wait every stop path uses before ENABLE 0.
 
 Motors disabled while the robot moves would let it coast instead of braking, so the client's
-``close()``, the daemon's stop and hold paths and the conform bench command a stop and wait
-until the SIPs show the robot standing still, bounded by a timeout. "At rest" is one
-definition: measured ``|v| < REST_V_M_S`` and ``|w| < REST_W_RAD_S`` (SIP resolution is about
-1 mm/s).
+``close()`` (and with it the conform bench's end of a session), the daemon's stop and hold
+paths command a stop and wait until the SIPs show the robot standing still, bounded by a
+timeout. "At rest" here is measured ``|v| < REST_V_M_S`` and ``|w| < REST_W_RAD_S`` (SIP
+resolution is about 1 mm/s). The bench's between-check settle (``conform.bench``) applies the
+same limits to each wheel and wants three SIPs in a row, as wheel speeds jitter near zero.
 
 Imports: ``arcos`` siblings, stdlib.
 """
