@@ -65,7 +65,6 @@ __all__ = ["Bench", "Clock", "CloseSeen", "LinkGone", "MotionLimits", "RawLink",
            "WireRecord"]
 
 SYNC_REPLY_TIMEOUT_S = 1.0   # ARIA waits this long for each SYNC reply (spec §4.2 step 2)
-REST_M_S = REST_V_M_S        # below this both wheels count as standing still (arcos.rest)
 STOP_WAIT_S = 5.0            # longest wait for the robot to come to rest before ENABLE 0
 REOPEN_S = 5.0               # after a hangup, how long the URL is tried again (every 0.25 s;
                              # AMRISim retries its port 2 s and 4 s after a client leaves)
@@ -305,7 +304,7 @@ class RawLink:
             def at_rest(rx: Rx) -> bool:
                 sip = rx.sip
                 return sip is not None and max(abs(sip.left_vel), abs(sip.right_vel)) \
-                    * vel_conv / 1000.0 < REST_M_S
+                    * vel_conv / 1000.0 < REST_V_M_S
 
             self.collect(STOP_WAIT_S, until=at_rest)
             self.send(cmds.enable(False), "ENABLE 0")
@@ -407,7 +406,9 @@ class Session:
 
 
 def _moving(st: RobotState) -> bool:
-    return max(abs(st.left_m_s), abs(st.right_m_s)) >= REST_M_S or abs(st.w_rad_s) >= REST_W_RAD_S
+    """Either wheel or the turn rate at or above ``arcos.rest``'s limits."""
+    return (max(abs(st.left_m_s), abs(st.right_m_s)) >= REST_V_M_S
+            or abs(st.w_rad_s) >= REST_W_RAD_S)
 
 
 class Bench:
