@@ -131,7 +131,7 @@ def check(id: str, title: str, section: str, level: Level, *, motion: str | None
         if any(c.id == id for c in CHECKS):
             raise ConformError(f"duplicate check id {id!r}")
         if phase not in PHASES:
-            raise ConformError(f"check {id!r}: unknown phase {phase}")
+            raise ConformError(f"check {id!r}: unknown phase", expected=PHASES, found=phase)
         CHECKS.append(Check(id, title, section, level, fn, motion, long_drive, serial_only,
                             phase))
         return fn

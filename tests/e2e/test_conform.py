@@ -27,7 +27,9 @@ from powerbot.arcos.conform.core import (
     PHASE_RESYNC,
     PHASES,
     Check,
+    ConformError,
     Outcome,
+    check,
 )
 from powerbot.arcos.errors import LinkLost, TransportError
 from powerbot.sim.firmware import QUIRKS, FirmwareConfig, SessionState
@@ -175,6 +177,13 @@ def test_plain_simulator_passes_every_check_with_motion():
     assert len(opened) == 1 and not opened[0].closed and bench.links_opened == 1
     bench.close()
     assert opened[0].closed
+
+
+def test_a_check_with_an_unknown_phase_is_refused_with_the_phases_expected():
+    with pytest.raises(ConformError) as err:
+        check("x.bad-phase", "t", "1", Level.MUST, phase=PHASE_RESYNC + 1)(lambda b: None)
+    assert err.value.expected == PHASES and err.value.found == PHASE_RESYNC + 1
+    assert "x.bad-phase" in str(err.value) and all(c.id != "x.bad-phase" for c in CHECKS)
 
 
 def test_phases_run_the_session_checks_first_and_the_resync_checks_last():
