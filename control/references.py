@@ -765,14 +765,6 @@ class Frame:
         wx, wy = world_pose[0], world_pose[1]
         return cls(odom_pose[0] - (c * wx - s * wy), odom_pose[1] - (s * wx + c * wy), dth)
 
-    def point(self, x: float, y: float) -> tuple[float, float]:
-        c, s = math.cos(self.dth), math.sin(self.dth)
-        return c * x - s * y + self.dx, s * x + c * y + self.dy
-
-    def vector(self, x: float, y: float) -> tuple[float, float]:
-        c, s = math.cos(self.dth), math.sin(self.dth)
-        return c * x - s * y, s * x + c * y
-
     def to_dict(self) -> dict[str, float]:
         return {"dx": self.dx, "dy": self.dy, "dth": self.dth}
 
@@ -790,17 +782,19 @@ class FramedReference:
         self.t_offset = float(t_offset)
         self.duration_s = max(0.0, reference.duration_s - self.t_offset)
         self.name = reference.name
+        #: the frame's rotation, once (``sample`` runs on every control tick)
+        self._identity = frame.dx == 0.0 and frame.dy == 0.0 and frame.dth == 0.0
+        self._c, self._s = math.cos(frame.dth), math.sin(frame.dth)
 
     def sample(self, t: float) -> RefSample:
         s = self.reference.sample(t + self.t_offset)
-        f = self.frame
-        if f.dx == 0.0 and f.dy == 0.0 and f.dth == 0.0:
+        if self._identity:
             return s
-        x, y = f.point(s.x_m, s.y_m)
-        vx, vy = f.vector(s.vx_m_s, s.vy_m_s)
-        ax, ay = f.vector(s.ax_m_s2, s.ay_m_s2)
-        return RefSample(s.t, x, y, vx, vy, ax, ay, _wrap(s.th_rad + f.dth), s.v_m_s, s.w_rad_s,
-                         s.finished)
+        f, c, sn = self.frame, self._c, self._s
+        return RefSample(s.t, c * s.x_m - sn * s.y_m + f.dx, sn * s.x_m + c * s.y_m + f.dy,
+                         c * s.vx_m_s - sn * s.vy_m_s, sn * s.vx_m_s + c * s.vy_m_s,
+                         c * s.ax_m_s2 - sn * s.ay_m_s2, sn * s.ax_m_s2 + c * s.ay_m_s2,
+                         _wrap(s.th_rad + f.dth), s.v_m_s, s.w_rad_s, s.finished)
 
 
 def initial_axle_pose(reference: Reference, com_offset_m: float | None = None) -> Pose | None:
