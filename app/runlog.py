@@ -156,14 +156,15 @@ class RunLog:
                               params=dataclass_fields(client.params), frame=frame, **more)
 
     # ------------------------------------------------------------------ rejections
-    def account_rejections(self, client: ArcosClient) -> None:
-        """Add what ``client``'s decoder rejected since the last look to the run's count."""
-        rej = client.stats.rx_rejected
-        for k, n in rej.items():
-            seen = self._rej_seen.get(k, 0)
-            if n > seen:
-                self.rx_rejected[k] = self.rx_rejected.get(k, 0) + n - seen
+    def account_rejections(self, client: ArcosClient) -> dict[str, int]:
+        """Add what ``client``'s decoder rejected since the last look to the run's count;
+        returns those new rejections, by reason."""
+        rej, seen = client.stats.rx_rejected, self._rej_seen
+        new = {k: n - seen.get(k, 0) for k, n in rej.items() if n > seen.get(k, 0)}
+        for k, n in new.items():
+            self.rx_rejected[k] = self.rx_rejected.get(k, 0) + n
         self._rej_seen = dict(rej)
+        return new
 
     def new_client(self, client: ArcosClient) -> None:
         """A new connection: its decoder counts from zero (handshake rejections count)."""
@@ -171,11 +172,8 @@ class RunLog:
         self.account_rejections(client)
 
     def _check_rejections(self, client: ArcosClient) -> None:
-        rej = client.stats.rx_rejected
-        new = {k: n - self._rej_seen.get(k, 0) for k, n in rej.items()
-               if n > self._rej_seen.get(k, 0)}
+        new = self.account_rejections(client)
         if new:
-            self.account_rejections(client)
             self.warn("bad_packet", "decoder rejected input: " +
                       ", ".join(f"{k} +{n}" for k, n in new.items()), rejected=new)
 
