@@ -78,12 +78,15 @@ def open_robot(connect: Callable[[], ArcosClient], clock: Clock, timeout_s: floa
 def close(client: ArcosClient, clock: Clock, stop_timeout_s: float, warn: Warn, *,
           settle: bool) -> None:
     """Close a client (stop, ENABLE 0, CLOSE), never raising. With ``settle``, first brake
-    to rest (:func:`bring_to_rest`): motors disabled while moving would let it coast."""
+    to rest (:func:`bring_to_rest`): motors disabled while moving would let it coast; the
+    client's ``close()`` then does not wait again (after a ``stop_timeout`` the motors go
+    off at once, as the warning says, not after the client's own ``stop_timeout_s``)."""
     if settle:
         try:
             bring_to_rest(client, clock, stop_timeout_s, warn)
         except Exception as exc:  # noqa: BLE001 - the link may be gone; close anyway
             log.info("stop_wait_failed", error=repr(exc))
+        client.stop_timeout_s = 0.0
     try:
         client.close()
     except Exception as exc:  # noqa: BLE001 - link may be gone already; closing is best effort
