@@ -275,3 +275,19 @@ def test_a_sip_stream_too_big_for_the_line_is_warned_about(tmp_path):
     w = warned["0.03"][0]
     assert w["baud"] == 38400 and 1.0 < w["load"] < 1.3
     assert warned["0.1"] == []
+
+
+def test_motors_go_off_at_once_after_a_stop_timeout(tmp_path):
+    """SIPs stop while braking: after ``run.stop_timeout_s`` the daemon says it disables the
+    motors anyway, and it does (ENABLE 0 then), not after the client's own stop wait too."""
+    (tmp_path / "c.yaml").write_text("run:\n  stop_timeout_s: 0.5\n")
+    p = powerbot("run", "--lockstep", "--config", "c.yaml", "--trajectory",
+                 "seed000-circle-compact", "--duration", "5",
+                 "--sim-fault", "sip-blackout:1.5@4.95", "--log", "run.jsonl", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    c = read_log(tmp_path / "run.jsonl")
+    timeout = [r for r in c.of("warning") if r["kind"] == "stop_timeout"]
+    assert len(timeout) == 1
+    enable0 = [r for r in c.of("tx") if r["type"] == "ENABLE" and r["hex"].endswith("0000043b")]
+    assert enable0 and enable0[-1]["t"] - timeout[0]["t"] < 0.05, (timeout, enable0)
+    assert c.summary["duration_s"] < 6.2  # SIPs come back at 6.45
