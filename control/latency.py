@@ -169,36 +169,12 @@ class ProfileModel:
     def integral_deltas(self, t1: float, t0: float, offsets: list[float]
                         ) -> tuple[list[float], list[float]]:
         """For each offset d: ``integral(t1 - d) - integral(t0 - d)`` (v and w parts), the same
-        values as :meth:`integral` gives, in one pass (the delay identifier's inner loop)."""
-        if self._t0 is None or not self._cv:
-            zeros = [0.0] * len(offsets)
-            return zeros, list(zeros)
-        g0, h = self._t0, self.step_s
-        cv, cw, v, w = list(self._cv), list(self._cw), self._v, self._w
-        n = len(cv) - 1
-        out_v: list[float] = []
-        out_w: list[float] = []
-        put_v, put_w = out_v.append, out_w.append
-        for d in offsets:
-            x = (t1 - d - g0) / h
-            if x <= 0 or x >= n:
-                k = 0 if x <= 0 else n
-                a_v, a_w = cv[k] + v[k] * (x - k) * h, cw[k] + w[k] * (x - k) * h
-            else:
-                i = int(x)
-                f = x - i
-                a_v, a_w = cv[i] + f * (cv[i + 1] - cv[i]), cw[i] + f * (cw[i + 1] - cw[i])
-            x = (t0 - d - g0) / h
-            if x <= 0 or x >= n:
-                k = 0 if x <= 0 else n
-                put_v(a_v - (cv[k] + v[k] * (x - k) * h))
-                put_w(a_w - (cw[k] + w[k] * (x - k) * h))
-            else:
-                i = int(x)
-                f = x - i
-                put_v(a_v - (cv[i] + f * (cv[i + 1] - cv[i])))
-                put_w(a_w - (cw[i] + f * (cw[i + 1] - cw[i])))
-        return out_v, out_w
+        values as :meth:`integral` gives (the delay identifier's inner loop)."""
+        n = len(offsets)
+        at = self.integrals([t1 - d for d in offsets] + [t0 - d for d in offsets])
+        ends, starts = at[:n], at[n:]
+        return ([a[0] - b[0] for a, b in zip(ends, starts, strict=True)],
+                [a[1] - b[1] for a, b in zip(ends, starts, strict=True)])
 
     def velocity(self, tau: float) -> tuple[float, float]:
         return self._at(self._v, tau, False), self._at(self._w, tau, False)
