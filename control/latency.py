@@ -384,14 +384,14 @@ class LatencyCompensator:
                ref: RefSample) -> tuple[float, float]:
         now = self._clock.now()
         st = self._observe(now)
-        self.sip_age_s = 0.0 if st is None else now - self._sip_time(float(st.t_s))
+        t_meas = math.nan if st is None else self._sip_time(float(st.t_s))
+        self.sip_age_s = 0.0 if st is None else now - t_meas
         if self.mode == "off" or st is None:
             self.horizon_s = 0.0
             v, w = self._last_command = self._inner.update(t_s, dt_s, pose, wheel_rates, ref)
             self.model.command(now, float(v), float(w))
             return v, w
         d = self.delay_s
-        t_meas = self._sip_time(float(st.t_s))
         if self.mode == "auto" and d < self.min_delay_s:
             # no significant delay: only the zero-order hold's lead, from the SIP's receipt
             # (predicting over the receive jitter as well fed the jitter into the command)
