@@ -249,7 +249,7 @@ class DelayIdentifier:
             # motion (the errors lie within a few per cent) and the least one is noise: a host
             # stall's sample then threw the delay from 0 to max_delay_s in one SIP, and the
             # prediction over it (tests/control/test_host_stalls.py)
-            cur = min(range(len(err)), key=lambda i: abs(self.candidates[i] - self.delay_s))
+            cur = min(len(err) - 1, round(self.delay_s / self.step_s))   # nearest candidate
             if abs(j - cur) > 1 and err[cur] <= (1.0 + self.switch_margin) * lo:
                 return
         d = self.candidates[j]
