@@ -798,11 +798,8 @@ class Plant:
 
     def truth(self) -> Truth:
         s = self._state
-        m = self.model
-        # model.axle_from_com and model.body_rates, inlined (the same expressions)
-        d, phi = m.d, s[2]
-        xa, ya = s[0] - d * math.cos(phi), s[1] - d * math.sin(phi)
-        v, w = m._half_r * (s[5] + s[6]), m.c * (s[5] - s[6])
+        xa, ya, _ = self.model.axle_from_com(s[0], s[1], s[2])
+        v, w = self.model.body_rates(s[5], s[6])
         return Truth(self.time_s, s[0], s[1], s[2], xa, ya, s[3], s[4], s[5], s[6], v, w,
                      self._tau_w[0], self._tau_w[1], self._tau_m[0], self._tau_m[1],
                      self._sat[0], self._sat[1], self._blocked[0], self._blocked[1],
