@@ -269,10 +269,7 @@ class PlantPort:
         self.plant = plant
 
     def set_obstacles(self, overlaps: Overlaps | None, push_out: PushOut | None = None) -> None:
-        if push_out is None:
-            self.plant.set_obstacles(overlaps)
-        else:
-            self.plant.set_obstacles(overlaps, push_out)
+        self.plant.set_obstacles(overlaps, push_out)
 
     def set_limits(self, v_max: float, w_max: float, accel: float, decel: float,
                    rot_accel: float, rot_decel: float) -> None:
