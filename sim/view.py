@@ -344,10 +344,10 @@ class Renderer:
                                 "(no display?); expected an interactive one (set DISPLAY or "
                                 "MPLBACKEND), or --out-dir DIR for PNG frames")
         # a known world sets the figure's shape (a wide map, a wide figure: no blank bands)
+        xs = [v for w in state.walls for v in (w.x0, w.x1)]
+        ys = [v for w in state.walls for v in (w.y0, w.y1)]
         aspect = 1.0
-        if state.walls:
-            xs = [v for w in state.walls for v in (w.x0, w.x1)]
-            ys = [v for w in state.walls for v in (w.y0, w.y1)]
+        if xs:
             aspect = min(1.5, max(0.5, (max(ys) - min(ys) + 1.0) / (max(xs) - min(xs) + 1.0)))
         try:
             self.fig, self.ax = plt.subplots(figsize=(size_in, size_in * aspect + 0.8),
@@ -397,8 +397,6 @@ class Renderer:
         # takes the new static background and puts the moving artists back on it
         self.fig.canvas.mpl_connect("draw_event", self._on_draw)
         self._limits: tuple[float, float, float, float] | None = None
-        xs = [v for w in state.walls for v in (w.x0, w.x1)]
-        ys = [v for w in state.walls for v in (w.y0, w.y1)]
         self._fixed = bool(xs)
         if xs:
             self._set_limits((min(xs) - 0.5, max(xs) + 0.5, min(ys) - 0.5, max(ys) + 0.5))
