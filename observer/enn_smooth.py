@@ -32,11 +32,11 @@ only what the network hears:
   (a transient), down to ``f`` = ``rate_floor`` (0.125: 0.8 -> 0.1, model.md §7.5's
   schedule, but driven by the error instead of the clock) while the network predicts within
   the noise. Applied by training on the error scaled by the factor, which is one step at
-  that rate. It also acts at 10 Hz (where the fit falls back to the seed's step).
+  that rate. It also acts at 10 Hz (where the window is too short for the fit).
 
-``SmoothedEnnObserver(..., window_s=0, normalized=False)`` (adaptive off) is seed 000's ENN
-exactly (the parent's ``_step``), and so is ``low_rate="seed", normalized=False`` on a 10 Hz
-stream. The seed's configuration stays the ``enn`` kind.
+``SmoothedEnnObserver(..., low_rate="seed", normalized=False)`` (adaptive off) is seed
+000's ENN exactly (the parent's ``_step``) with ``window_s=0`` or on a 10 Hz stream. The
+seed's configuration stays the ``enn`` kind.
 """
 
 from __future__ import annotations
@@ -61,10 +61,10 @@ class SmoothedEnnObserver(EnnObserver):
     """``EnnObserver`` with a Savitzky-Golay teacher/input and an adaptive rate.
 
     Args (beyond ``EnnObserver``'s):
-        window_s: length of the fitting window, s (0: the seed's one-step difference).
+        window_s: length of the fitting window, s (0: no fit, the network hears ``low_rate``).
         degree: polynomial degree of the fit (1 or 2).
         min_points: fewest poses the window must hold for the fit; with fewer (a slow pose
-            stream, e.g. 10 Hz SIPs: 3-4 poses in 0.3 s) the step is the seed's.
+            stream, e.g. 10 Hz SIPs: 3-4 poses in 0.3 s) the network hears ``low_rate``.
         adaptive: tie the learning rate to the prediction error (module docstring).
         error_ref_rad_s: eps_ref of the adaptive rate, rad/s.
         rate_floor: the adaptive rate's smallest factor f.
@@ -225,8 +225,6 @@ class SmoothedEnnObserver(EnnObserver):
 
     def _step(self, t_s: float, dt_s: float, x_m: float, y_m: float, th_rad: float,
               dth_rad: float) -> tuple[float, float]:
-        if self.window_s <= 0 and not self.adaptive:
-            return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
         self._th_unwrapped += dth_rad
         buf = self._buf
         buf.append((t_s, x_m, y_m, self._th_unwrapped))
@@ -245,7 +243,7 @@ class SmoothedEnnObserver(EnnObserver):
             self.last_source = "kalman"
         if fit is None:      # too few poses: the seed's one-step difference
             self.last_source = "seed"
-            if not self.adaptive:
+            if not (self.adaptive or self.normalized):
                 return super()._step(t_s, dt_s, x_m, y_m, th_rad, dth_rad)
             fit = body_finite_difference(x_m - self._x, y_m - self._y, dth_rad, th_rad, dt_s,
                                          self.half_track_m, self.point_offset_m)

@@ -130,3 +130,15 @@ def test_fit_by_normal_equations_equals_lstsq(kit, degree):
     th = coef[0][2]
     assert v == pytest.approx(dx * np.cos(th) + dy * np.sin(th), rel=1e-9, abs=1e-12)
     assert w == pytest.approx(dth, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("kw", [{"window_s": 0.0, "low_rate": "seed"}, {"low_rate": "seed"}])
+def test_normalised_step_applies_to_the_one_step_difference_too(kit, kw):
+    """``normalized`` is not dropped where the network hears the seed's one-step difference
+    (no window, or a 10 Hz stream with ``low_rate="seed"``): it used to fall through to the
+    seed's own step there, the option silently ignored."""
+    track = kit.figure_eight(kit.times(6.0, 10.0)).noisy(1e-3, 1e-3)
+    seed = kit.run(_est(kit, "enn-sg", normalized=False, **kw), track)
+    nlms = kit.run(_est(kit, "enn-sg", normalized=True, **kw), track)
+    assert not np.allclose(seed[0], nlms[0])
+    assert _err(kit, track, *nlms, t_from=2.0) < _err(kit, track, *seed, t_from=2.0)
