@@ -214,6 +214,9 @@ class ControlLoop:
         self.trip: Trip | None = None
         self.client = client
         self.controller = controller
+        #: the controller, when it reports its own request and clamps (asked once: a
+        #: runtime Protocol check costs some 10 us, too much for every tick)
+        self._reports = controller if isinstance(controller, ReportsClamps) else None
         self.reference = reference
         self.velocity_source = velocity_source
         self.on_record = on_record
@@ -498,9 +501,10 @@ class ControlLoop:
         # (4) clamp and send; the record keeps the request from before any clamp (the
         # controller's own, with the limits it was given, and the gate's)
         gated = self.gate.apply(float(v_out), float(w_out), dt)
-        if not held and isinstance(self.controller, ReportsClamps):
-            v_req, w_req = self.controller.last_request
-            ctl = self.controller.last_clamps
+        reports = self._reports
+        if not held and reports is not None:
+            v_req, w_req = reports.last_request
+            ctl = reports.last_clamps
             clamps = ctl + tuple(k for k in gated.clamps if k not in ctl)
         else:
             v_req, w_req, clamps = v_out, w_out, gated.clamps
